@@ -1,0 +1,456 @@
+"""Physically built synthetic scenes with exact 3D truth (DESIGN §7).
+
+Random cameras (K, R, t), planes ``n . X = d`` with finite polygonal extents, and
+polyhedral objects. Everything a test or a benchmark needs comes from the 3D
+model: the 2D correspondences the pipeline gets, each pixel's visible surface by
+ray casting, and the visibility of the light segment ``C_A -> C_B`` by shadow rays
+to many light points (or by an analytic 3D interval computation that is checked
+against those shadow rays).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shadow.scene import Correspondences, Plane, SceneObject
+
+__all__ = [
+    "Camera",
+    "Plane3D",
+    "Object3D",
+    "Scene3D",
+    "look_at_camera",
+    "box",
+    "make_scene",
+    "correspondences",
+    "ray_cast",
+    "truth_visibility",
+    "analytic_visibility",
+    "sampled_visibility",
+    "light_points",
+    "SCENE_KINDS",
+]
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera ``x ~ K (R X + t)``, pixel centres at integers.
+
+    Attributes:
+        K: (3, 3) intrinsics. R: (3, 3) rotation. t: (3,) translation.
+        size: (W, H) in pixels.
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    size: tuple[int, int]
+
+    @property
+    def centre(self) -> np.ndarray:
+        return -self.R.T @ self.t
+
+    def project(self, X: np.ndarray) -> np.ndarray:
+        """(N, 3) world points to (N, 2) pixels."""
+        cam = X @ self.R.T + self.t
+        pix = cam @ self.K.T
+        return pix[:, :2] / pix[:, 2:3]
+
+    def depth(self, X: np.ndarray) -> np.ndarray:
+        return (X @ self.R.T + self.t)[:, 2]
+
+    def rays(self) -> np.ndarray:
+        """(H, W, 3) world directions through every pixel centre."""
+        w, h = self.size
+        ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+        pix = np.stack([xs, ys, np.ones_like(xs)], axis=-1)
+        return pix @ np.linalg.inv(self.K).T @ self.R
+
+
+@dataclass(frozen=True)
+class Plane3D:
+    """A receiving plane ``normal . X = d`` (unit normal towards the cameras), convex extent (M, 3)."""
+
+    id: str
+    normal: np.ndarray
+    d: float
+    polygon: np.ndarray
+
+
+@dataclass(frozen=True)
+class Object3D:
+    """A polyhedron: (V, 3) vertices, faces as index tuples, base flags, support plane index."""
+
+    id: str
+    vertices: np.ndarray
+    faces: tuple[tuple[int, ...], ...]
+    base: np.ndarray
+    plane: int = 0
+
+
+@dataclass(frozen=True)
+class Scene3D:
+    cameras: tuple[Camera, Camera]
+    planes: tuple[Plane3D, ...]
+    objects: tuple[Object3D, ...]
+    extra: dict = field(default_factory=dict)
+
+    def height_ratio(self, k: int = 0) -> float:
+        """``h_B / h_A``: camera heights above plane k (normals point to the cameras)."""
+        p = self.planes[k]
+        h_a, h_b = (float(p.normal @ c.centre - p.d) for c in self.cameras)
+        return h_b / h_a
+
+
+def look_at_camera(centre, target, f: float, size: tuple[int, int], rng=None, pp_jitter: float = 0.0) -> Camera:
+    """An OpenCV camera at ``centre`` looking at ``target`` with world up +z."""
+    centre, target = np.asarray(centre, float), np.asarray(target, float)
+    forward = (target - centre) / np.linalg.norm(target - centre)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    R = np.stack([right, down, forward])
+    w, h = size
+    jitter = (rng.uniform(-pp_jitter, pp_jitter, 2) if rng is not None else np.zeros(2))
+    K = np.array([[f, 0, (w - 1) / 2 + jitter[0]], [0, f, (h - 1) / 2 + jitter[1]], [0, 0, 1.0]])
+    return Camera(K, R, -R @ centre, size)
+
+
+_BOX_FACES = ((0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7))
+
+
+def box(centre_xy, size_xyz, yaw: float = 0.0, z0: float = 0.0, ident: str = "box", plane: int = 0) -> Object3D:
+    """An axis-aligned (up to yaw) box standing on the horizontal plane z = z0."""
+    sx, sy, sz = size_xyz
+    c, s = np.cos(yaw), np.sin(yaw)
+    corners = np.array([[-sx, -sy], [sx, -sy], [sx, sy], [-sx, sy]]) / 2
+    corners = corners @ np.array([[c, s], [-s, c]]) + np.asarray(centre_xy)
+    bottom = np.c_[corners, np.full(4, z0)]
+    top = np.c_[corners, np.full(4, z0 + sz)]
+    base = np.r_[np.ones(4, bool), np.zeros(4, bool)]
+    return Object3D(ident, np.vstack([bottom, top]), _BOX_FACES, base, plane)
+
+
+def _ground(extent: float = 6.0, z: float = 0.0, ident: str = "ground") -> Plane3D:
+    poly = np.array([[-extent, -extent, z], [extent, -extent, z], [extent, extent, z], [-extent, extent, z]])
+    return Plane3D(ident, np.array([0.0, 0.0, 1.0]), z, poly)
+
+
+def _wall_x(x0: float, extent: float = 6.0, height: float = 3.0) -> Plane3D:
+    """Wall x = x0 facing +x (the cameras stand at x > x0)."""
+    poly = np.array([[x0, -extent, 0], [x0, extent, 0], [x0, extent, height], [x0, -extent, height]], float)
+    return Plane3D("wall", np.array([1.0, 0.0, 0.0]), x0, poly)
+
+
+def _cameras(rng, size, f, heights=(2.2, 2.2), baseline=1.0, rectified=False) -> tuple[Camera, Camera]:
+    target = np.array([0.0, 0.0, 0.2]) + rng.normal(0, 0.05, 3)
+    dist = 2.6 + rng.uniform(-0.2, 0.2)
+    angle = rng.uniform(-0.3, 0.3)
+    mid = np.array([dist * np.cos(angle), dist * np.sin(angle), 0.0])
+    side = np.array([-np.sin(angle), np.cos(angle), 0.0])
+    ca = mid - side * baseline / 2 + [0, 0, heights[0]]
+    cb = mid + side * baseline / 2 + [0, 0, heights[1]]
+    if rectified:
+        cam_a = look_at_camera(ca, target, f, size)
+        # Same orientation, centre shifted along the camera's x axis: epipole at infinity.
+        cb = ca + cam_a.R[0] * baseline
+        return cam_a, Camera(cam_a.K, cam_a.R, -cam_a.R @ cb, size)
+    return (
+        look_at_camera(ca, target + rng.normal(0, 0.05, 3), f * rng.uniform(0.95, 1.05), size, rng, 4.0),
+        look_at_camera(cb, target + rng.normal(0, 0.05, 3), f * rng.uniform(0.95, 1.05), size, rng, 4.0),
+    )
+
+
+SCENE_KINDS = ("box", "rectified", "unequal", "wall", "slab", "two_boxes")
+
+
+def make_scene(kind: str, seed: int = 0, size: tuple[int, int] = (240, 180)) -> Scene3D:
+    """A random physical scene of a given kind (see :data:`SCENE_KINDS`)."""
+    rng = np.random.default_rng(seed)
+    f = 0.9 * size[0]
+    yaw = rng.uniform(0, np.pi / 2)
+    main_box = box(rng.normal(0, 0.05, 2), rng.uniform([0.3, 0.3, 0.3], [0.5, 0.5, 0.6]), yaw)
+    if kind == "box":
+        return Scene3D(_cameras(rng, size, f), (_ground(),), (main_box,))
+    if kind == "rectified":
+        return Scene3D(_cameras(rng, size, f, rectified=True), (_ground(),), (main_box,))
+    if kind == "unequal":
+        return Scene3D(_cameras(rng, size, f, heights=(1.6, 2.8)), (_ground(),), (main_box,))
+    if kind == "two_boxes":
+        other = box(rng.normal([0.55, 0.45], 0.05), rng.uniform([0.2, 0.2, 0.2], [0.3, 0.3, 0.5]), -yaw, ident="box2")
+        return Scene3D(_cameras(rng, size, f), (_ground(),), (main_box, other))
+    if kind == "wall":
+        near_wall = box([-0.55, 0.0], [0.3, 0.4, 0.9], 0.1, ident="tall")
+        return Scene3D(_cameras(rng, size, f), (_ground(), _wall_x(-0.8)), (near_wall,))
+    if kind == "slab":
+        slab_top = 0.35
+        slab = box([0.0, 0.0], [0.9, 0.9, slab_top], 0.0, ident="slab")
+        top = Plane3D("slab", np.array([0.0, 0.0, 1.0]), slab_top, slab.vertices[4:])
+        on_slab = box([0.05, -0.05], [0.2, 0.2, 0.3], yaw, z0=slab_top, ident="cube", plane=1)
+        return Scene3D(_cameras(rng, size, f), (_ground(), top), (slab, on_slab))
+    raise ValueError(f"unknown scene kind '{kind}': expected one of {', '.join(SCENE_KINDS)}")
+
+
+# --- 2D data from the 3D model -------------------------------------------------------------
+
+
+def _clip_front(poly3: np.ndarray, cam: Camera, near: float = 0.05) -> np.ndarray:
+    """Clip a 3D polygon to the part at depth >= near (Sutherland-Hodgman)."""
+    z = cam.depth(poly3) - near
+    out = []
+    for i in range(len(poly3)):
+        p, q, zp, zq = poly3[i], poly3[(i + 1) % len(poly3)], z[i], z[(i + 1) % len(poly3)]
+        if zp >= 0:
+            out.append(p)
+        if (zp >= 0) != (zq >= 0):
+            out.append(p + zp / (zp - zq) * (q - p))
+    return np.array(out)
+
+
+def _plane_samples(plane: Plane3D, rng, n: int) -> np.ndarray:
+    """n random points inside a convex 3D polygon (barycentric over a fan)."""
+    poly = plane.polygon
+    tris = [(poly[0], poly[i], poly[i + 1]) for i in range(1, len(poly) - 1)]
+    areas = np.array([np.linalg.norm(np.cross(b - a, c - a)) for a, b, c in tris])
+    pick = rng.choice(len(tris), n, p=areas / areas.sum())
+    r1, r2 = rng.uniform(size=n), rng.uniform(size=n)
+    flip = r1 + r2 > 1
+    r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
+    a, b, c = (np.array([tris[i][j] for i in pick]) for j in range(3))
+    return a + r1[:, None] * (b - a) + r2[:, None] * (c - a)
+
+
+def _visible_reference_points(scene: Scene3D, k: int, rng, n: int) -> np.ndarray:
+    """n points of plane k seen (unoccluded, inside the image) in both views."""
+    found = []
+    for _ in range(50):
+        pts = _plane_samples(scene.planes[k], rng, 4 * n)
+        ok = np.ones(len(pts), bool)
+        for cam in scene.cameras:
+            ok &= _sees(scene, cam, pts, k)
+        found.extend(pts[ok])
+        if len(found) >= n:
+            break
+    return np.array(found[:n])
+
+
+def _sees(scene: Scene3D, cam: Camera, pts: np.ndarray, k: int) -> np.ndarray:
+    w, h = cam.size
+    pix = cam.project(pts)
+    inside = (cam.depth(pts) > 0) & (pix[:, 0] >= 0) & (pix[:, 0] <= w - 1) & (pix[:, 1] >= 0) & (pix[:, 1] <= h - 1)
+    dirs = pts - cam.centre
+    hit_t, _ = _first_hit(scene, np.broadcast_to(cam.centre, pts.shape), dirs)
+    return inside & (np.abs(hit_t - 1.0) < 1e-6)
+
+
+def correspondences(scene: Scene3D, rng=None, noise_px: float = 0.0, n_points: int = 12) -> Correspondences:
+    """The 2D input the pipeline sees: reference points, regions and object vertices.
+
+    Args:
+        scene: the 3D scene.
+        rng: generator for the reference points and the noise.
+        noise_px: Gaussian noise (pixels) added to every point independently.
+        n_points: reference points per plane.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    cam_a, cam_b = scene.cameras
+
+    def noisy(x):
+        return x + rng.normal(0.0, noise_px, x.shape) if noise_px > 0 else x
+
+    planes = []
+    for k, plane in enumerate(scene.planes):
+        pts = _visible_reference_points(scene, k, rng, n_points)
+        regions = [cam.project(_clip_front(plane.polygon, cam)) for cam in scene.cameras]
+        ids = tuple(f"{plane.id}{i}" for i in range(len(pts)))
+        planes.append(Plane(plane.id, ids, noisy(cam_a.project(pts)), noisy(cam_b.project(pts)), *regions))
+    objects = []
+    for obj in scene.objects:
+        ids = tuple(f"{obj.id}_{i}" for i in range(len(obj.vertices)))
+        objects.append(
+            SceneObject(obj.id, obj.plane, ids, noisy(cam_a.project(obj.vertices)), noisy(cam_b.project(obj.vertices)), obj.base.copy(), obj.faces)
+        )
+    return Correspondences(tuple(planes), tuple(objects))
+
+
+# --- ray casting and shadow rays ----------------------------------------------------------
+
+
+def _triangles(scene: Scene3D) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3, 3) world triangles of all objects and (T,) their object index."""
+    tris, owner = [], []
+    for n, obj in enumerate(scene.objects):
+        for f in obj.faces:
+            for i in range(1, len(f) - 1):
+                tris.append(obj.vertices[[f[0], f[i], f[i + 1]]])
+                owner.append(n)
+    return np.array(tris), np.array(owner)
+
+
+def _ray_triangles(origins: np.ndarray, dirs: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Moller-Trumbore: (N, T) ray parameters of hits (inf for misses)."""
+    v0, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
+    pvec = np.cross(dirs[:, None, :], e2[None])
+    det = np.einsum("tk,ntk->nt", e1, pvec)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        tvec = origins[:, None, :] - v0[None]
+        u = np.einsum("ntk,ntk->nt", tvec, pvec) * inv
+        qvec = np.cross(tvec, e1[None])
+        v = np.einsum("nk,ntk->nt", dirs, qvec) * inv
+        t = np.einsum("tk,ntk->nt", e2, qvec) * inv
+    ok = (np.abs(det) > 1e-14) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
+    return np.where(ok, t, np.inf)
+
+
+def _plane_hits(plane: Plane3D, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """(N,) ray parameters where rays meet the plane inside its polygon (inf otherwise)."""
+    denom = dirs @ plane.normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (plane.d - origins @ plane.normal) / denom
+    pts = origins + t[:, None] * dirs
+    poly = plane.polygon
+    winding = np.sign(np.cross(poly[1] - poly[0], poly[2] - poly[0]) @ plane.normal)
+    inside = np.ones(len(pts), bool)
+    for i in range(len(poly)):
+        edge = poly[(i + 1) % len(poly)] - poly[i]
+        inside &= winding * (np.cross(edge, pts - poly[i]) @ plane.normal) >= 0
+    return np.where((t > 1e-9) & inside & np.isfinite(t), t, np.inf)
+
+
+def _first_hit(scene: Scene3D, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hit of each ray: parameter (N,) and label (N,) = plane index, -2 object, -1 none."""
+    origins, dirs = np.asarray(origins, float), np.asarray(dirs, float)
+    best = np.full(len(dirs), np.inf)
+    label = np.full(len(dirs), -1)
+    for k, plane in enumerate(scene.planes):
+        t = _plane_hits(plane, origins, dirs)
+        better = t < best
+        best[better], label[better] = t[better], k
+    tris, _ = _triangles(scene)
+    for chunk in range(0, len(dirs), 4096):
+        sl = slice(chunk, chunk + 4096)
+        t = _ray_triangles(origins[sl], dirs[sl], tris).min(axis=1)
+        better = t < best[sl] - 1e-9
+        best[sl][better] = t[better]
+        label[sl][better] = -2
+    return best, label
+
+
+def ray_cast(scene: Scene3D, view: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel visible surface of a view: (H, W) labels and (H, W, 3) world points."""
+    cam = scene.cameras[view]
+    w, h = cam.size
+    dirs = cam.rays().reshape(-1, 3)
+    t, label = _first_hit(scene, np.broadcast_to(cam.centre, dirs.shape), dirs)
+    pts = cam.centre + np.where(np.isfinite(t), t, 0.0)[:, None] * dirs
+    return label.reshape(h, w), pts.reshape(h, w, 3)
+
+
+def truth_visibility(
+    scene: Scene3D, view: int, mu_range: tuple[float, float] = (0.0, 1.0), samples: int | None = None
+) -> np.ndarray:
+    """Visibility of the light segment from each receiving-plane pixel of a view.
+
+    With ``samples=None`` it is computed analytically in metric 3D: for a plane point
+    P and a triangle, the light points L whose segment to P crosses the triangle
+    are those inside the triangle's cone from P, beyond the triangle: four linear
+    conditions on ``mu``. With ``samples=N`` it is measured by shadow rays to the
+    midpoints of N equal steps of the light (uniform in 3D along ``C_A -> C_B``),
+    whose error is at most (occluded intervals) / N per pixel. A light point behind
+    the receiving plane counts as not visible.
+
+    Returns:
+        (H, W) float64 in [0, 1], NaN off the receiving planes.
+    """
+    labels, pts = ray_cast(scene, view)
+    vis = np.full(labels.shape, np.nan)
+    for k in range(len(scene.planes)):
+        rows, cols = np.nonzero(labels == k)
+        if samples is None:
+            vis[rows, cols] = analytic_visibility(scene, k, pts[rows, cols], mu_range)
+        else:
+            vis[rows, cols] = sampled_visibility(scene, k, pts[rows, cols], mu_range, samples)
+    return vis
+
+
+def light_points(scene: Scene3D, mu_range: tuple[float, float], samples: int) -> np.ndarray:
+    """(N, 3) midpoints of N equal steps of the light segment."""
+    ca, cb = (c.centre for c in scene.cameras)
+    mu = mu_range[0] + (np.arange(samples) + 0.5) * (mu_range[1] - mu_range[0]) / samples
+    return ca + mu[:, None] * (cb - ca)
+
+
+def sampled_visibility(scene: Scene3D, k: int, points: np.ndarray, mu_range, samples: int) -> np.ndarray:
+    """Share of ``samples`` light points reaching each point of plane k, by shadow rays (Moller-Trumbore)."""
+    plane = scene.planes[k]
+    lights = light_points(scene, mu_range, samples)
+    in_front = (lights @ plane.normal - plane.d) > 0
+    tris, _ = _triangles(scene)
+    out = np.empty(len(points))
+    for start in range(0, len(points), 32):
+        chunk = points[start : start + 32]
+        origins = np.repeat(lights[None], len(chunk), axis=0).reshape(-1, 3)
+        dirs = (chunk[:, None, :] - lights[None]).reshape(-1, 3)
+        t = _ray_triangles(origins, dirs, tris).min(axis=1).reshape(len(chunk), len(lights))
+        out[start : start + 32] = ((t >= 1.0 - 1e-9) & in_front[None]).mean(axis=1)
+    return out
+
+
+def analytic_visibility(scene: Scene3D, k: int, points: np.ndarray, mu_range) -> np.ndarray:
+    """Exact share of the light [mu0, mu1] reaching each point of plane k, in metric 3D."""
+    mu0, mu1 = mu_range
+    ca, cb = (c.centre for c in scene.cameras)
+    tris, _ = _triangles(scene)
+    lo = np.full((len(points), len(tris)), mu0)
+    hi = np.full((len(points), len(tris)), mu0)
+    for t, tri in enumerate(tris):
+        lo[:, t], hi[:, t] = _cone_interval(points, tri, ca, cb - ca, mu0, mu1)
+    blocked = _union(lo, hi)
+    plane = scene.planes[k]
+    # Light points behind the receiving plane reach nothing on it.
+    h0, h1 = (plane.normal @ (ca + m * (cb - ca)) - plane.d for m in (mu0, mu1))
+    behind = 0.0
+    if min(h0, h1) < 0:
+        root = mu0 + (mu1 - mu0) * h0 / (h0 - h1)
+        behind = (root - mu0) if h0 < 0 else (mu1 - root)
+    return np.clip(1.0 - (blocked + behind) / (mu1 - mu0), 0.0, 1.0)
+
+
+def _cone_interval(points, tri, origin, direction, mu0, mu1):
+    """Per point, the mu-interval where ``origin + mu direction`` lies in the triangle's shadow cone."""
+    rel = [tri[i][None] - points for i in range(3)]
+    conds_a, conds_b = [], []  # condition value = a + mu b >= 0
+    for i, j, m in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        n = np.cross(rel[i], rel[j])
+        side = np.sign(np.einsum("nk,nk->n", n, rel[m]))[:, None] * n
+        conds_a.append(np.einsum("nk,nk->n", side, origin[None] - points))
+        conds_b.append(side @ direction)
+    normal = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+    normal = normal / np.linalg.norm(normal)
+    offset = (points - tri[0]) @ normal
+    # A point on the triangle's own plane (a slab's top) is never behind it.
+    p_side = np.where(np.abs(offset) < 1e-9, 0.0, np.sign(offset))
+    conds_a.append(-p_side * ((origin - tri[0]) @ normal))
+    conds_b.append(-p_side * (direction @ normal))
+    a, b = np.stack(conds_a, 1), np.stack(conds_b, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = -a / b
+    lo = np.maximum(np.where(b > 0, root, -np.inf).max(1), mu0)
+    hi = np.minimum(np.where(b < 0, root, np.inf).min(1), mu1)
+    dead = ((b == 0) & (a < 0)).any(1) | (p_side == 0)
+    empty = dead | ~(hi > lo)
+    return np.where(empty, mu0, lo), np.where(empty, mu0, hi)
+
+
+def _union(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    order = np.argsort(lo, axis=1)
+    lo, hi = np.take_along_axis(lo, order, 1), np.take_along_axis(hi, order, 1)
+    total = hi[:, 0] - lo[:, 0]
+    reach = hi[:, 0].copy()
+    for m in range(1, lo.shape[1]):
+        total += np.clip(hi[:, m] - np.maximum(lo[:, m], reach), 0, None)
+        reach = np.maximum(reach, hi[:, m])
+    return total

@@ -1,0 +1,124 @@
+"""Epipole from plane parallax, the fundamental matrix, and relative affine structure.
+
+DESIGN §4: every off-plane match gives the parallax line ``x_b x H_ab x_a`` through
+the epipole ``e_b`` (the image of C_A in view B). The epipole is kept homogeneous
+end to end: a rectified pair has it at infinity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .failure import Failed
+from .projective import cross_matrix, homogeneous, normalize_line
+
+__all__ = [
+    "Epipole",
+    "parallax_lines",
+    "fit_epipole",
+    "fundamental_from_plane",
+    "relative_affine_structure",
+    "parallax_px",
+]
+
+
+@dataclass(frozen=True)
+class Epipole:
+    """A least-squares epipole and how well the parallax lines agree on it.
+
+    Attributes:
+        e: (3,) homogeneous epipole, unit norm (sign not yet oriented).
+        residuals_px: (N,) distance of each line's point to the epipole's line through it,
+            in pixels (the perpendicular distance of the measured point from the
+            epipolar line through ``H x_a`` and ``e``).
+        conditioning: ratio of the two smallest singular values of the line stack;
+            near 1 means the lines do not pin the epipole down.
+    """
+
+    e: np.ndarray
+    residuals_px: np.ndarray
+    conditioning: float
+
+
+def parallax_lines(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+    """Parallax lines ``x_b x (H_ab x_a)`` in view B, (N, 3), unit normals.
+
+    Args:
+        H_ab: (3, 3) plane homography A -> B.
+        x_a, x_b: (N, 2) matched off-plane points.
+    """
+    mapped = homogeneous(x_a) @ np.asarray(H_ab).T
+    mapped = mapped / mapped[:, 2:3]
+    return normalize_line(np.cross(homogeneous(x_b), mapped))
+
+
+def parallax_px(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+    """Length of each point's plane parallax ``|x_b - H_ab x_a|`` in pixels, (N,)."""
+    mapped = homogeneous(x_a) @ np.asarray(H_ab).T
+    return np.linalg.norm(mapped[:, :2] / mapped[:, 2:3] - np.asarray(x_b, dtype=np.float64), axis=1)
+
+
+def fit_epipole(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, weights: np.ndarray | None = None) -> Epipole | Failed:
+    """Least-squares meeting point of the parallax lines (homogeneous; may be at infinity).
+
+    Args:
+        H_ab: (3, 3) plane homography A -> B.
+        x_a, x_b: (N, 2) matched points off the plane, N >= 2.
+        weights: optional (N,) non-negative weights (e.g. parallax length).
+
+    Returns:
+        :class:`Epipole` in view B, or :class:`Failed`.
+    """
+    x_a = np.asarray(x_a, dtype=np.float64)
+    x_b = np.asarray(x_b, dtype=np.float64)
+    if len(x_a) < 2:
+        return Failed(f"{len(x_a)} off-plane correspondences, the epipole needs at least 2")
+    par = parallax_px(H_ab, x_a, x_b)
+    if np.count_nonzero(par > 0.5) < 2:
+        return Failed(f"only {np.count_nonzero(par > 0.5)} points have plane parallax above 0.5 px; the epipole needs 2")
+    lines = parallax_lines(H_ab, x_a, x_b)
+    w = np.ones(len(lines)) if weights is None else np.asarray(weights, dtype=np.float64)
+    # Lines from points with almost no parallax have arbitrary direction: drop them.
+    w = np.where(par > 0.5, w, 0.0)
+    _, s, vt = np.linalg.svd(lines * w[:, None])
+    e = vt[-1]
+    conditioning = s[2] / s[1] if s[1] > 0 else 1.0
+    return Epipole(e=e, residuals_px=_epipolar_residuals(H_ab, x_a, x_b, e), conditioning=float(conditioning))
+
+
+def _epipolar_residuals(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+    """Distance of x_b from the line through H_ab x_a and e_b, in pixels."""
+    mapped = homogeneous(x_a) @ np.asarray(H_ab).T
+    lines = normalize_line(np.cross(mapped, e_b))
+    return np.abs((lines * homogeneous(x_b)).sum(axis=1))
+
+
+def fundamental_from_plane(H_ab: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+    """``F = [e_b]_x H_ab`` (Hartley & Zisserman eq. 13.3), with ``x_b^T F x_a = 0``."""
+    F = cross_matrix(e_b) @ np.asarray(H_ab, dtype=np.float64)
+    return F / np.linalg.norm(F)
+
+
+def relative_affine_structure(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+    """``gamma`` with ``x_b ~ H_ab x_a + gamma e_b`` for ``x_a = (x, y, 1)`` (Shashua & Navab 1996).
+
+    Solved in least squares from ``x_b x (H x_a + gamma e_b) = 0``:
+    ``gamma = -(u . v) / (v . v)`` with ``u = x_b x H x_a`` and ``v = x_b x e_b``
+    (DESIGN §2 writes the same in view A with ``c = -gamma``).
+
+    Args:
+        H_ab: (3, 3) plane homography A -> B.
+        e_b: (3,) epipole in B.
+        x_a, x_b: (N, 2) matches.
+
+    Returns:
+        (N,) gamma; 0 on the plane, its sign tells the side of the plane once
+        ``H_ab`` and ``e_b`` are oriented.
+    """
+    xb = homogeneous(x_b)
+    u = np.cross(xb, homogeneous(x_a) @ np.asarray(H_ab).T)
+    v = np.cross(xb, np.broadcast_to(e_b, xb.shape))
+    vv = (v * v).sum(axis=1)
+    return -(u * v).sum(axis=1) / np.where(vv > 0, vv, np.inf)

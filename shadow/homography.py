@@ -1,0 +1,123 @@
+"""Plane homographies from point correspondences (Hartley & Zisserman, Alg. 4.2).
+
+Robust fitting with outliers (USAC/MAGSAC) lives in ``detectors``; this module is
+the exact, normalised DLT on inlier correspondences, and the checks that tell a
+degenerate point set from a good one.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from .failure import Failed
+from .projective import hartley_normalization, homogeneous
+
+__all__ = [
+    "fit_homography",
+    "collinear_triples",
+    "orient_homography",
+    "transfer_error",
+]
+
+# A reference point closer than this (px) to the line through two others counts as
+# collinear with them: a 4-point homography through such a triple is ill-posed.
+COLLINEAR_TOLERANCE_PX = 1.0
+
+
+def _triangle_height(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> float:
+    """Smallest height of triangle pqr in pixels (0 for collinear points)."""
+    area2 = abs((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+    longest = max(np.linalg.norm(q - p), np.linalg.norm(r - q), np.linalg.norm(p - r))
+    return area2 / longest if longest > 0 else 0.0
+
+
+def collinear_triples(points: np.ndarray, tol_px: float = COLLINEAR_TOLERANCE_PX) -> list[tuple[int, int, int]]:
+    """Index triples of (N, 2) points that lie within ``tol_px`` of one line."""
+    points = np.asarray(points, dtype=np.float64)
+    return [
+        (i, j, k)
+        for i, j, k in itertools.combinations(range(len(points)), 3)
+        if _triangle_height(points[i], points[j], points[k]) < tol_px
+    ]
+
+
+def _spread_subset(points: np.ndarray, k: int) -> np.ndarray:
+    """Indices of up to k well-spread points (greedy farthest-point sampling)."""
+    chosen = [int(np.argmin(points[:, 0] + points[:, 1]))]
+    dist = np.linalg.norm(points - points[chosen[0]], axis=1)
+    while len(chosen) < min(k, len(points)):
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(points - points[nxt], axis=1))
+    return np.array(chosen)
+
+
+def _has_general_quadruple(points: np.ndarray, tol_px: float) -> bool:
+    """True if some 4 of the points have no 3 collinear (a homography needs that).
+
+    Large sets are first thinned to 12 well-spread points: a general quadruple
+    among them is enough, and 495 quadruples are cheap to check.
+    """
+    points = points[_spread_subset(points, 12)]
+    for quad in itertools.combinations(range(len(points)), 4):
+        sub = points[list(quad)]
+        if all(_triangle_height(*sub[list(t)]) >= tol_px for t in itertools.combinations(range(4), 3)):
+            return True
+    return False
+
+
+def fit_homography(src: np.ndarray, dst: np.ndarray, tol_px: float = COLLINEAR_TOLERANCE_PX) -> np.ndarray | Failed:
+    """Normalised DLT homography ``H`` with ``dst ~ H src``.
+
+    Args:
+        src: (N, 2) pixels in the source view, N >= 4.
+        dst: (N, 2) matching pixels in the destination view.
+        tol_px: collinearity tolerance for the degeneracy check.
+
+    Returns:
+        (3, 3) homography scaled to unit Frobenius norm and oriented so that
+        ``(H src~)_w > 0`` (see :func:`orient_homography`), or :class:`Failed`.
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 2:
+        raise ValueError(f"expected two (N, 2) arrays of equal shape, got {src.shape} and {dst.shape}")
+    if len(src) < 4:
+        return Failed(f"{len(src)} correspondences, a homography needs at least 4")
+    for name, pts in (("source", src), ("destination", dst)):
+        if not _has_general_quadruple(pts, tol_px):
+            return Failed(f"{name} points are degenerate: no 4 of them with no 3 collinear")
+    t_src, t_dst = hartley_normalization(src), hartley_normalization(dst)
+    a = homogeneous(src) @ t_src.T
+    b = homogeneous(dst) @ t_dst.T
+    zeros = np.zeros_like(a)
+    rows_u = np.concatenate([zeros, -b[:, 2:3] * a, b[:, 1:2] * a], axis=1)
+    rows_v = np.concatenate([b[:, 2:3] * a, zeros, -b[:, 0:1] * a], axis=1)
+    _, s, vt = np.linalg.svd(np.concatenate([rows_u, rows_v], axis=0))
+    if s[7] < 1e-10 * s[0]:
+        return Failed("correspondences leave the homography underdetermined")
+    h = np.linalg.inv(t_dst) @ vt[-1].reshape(3, 3) @ t_src
+    return orient_homography(h / np.linalg.norm(h), src)
+
+
+def orient_homography(H: np.ndarray, src: np.ndarray) -> np.ndarray:
+    """Flip the sign of ``H`` so that it maps visible plane points to positive w.
+
+    Visible points lie in front of both cameras, so the exact (metric) homography
+    maps ``(x, y, 1)`` to a positive multiple of ``(x', y', 1)``. Oriented projective
+    geometry downstream (which side of a plane a point is on) relies on this.
+
+    Args:
+        H: (3, 3) homography, src -> dst.
+        src: (N, 2) source pixels known to lie on the plane.
+    """
+    w = homogeneous(np.asarray(src, dtype=np.float64)) @ np.asarray(H)[2]
+    return -H if np.median(w) < 0 else H
+
+
+def transfer_error(H: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Per-point transfer error ``|H src - dst|`` in destination pixels, (N,)."""
+    mapped = homogeneous(src) @ np.asarray(H).T
+    return np.linalg.norm(mapped[:, :2] / mapped[:, 2:3] - dst, axis=1)

@@ -1,0 +1,138 @@
+"""Homogeneous-coordinate helpers for the plane P^2 and space P^3.
+
+Points are ``(x, y)`` pixels with pixel centres at integers. A homogeneous image
+point is ``(x, y, 1)``; lines are 3-vectors ``l`` with ``l . x = 0``. Nothing here
+divides by a homogeneous ``w`` unless the function says so: epipoles and pencil
+points may lie at infinity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "homogeneous",
+    "euclidean",
+    "line_through",
+    "intersect_lines",
+    "normalize_line",
+    "apply_homography",
+    "cofactor4",
+    "det4_rows",
+    "hartley_normalization",
+    "cross_matrix",
+]
+
+
+def homogeneous(points: np.ndarray) -> np.ndarray:
+    """Append w = 1.
+
+    Args:
+        points: (..., 2) pixel coordinates.
+
+    Returns:
+        (..., 3) homogeneous points.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.shape[-1] != 2:
+        raise ValueError(f"expected (..., 2) points, got shape {points.shape}")
+    ones = np.ones(points.shape[:-1] + (1,), dtype=np.float64)
+    return np.concatenate([points, ones], axis=-1)
+
+
+def euclidean(points_h: np.ndarray) -> np.ndarray:
+    """Divide by w. Points at infinity give inf/nan: call only on finite points.
+
+    Args:
+        points_h: (..., 3) homogeneous points.
+
+    Returns:
+        (..., 2) pixel coordinates.
+    """
+    points_h = np.asarray(points_h, dtype=np.float64)
+    return points_h[..., :2] / points_h[..., 2:3]
+
+
+def line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Line through two homogeneous points (either may be at infinity).
+
+    Args:
+        p, q: (..., 3) homogeneous points.
+
+    Returns:
+        (..., 3) lines ``p x q``.
+    """
+    return np.cross(p, q)
+
+
+def intersect_lines(l: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Meeting point of two lines, homogeneous (at infinity for parallel lines)."""
+    return np.cross(l, m)
+
+
+def normalize_line(l: np.ndarray) -> np.ndarray:
+    """Scale lines so that ``(a, b)`` is a unit normal: ``l . x`` is then a distance in pixels."""
+    l = np.asarray(l, dtype=np.float64)
+    n = np.linalg.norm(l[..., :2], axis=-1, keepdims=True)
+    return l / np.where(n > 0, n, 1.0)
+
+
+def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Map (N, 2) pixels through a 3x3 homography; returns (N, 2) pixels."""
+    return euclidean(homogeneous(points) @ np.asarray(H, dtype=np.float64).T)
+
+
+def det4_rows(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``det[a; b; c; d]`` of four (..., 4) row vectors, broadcast."""
+    return np.linalg.det(np.stack(np.broadcast_arrays(a, b, c, d), axis=-2))
+
+
+def cofactor4(a: np.ndarray, b: np.ndarray, c: np.ndarray, slot: int) -> np.ndarray:
+    """The 4-vector ``g`` with ``det`` of the rows (a, b, c with ``y`` inserted at ``slot``) ``= g . y``.
+
+    This is the generalised cross product of three points of P^3: for ``slot = 3``
+    it is the plane through a, b, c. Computed by expanding the determinant along
+    the inserted row.
+
+    Args:
+        a, b, c: (..., 4) homogeneous points of P^3.
+        slot: 0..3, the row the free vector ``y`` occupies.
+
+    Returns:
+        (..., 4) coefficient vectors.
+    """
+    a, b, c = np.broadcast_arrays(
+        np.asarray(a, np.float64), np.asarray(b, np.float64), np.asarray(c, np.float64)
+    )
+    rows = [a, b, c]
+    out = np.empty(a.shape, dtype=np.float64)
+    for col in range(4):
+        basis = np.zeros(4)
+        basis[col] = 1.0
+        stacked = rows[:slot] + [np.broadcast_to(basis, a.shape)] + rows[slot:]
+        out[..., col] = np.linalg.det(np.stack(stacked, axis=-2))
+    return out
+
+
+def hartley_normalization(points: np.ndarray) -> np.ndarray:
+    """Similarity T moving the centroid to 0 and the mean distance to sqrt(2) (Hartley 1997).
+
+    Args:
+        points: (N, 2) pixels.
+
+    Returns:
+        (3, 3) matrix acting on homogeneous points.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    centre = points.mean(axis=0)
+    spread = np.sqrt(((points - centre) ** 2).sum(axis=1)).mean()
+    scale = np.sqrt(2.0) / spread if spread > 0 else 1.0
+    return np.array(
+        [[scale, 0.0, -scale * centre[0]], [0.0, scale, -scale * centre[1]], [0.0, 0.0, 1.0]]
+    )
+
+
+def cross_matrix(v: np.ndarray) -> np.ndarray:
+    """``[v]_x``, the 3x3 matrix with ``[v]_x w = v x w``."""
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

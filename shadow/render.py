@@ -1,0 +1,389 @@
+"""Per-view visibility maps: which surface each pixel shows, and how much light reaches it.
+
+Three ways to get a plane pixel's visibility of the linear light, all in one view's
+frame:
+
+- ``exact``: the analytic interval test of :mod:`shadow.visibility`;
+- ``sampled``: the paper's intensity buffer over N point lights, each light's shadow
+  polygons from the closed-form trajectories (clipped in the frame), rasterised
+  with pixel-centre semantics;
+- ``paper``: the paper's own pipeline: five-point cross-ratio transfer for the far
+  light's shadow ``X'``, edge propagation for the other lights, and the same
+  intensity buffer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import cross_ratio
+from .frame import ViewFrame
+from .projective import cofactor4, homogeneous, line_through
+from .raster import bbox_pixels, convex_polygon_contains, pixel_grid, polygon_mask
+from .scene import Correspondences, LiftedObject, ViewGeometry
+from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
+from .visibility import exact_visibility, object_intervals, point_light_shadowed, triangle_set
+
+__all__ = [
+    "OBJECT",
+    "NONE",
+    "surface_labels",
+    "light_samples",
+    "view_visibility",
+    "ViewResult",
+]
+
+OBJECT = -2  # label of pixels that show an object
+NONE = -1  # label of pixels that show no receiving plane
+
+# A triangle whose vertices lie within this fraction of the scene's gamma range of
+# plane k is part of that plane (the top of a slab) and never hides it.
+COPLANAR_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """Visibility of one view.
+
+    Attributes:
+        visibility: (H, W) float32 in [0, 1]; 1 off the receiving planes.
+        labels: (H, W) int16: plane index, :data:`OBJECT` or :data:`NONE`.
+        warnings: tuple of strings.
+    """
+
+    visibility: np.ndarray
+    labels: np.ndarray
+    warnings: tuple[str, ...]
+
+
+def _gamma_scale(objects: list[LiftedObject]) -> float:
+    pts = np.concatenate([o.points for o in objects]) if objects else np.zeros((0, 4))
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    return float(np.abs(pts[:, 3]).max()) if len(pts) else 1.0
+
+
+def _coplanar(frame: ViewFrame, k: int, tri: np.ndarray, scale: float) -> bool:
+    return bool(np.abs(tri @ frame.plane_vector(k)).max() <= COPLANAR_TOLERANCE * scale)
+
+
+def surface_labels(
+    frame: ViewFrame, corr: Correspondences, objects: list[LiftedObject], shape: tuple[int, int]
+) -> np.ndarray:
+    """Which surface each pixel of the own view shows, by a z-buffer in ``gamma``.
+
+    Along a pixel's ray, ``gamma`` grows towards the own camera, so the visible
+    surface is the one with the largest ``gamma``: plane k gives ``v_k . p`` inside its
+    region, an object triangle gives the ``gamma`` of its plane at ``p``.
+
+    Returns:
+        (H, W) int16 labels.
+    """
+    h, w = shape
+    grid = homogeneous(pixel_grid(slice(0, h), slice(0, w))).reshape(h, w, 3)
+    depth = np.full(shape, -np.inf)
+    labels = np.full(shape, NONE, dtype=np.int16)
+    plane_depth = []
+    for k, plane in enumerate(corr.planes):
+        gk = grid @ frame.plane_v[k]
+        plane_depth.append(gk)
+        nearer = polygon_mask(plane.region_a, shape) & (gk > depth)
+        depth[nearer], labels[nearer] = gk[nearer], k
+    scale = _gamma_scale(objects)
+    for obj in objects:
+        for tri in obj.points[obj.triangles]:
+            _cover_triangle(frame, tri, labels, depth, plane_depth, scale, shape)
+    return labels
+
+
+def _cover_triangle(frame, tri, labels, depth, plane_depth, scale, shape) -> None:
+    xy = tri[:, :2] / tri[:, 2:3]
+    window = bbox_pixels(xy.min(0), xy.max(0), shape)
+    normal = cofactor4(tri[0], tri[1], tri[2], 3)
+    if window is None or abs(normal[3]) < 1e-300:
+        return
+    rows, cols = window
+    pix = pixel_grid(rows, cols)
+    inside = convex_polygon_contains(xy, pix).reshape(rows.stop - rows.start, cols.stop - cols.start)
+    gamma = -(homogeneous(pix) @ normal[:3]).reshape(inside.shape) / normal[3]
+    lab, dep = labels[rows, cols], depth[rows, cols]
+    coplanar = [k for k in range(len(plane_depth)) if _coplanar(frame, k, tri, scale)]
+    hides = inside & (gamma > dep)
+    for k in coplanar:
+        hides &= lab != k
+    lab[hides], dep[hides] = OBJECT, gamma[hides]
+
+
+def light_samples(mu0: float, mu1: float, n: int) -> np.ndarray:
+    """Midpoints of n equal steps of [mu0, mu1] (uniform in 3D along the light)."""
+    return mu0 + (np.arange(n) + 0.5) * (mu1 - mu0) / n
+
+
+def _shadow_window(frame: ViewFrame, k: int, obj: LiftedObject, mu0: float, mu1: float, shape) -> tuple[slice, slice] | None:
+    """Pixel window that contains the object's shadow on plane k for every light in [mu0, mu1]."""
+    pts = obj.points[np.unique(obj.triangles)]
+    plane = frame.plane_vector(k)
+    if not (pts @ plane > 0).any():
+        return None  # nothing in front of the plane casts on it
+    corners = [project_from_light(pts, plane, frame.light(mu)) for mu in (mu0, mu1)]
+    proj = np.concatenate(corners)
+    if not (proj[:, 2] > 0).all():
+        h, w = shape
+        return slice(0, h), slice(0, w)  # a vertex above the light: unbounded
+    xy = proj[:, :2] / proj[:, 2:3]
+    return bbox_pixels(xy.min(0), xy.max(0), shape)
+
+
+def _plane_pixels(labels: np.ndarray, k: int, window) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of plane k in a window: (P, 2) coordinates and the flat indices into the image."""
+    rows, cols = window
+    pix = pixel_grid(rows, cols)
+    mask = (labels[rows, cols] == k).ravel()
+    pix = pix[mask]
+    flat = pix[:, 1].astype(np.int64) * labels.shape[1] + pix[:, 0].astype(np.int64)
+    return pix, flat
+
+
+def _casting_triangles(frame: ViewFrame, k: int, obj: LiftedObject, scale: float) -> np.ndarray:
+    """(T', 3) the object's triangles that can shadow plane k: partly in front of it.
+
+    Triangles behind the plane cannot block a segment from a light in front of it to
+    a point on it, and triangles lying in the plane (a slab's top) only touch it;
+    dropping them here keeps round-off from deciding the second case.
+    """
+    g = obj.points[obj.triangles] @ frame.plane_vector(k)
+    return obj.triangles[(g > COPLANAR_TOLERANCE * scale).any(axis=1)]
+
+
+def _objects_on_plane(frame, k, objects, labels, mu0, mu1):
+    """Yield (triangle points (T, 3, 4), convex, pixel coordinates, flat indices) per object.
+
+    The pixels are those of plane k that the object's shadow can reach for a light
+    anywhere in [mu0, mu1].
+    """
+    scale = _gamma_scale(objects)
+    for obj in objects:
+        tris = _casting_triangles(frame, k, obj, scale)
+        if not len(tris):
+            continue
+        window = _shadow_window(frame, k, obj, mu0, mu1, labels.shape)
+        if window is None:
+            continue
+        pix, flat = _plane_pixels(labels, k, window)
+        if len(pix):
+            yield obj.points[tris], obj.convex, pix, flat
+
+
+def _exact_plane(frame, k, objects, labels, mu0, mu1, out) -> None:
+    parts = []
+    for tris, convex, pix, flat in _objects_on_plane(frame, k, objects, labels, mu0, mu1):
+        ts = triangle_set(frame, k, tris)
+        if mu1 == mu0:
+            hit = point_light_shadowed(ts, homogeneous(pix), mu0)
+            out.reshape(-1)[flat[hit]] = 0.0
+            continue
+        lo, hi = object_intervals(ts, homogeneous(pix), mu0, mu1, convex)
+        parts.append((flat, lo, hi))
+    if parts:
+        _merge_objects(parts, mu0, mu1, out)
+
+
+def _merge_objects(parts, mu0, mu1, out) -> None:
+    """Union the occluded intervals of several objects on their common pixels."""
+    all_flat = np.unique(np.concatenate([p[0] for p in parts]))
+    width = sum(p[1].shape[1] for p in parts)
+    lo = np.full((len(all_flat), width), mu0, dtype=np.float64)
+    hi = np.full((len(all_flat), width), mu0, dtype=np.float64)
+    col = 0
+    for flat, plo, phi in parts:
+        rows = np.searchsorted(all_flat, flat)
+        lo[rows, col : col + plo.shape[1]] = plo
+        hi[rows, col : col + plo.shape[1]] = phi
+        col += plo.shape[1]
+    out.reshape(-1)[all_flat] = exact_visibility([(lo, hi)], mu0, mu1)
+
+
+def _sampled_plane(frame, k, objects, labels, mus, out) -> None:
+    """Closed-form trajectories: per light, rasterise each triangle's clipped shadow polygon."""
+    reach = list(_objects_on_plane(frame, k, objects, labels, mus.min(), mus.max()))
+    buffer = _IntensityBuffer(out)
+    for mu in mus:
+        for tris, _, pix, flat in reach:
+            hit = np.zeros(len(pix), dtype=bool)
+            for tri in tris:
+                poly = shadow_polygon(frame, k, tri, mu)
+                if len(poly) >= 3:
+                    hit |= convex_polygon_contains(poly, pix)
+            buffer.shade(flat[hit])
+        buffer.next_light()
+    buffer.write(len(mus))
+
+
+class _IntensityBuffer:
+    """The paper's intensity buffer: counts, per pixel, the lights that do not reach it."""
+
+    def __init__(self, out: np.ndarray) -> None:
+        self._out = out.reshape(-1)
+        self._count = np.zeros(self._out.size, dtype=np.int32)
+        self._this_light = np.zeros(self._out.size, dtype=bool)
+
+    def shade(self, flat: np.ndarray) -> None:
+        self._this_light[flat] = True  # an OR: several objects may hide the same light
+
+    def next_light(self) -> None:
+        self._count += self._this_light
+        self._this_light[:] = False
+
+    def write(self, n: int) -> None:
+        touched = self._count > 0
+        self._out[touched] = 1.0 - self._count[touched] / n
+
+
+def view_visibility(
+    geom: ViewGeometry,
+    corr: Correspondences,
+    objects: list[LiftedObject],
+    shape: tuple[int, int],
+    mu_range: tuple[float, float],
+    method: str = "exact",
+    lights: int = 30,
+) -> ViewResult:
+    """Visibility map of the own view (view A of ``corr``).
+
+    Args:
+        geom: the view's geometry from :func:`shadow.scene.solve_view`.
+        corr: correspondences with this view as A.
+        objects: lifted objects from :func:`shadow.scene.lift_objects`.
+        shape: (H, W) of the own image.
+        mu_range: light range, ``mu`` measured from the own camera (0) to the other (1).
+        method: ``exact``, ``sampled`` or ``paper``.
+        lights: number of point lights for the sampled methods.
+    """
+    frame = geom.frame
+    mu0, mu1 = sorted(float(m) for m in mu_range)
+    warnings = _light_warnings(frame, corr, mu0, mu1)
+    labels = surface_labels(frame, corr, objects, shape)
+    vis = np.ones(shape, dtype=np.float64)
+    mus = light_samples(mu0, mu1, lights)
+    for k in range(len(corr.planes)):
+        if method == "exact":
+            _exact_plane(frame, k, objects, labels, mu0, mu1, vis)
+        elif method == "sampled":
+            _sampled_plane(frame, k, objects, labels, mus, vis)
+        elif method == "paper":
+            warnings += _paper_plane(geom, corr, k, objects, labels, mus, vis)
+        else:
+            raise ValueError(f"unknown method '{method}': expected exact, sampled or paper")
+    return ViewResult(vis.astype(np.float32), labels, tuple(warnings))
+
+
+def _light_warnings(frame: ViewFrame, corr: Correspondences, mu0: float, mu1: float) -> list[str]:
+    out = []
+    for k, plane in enumerate(corr.planes):
+        heights = [plane_side for plane_side in (frame.plane_vector(k) @ frame.light(mu) for mu in (mu0, mu1))]
+        if min(heights) <= 0:
+            out.append(f"plane '{plane.id}': part of the light range lies behind the plane and lights none of it")
+    return out
+
+
+# --- the paper's pipeline (§2, §3) -------------------------------------------------------
+
+
+def _paper_far_shadows(geom: ViewGeometry, corr: Correspondences, k: int, pent) -> list[np.ndarray]:
+    """Per object, (V, 2) shadows ``X'`` on plane k under the light at the other camera."""
+    out = []
+    for obj_in in corr.objects:
+        x_own, x_other = obj_in.x_a.copy(), obj_in.x_b.copy()
+        far = np.full_like(x_own, np.nan)
+        base_here = obj_in.base & (obj_in.plane == k)
+        far[base_here] = x_own[base_here]
+        # Base points of another plane seen in one view: complete via their plane.
+        need = ~base_here & np.isfinite(x_own).all(1) & ~np.isfinite(x_other).all(1) & obj_in.base
+        if need.any():
+            H = geom.homographies[obj_in.plane]
+            m = homogeneous(x_own[need]) @ H.T
+            x_other[need] = m[:, :2] / m[:, 2:3]
+        move = ~base_here & np.isfinite(x_own).all(1) & np.isfinite(x_other).all(1)
+        if move.any():
+            far[move] = cross_ratio.transfer_points(pent, x_other[move])
+        out.append(far)
+    return out
+
+
+def _paper_seed(x_own: np.ndarray, far: np.ndarray, movable: np.ndarray, e_own: np.ndarray):
+    """The seed vertex (longest trajectory) and its ``c`` in ``X' ~ x + c e`` for the far light."""
+    length = np.where(movable, np.linalg.norm(far - x_own, axis=1), -1.0)
+    seed = int(np.argmax(length))
+    xh, fh = homogeneous(x_own[seed]), homogeneous(far[seed])
+    u, v = np.cross(fh, xh), np.cross(fh, e_own)
+    return seed, -(u @ v) / (v @ v)
+
+
+def _trajectory_epipole(x_own: np.ndarray, far: np.ndarray) -> np.ndarray:
+    """Property i: the trajectories ``X X'`` meet at the epipole; least squares, homogeneous."""
+    lines = line_through(homogeneous(x_own), homogeneous(far))
+    lines = lines / np.linalg.norm(lines[:, :2], axis=1, keepdims=True)
+    return np.linalg.svd(lines)[2][-1]
+
+
+def _object_edges(obj: LiftedObject) -> np.ndarray:
+    t = obj.triangles
+    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    return np.unique(np.sort(edges, axis=1), axis=0)
+
+
+def _paper_plane(geom, corr, k, objects, labels, mus, out) -> list[str]:
+    plane = corr.planes[k]
+    frame = geom.frame
+    if len(plane.point_ids) < 5:
+        return [f"plane '{plane.id}': the paper's method needs 5 reference points, has {len(plane.point_ids)}; skipped"]
+    pick = cross_ratio.choose_five(plane.points_a)
+    pent = cross_ratio.make_pentagon(plane.points_b[pick], plane.points_a[pick])
+    if not pent:
+        return [f"plane '{plane.id}': {pent.reason}; the paper's method skipped it"]
+    fars = _paper_far_shadows(geom, corr, k, pent)
+    rho_k = frame.plane_height_ratio(k)
+    jobs = []
+    for obj, obj_in, far in zip(objects, corr.objects, fars):
+        x_own = obj.points[:, :2] / obj.points[:, 2:3]
+        placed = np.isfinite(far).all(1) & np.isfinite(x_own).all(1)
+        moving = placed & ~(obj_in.base & (obj_in.plane == k))
+        if moving.sum() < 2:
+            continue
+        window = _shadow_window(frame, k, obj, mus.min(), mus.max(), labels.shape)
+        if window is None:
+            continue
+        pix, flat = _plane_pixels(labels, k, window)
+        e_own = _trajectory_epipole(x_own[moving], far[moving])
+        seed, c_seed = _paper_seed(x_own, far, moving, e_own)
+        tris = [t for t in obj.triangles if _casts_on(frame, k, obj.points[t])]
+        jobs.append((x_own, far, ~moving & placed, _object_edges(obj), seed, c_seed, e_own, tris, pix, flat))
+    buffer = _IntensityBuffer(out)
+    unreached = 0
+    for mu in mus:
+        tau = tau_from_mu(mu, rho_k)
+        for x_own, far, fixed, edges, seed, c_seed, e_own, tris, pix, flat in jobs:
+            s = homogeneous(x_own[seed]) + tau * c_seed * e_own
+            shadows = propagate_edges(x_own, far, fixed, edges, seed, s[:2] / s[2])
+            hit = np.zeros(len(pix), dtype=bool)
+            for t in tris:
+                poly = shadows[t]
+                if np.isfinite(poly).all():
+                    hit |= convex_polygon_contains(poly, pix)
+                else:
+                    unreached += 1
+            buffer.shade(flat[hit])
+        buffer.next_light()
+    buffer.write(len(mus))
+    if unreached:
+        return [f"plane '{plane.id}': edge propagation did not reach every face ({unreached} face-lights left out)"]
+    return []
+
+
+def _casts_on(frame: ViewFrame, k: int, tri: np.ndarray) -> bool:
+    """A face casts on plane k when it is in front of it and not lying in it (the paper's
+    "geometric relationships ... established in advance")."""
+    g = tri @ frame.plane_vector(k)
+    scale = np.abs(g).max()
+    return bool(scale > 0 and (g >= -COPLANAR_TOLERANCE * scale).all() and (g > COPLANAR_TOLERANCE * scale).any())

@@ -1,0 +1,165 @@
+"""Shadow trajectories of object points as a point light moves along the baseline.
+
+Two constructions:
+
+- the closed form (DESIGN §2): ``s_X(tau) ~ x + tau c_X e`` with
+  ``tau(mu) = mu rho / (1 - mu (1 - rho))``; one ``tau`` is the same light for every
+  point. In the view frame it is the central projection of ``X`` from ``L(mu)`` onto
+  the receiving plane, which also covers other planes and clipping;
+- the paper's edge propagation (§3.1-3.2, properties i and ii): given every
+  vertex's shadow ``X'`` under the light at the other camera and one vertex's
+  shadow ``B''`` under an intermediate light, each edge's shadow line passes
+  through ``B''`` and the fixed point where the edge's line meets the shadow of
+  that line, and meets the next vertex's trajectory ``C C'`` at ``C''``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .frame import ViewFrame
+from .projective import homogeneous, intersect_lines, line_through
+
+__all__ = [
+    "tau_from_mu",
+    "mu_from_tau",
+    "closed_form_shadow",
+    "project_from_light",
+    "clip_polygon",
+    "shadow_polygon",
+    "propagate_edges",
+]
+
+
+def tau_from_mu(mu: np.ndarray | float, rho: float) -> np.ndarray:
+    """``tau = mu rho / (1 - mu (1 - rho))`` (DESIGN §2); monotone for rho > 0."""
+    mu = np.asarray(mu, dtype=np.float64)
+    return mu * rho / (1.0 - mu * (1.0 - rho))
+
+
+def mu_from_tau(tau: np.ndarray | float, rho: float) -> np.ndarray:
+    """Inverse of :func:`tau_from_mu`: ``mu = tau / (rho + tau (1 - rho))``."""
+    tau = np.asarray(tau, dtype=np.float64)
+    return tau / (rho + tau * (1.0 - rho))
+
+
+def closed_form_shadow(x_own: np.ndarray, c: np.ndarray, e_own: np.ndarray, tau: float) -> np.ndarray:
+    """Homogeneous shadows ``x + tau c e`` on the base plane, (N, 3) (DESIGN §2).
+
+    Args:
+        x_own: (N, 2) object points in this view.
+        c: (N,) their relative affine structure in DESIGN's sign (``c = -gamma``).
+        e_own: (3,) oriented epipole in this view (image of the other camera).
+        tau: light parameter; 0 is the own camera, 1 the other.
+    """
+    return homogeneous(x_own) + tau * np.asarray(c)[:, None] * np.asarray(e_own)[None, :]
+
+
+def project_from_light(points: np.ndarray, plane: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """Central projection from ``light`` onto ``plane``: ``(plane.L) X - (plane.X) L``, (N, 4).
+
+    The result is a positive multiple of the metric point when ``X`` lies between
+    the light and the plane; its first three coordinates are its image in this view.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    return (plane @ light) * points - (points @ plane)[:, None] * light[None, :]
+
+
+def clip_polygon(polygon: np.ndarray, covector: np.ndarray, floor: float = 0.0) -> np.ndarray:
+    """Sutherland-Hodgman clip of a convex (M, 4) polygon to ``covector . X >= floor``.
+
+    Interpolating oriented 4-vectors with positive weights stays on the real
+    segment (all points are in front of the own camera), so this is exact.
+    """
+    values = polygon @ covector - floor
+    out = []
+    m = len(polygon)
+    for i in range(m):
+        p, q = polygon[i], polygon[(i + 1) % m]
+        fp, fq = values[i], values[(i + 1) % m]
+        if fp >= 0:
+            out.append(p)
+        if (fp >= 0) != (fq >= 0):
+            out.append(p + (fp / (fp - fq)) * (q - p))
+    return np.array(out).reshape(-1, 4)
+
+
+def shadow_polygon(frame: ViewFrame, k: int, polygon: np.ndarray, mu: float) -> np.ndarray:
+    """The image (M', 2) of the shadow that a convex scene polygon casts on plane k under ``L(mu)``.
+
+    The polygon is first clipped to the part that can cast a shadow: in front of
+    the plane, and below the light (where the projection is a real point beyond
+    the occluder); what remains projects to a bounded convex polygon.
+
+    Args:
+        polygon: (M, 3 or more, 4) oriented scene points of one face.
+
+    Returns:
+        (M', 2) pixels, possibly empty (M' = 0).
+    """
+    plane = frame.plane_vector(k)
+    light = frame.light(mu)
+    part = clip_polygon(np.asarray(polygon, dtype=np.float64), plane, 0.0)
+    if len(part) < 3:
+        return np.empty((0, 2))
+    # The shadow point's w is linear in X: keep w >= a tiny positive floor so that
+    # points near the light's height project far away instead of through infinity.
+    lam = plane @ light
+    w_covector = lam * np.array([0.0, 0.0, 1.0, 0.0]) - light[2] * plane
+    part = clip_polygon(part, w_covector, 1e-9 * abs(lam))
+    if len(part) < 3:
+        return np.empty((0, 2))
+    shadow = project_from_light(part, plane, light)
+    return shadow[:, :2] / shadow[:, 2:3]
+
+
+def propagate_edges(
+    x: np.ndarray,
+    x_far: np.ndarray,
+    base: np.ndarray,
+    edges: np.ndarray,
+    seed: int,
+    seed_shadow: np.ndarray,
+) -> np.ndarray:
+    """The paper's edge propagation (§3.2) of one light's shadow over an object graph.
+
+    Args:
+        x: (V, 2) object vertices in this view.
+        x_far: (V, 2) their shadows under the light at the other camera (``X'``).
+        base: (V,) True for vertices on the plane (their shadow is themselves).
+        edges: (E, 2) vertex index pairs of object edges.
+        seed: a non-base vertex whose shadow ``seed_shadow`` is known (``B''``).
+        seed_shadow: (2,) pixels.
+
+    Returns:
+        (V, 2) shadows of every reachable vertex under the same light; NaN where
+        no edge chain reaches a vertex.
+    """
+    xh, farh = homogeneous(x), homogeneous(x_far)
+    out = np.full((len(x), 2), np.nan)
+    out[base] = x[base]
+    out[seed] = seed_shadow
+    known = set(np.flatnonzero(base)) | {seed}
+    trajectories = line_through(xh, farh)
+    edges = np.asarray(edges)
+    while True:
+        best = None
+        for i, j in edges:
+            for src, dst in ((i, j), (j, i)):
+                if src not in known or dst in known or base[src]:
+                    continue
+                # Property ii: the shadows of edge line x_src x_dst all pass through
+                # the point where that line meets its shadow under the far light.
+                pencil = intersect_lines(line_through(xh[src], xh[dst]), line_through(farh[src], farh[dst]))
+                shadow_line = line_through(homogeneous(out[src]), pencil)
+                meet = intersect_lines(shadow_line, trajectories[dst])
+                # Condition: sine of the angle between the shadow line and the trajectory.
+                n1, n2 = shadow_line[:2], trajectories[dst][:2]
+                score = abs(np.cross(n1, n2)) / (np.linalg.norm(n1) * np.linalg.norm(n2) + 1e-300)
+                if abs(meet[2]) > 1e-300 and (best is None or score > best[0]):
+                    best = (score, dst, meet[:2] / meet[2])
+        if best is None:
+            return out
+        _, dst, point = best
+        out[dst] = point
+        known.add(dst)

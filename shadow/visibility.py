@@ -1,0 +1,204 @@
+"""Exact linear-light visibility, with no sampling (DESIGN §3, made exact in 3D).
+
+For a plane pixel ``P`` and a light point ``L(mu)``, ``P`` is shadowed by a triangle
+``(X_i, X_j, X_k)`` iff the segment ``L P`` crosses it. With oriented 4-vectors of
+the view's projective frame (:mod:`shadow.frame`) that is, with ``N`` the
+triangle's plane and ``s = sign(N . P)``:
+
+    s det[L, P, X_i, X_j] >= 0,  s det[L, P, X_j, X_k] >= 0,  s det[L, P, X_k, X_i] >= 0,
+    s (N . L) < 0                                  (L and P on opposite sides).
+
+Every determinant is linear in ``L``, and ``L(mu) = (1 - mu) L_0 + mu L_1`` is linear
+in ``mu``, so each condition is a half-line of ``mu`` and the triangle blocks an
+interval of the light. The DESIGN note's 2D orientation test is the projection of
+the first three conditions; the fourth is what it lacks: it rejects occluders
+behind the receiving plane and lights below an occluder, so one formula serves the
+floor, the walls and a raised slab. The visibility of a pixel is one minus the
+measure of the union of its intervals, divided by the light's length, and ``mu`` is
+the uniform 3D parameter along the segment, so no map back from ``tau`` is needed.
+
+For a convex object the light points hidden from ``P`` form one interval, so its
+triangles merge by min/max; other objects keep one interval per triangle and the
+union is taken by a sort and a running maximum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .frame import ViewFrame
+from .projective import cofactor4
+
+__all__ = [
+    "TriangleSet",
+    "triangle_set",
+    "occlusion_intervals",
+    "object_intervals",
+    "union_length",
+    "exact_visibility",
+    "point_light_shadowed",
+]
+
+# The three edges of a triangle, in the orientation the test above uses.
+_EDGES = ((0, 1), (1, 2), (2, 0))
+
+
+@dataclass(frozen=True)
+class TriangleSet:
+    """Per-triangle linear functions of the pixel for one receiving plane.
+
+    For a pixel ``p = (x, y, 1)`` and light parameter ``mu``, constraint ``c`` of
+    triangle ``t`` is ``u + mu (w - u)`` with ``u = coef0[t, c] . p`` and
+    ``w = coef1[t, c] . p`` (constraints 0-2 are the edges, 3 the opposite-side test,
+    all already multiplied by the sign factor ``s`` except ``side``, see below).
+
+    Attributes:
+        edge0, edge1: (T, 3, 3) edge determinants at the light endpoints, as pixel covectors.
+        plane_pix: (T, 3) ``N . P`` as a pixel covector.
+        plane_light: (T, 2) ``N . L_0`` and ``N . L_1``.
+    """
+
+    edge0: np.ndarray
+    edge1: np.ndarray
+    plane_pix: np.ndarray
+    plane_light: np.ndarray
+
+
+def _plane_pixel_map(frame: ViewFrame, k: int) -> np.ndarray:
+    """(4, 3) matrix M with ``P = M p`` for the point of plane k seen at pixel ``p``."""
+    return np.vstack([np.eye(3), frame.plane_v[k][None, :]])
+
+
+def triangle_set(frame: ViewFrame, k: int, triangles: np.ndarray) -> TriangleSet:
+    """Precompute the pixel-linear coefficients of each triangle for receiving plane k.
+
+    Args:
+        frame: the view's frame.
+        k: receiving plane index.
+        triangles: (T, 3, 4) oriented scene points of the occluding triangles.
+    """
+    triangles = np.asarray(triangles, dtype=np.float64)
+    m = _plane_pixel_map(frame, k)
+    l0, l1 = frame.light_endpoints()
+    edge0 = np.empty((len(triangles), 3, 3))
+    edge1 = np.empty_like(edge0)
+    for e, (i, j) in enumerate(_EDGES):
+        # det[L, y, X_i, X_j] = g . y with y in slot 1.
+        edge0[:, e] = cofactor4(np.broadcast_to(l0, triangles[:, i].shape), triangles[:, i], triangles[:, j], 1) @ m
+        edge1[:, e] = cofactor4(np.broadcast_to(l1, triangles[:, i].shape), triangles[:, i], triangles[:, j], 1) @ m
+    normal = cofactor4(triangles[:, 0], triangles[:, 1], triangles[:, 2], 3)
+    return TriangleSet(edge0, edge1, normal @ m, np.stack([normal @ l0, normal @ l1], axis=1))
+
+
+def _constraints(ts: TriangleSet, t: int, pixels_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Values at mu=0 and slopes of triangle t's four constraints, (P, 4) each, and the strictness mask."""
+    sign = np.sign(pixels_h @ ts.plane_pix[t])
+    u = np.empty((len(pixels_h), 4))
+    w = np.empty_like(u)
+    u[:, :3] = (pixels_h @ ts.edge0[t].T) * sign[:, None]
+    w[:, :3] = (pixels_h @ ts.edge1[t].T) * sign[:, None]
+    u[:, 3] = -sign * ts.plane_light[t, 0]
+    w[:, 3] = -sign * ts.plane_light[t, 1]
+    return u, w - u, sign
+
+
+def _interval_from_constraints(u: np.ndarray, d: np.ndarray, mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Intersect the half-lines ``u + mu d >= 0`` (last one strict) with [mu0, mu1]; (P,) lo, hi."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = -u / d
+    lower = np.where(d > 0, root, -np.inf)
+    upper = np.where(d < 0, root, np.inf)
+    # A constant constraint is all or nothing (strict for the side test).
+    dead = (d == 0) & (u < 0)
+    dead[:, 3] |= (d[:, 3] == 0) & (u[:, 3] <= 0)
+    lo = np.maximum(lower.max(axis=1), mu0)
+    hi = np.minimum(upper.min(axis=1), mu1)
+    empty = dead.any(axis=1) | ~(hi > lo)
+    return np.where(empty, mu0, lo), np.where(empty, mu0, hi)
+
+
+def occlusion_intervals(ts: TriangleSet, t: int, pixels_h: np.ndarray, mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
+    """The interval of ``mu`` in [mu0, mu1] over which triangle t hides the light from each pixel.
+
+    Args:
+        ts: coefficients from :func:`triangle_set`.
+        t: triangle index.
+        pixels_h: (P, 3) homogeneous pixels of the receiving plane.
+
+    Returns:
+        (P,) ``lo`` and (P,) ``hi``; empty intervals have ``lo == hi == mu0``.
+    """
+    u, d, sign = _constraints(ts, t, pixels_h)
+    lo, hi = _interval_from_constraints(u, d, mu0, mu1)
+    # A pixel on the triangle's own plane is never hidden by it (sign 0).
+    on_plane = sign == 0
+    return np.where(on_plane, mu0, lo), np.where(on_plane, mu0, hi)
+
+
+def object_intervals(
+    ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: float, convex: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Occluded intervals of one object: (P, 1) for a convex object, else (P, T).
+
+    A convex object hides one interval of the light from any point (the light
+    segment meets the cone from the point over a convex set in a convex set), so
+    its triangles' intervals merge by their extremes.
+    """
+    n = len(ts.plane_light)
+    if convex:
+        lo = np.full(len(pixels_h), np.inf)
+        hi = np.full(len(pixels_h), -np.inf)
+        for t in range(n):
+            tlo, thi = occlusion_intervals(ts, t, pixels_h, mu0, mu1)
+            hit = thi > tlo
+            lo = np.where(hit, np.minimum(lo, tlo), lo)
+            hi = np.where(hit, np.maximum(hi, thi), hi)
+        empty = ~(hi > lo)
+        return np.where(empty, mu0, lo)[:, None], np.where(empty, mu0, hi)[:, None]
+    pairs = [occlusion_intervals(ts, t, pixels_h, mu0, mu1) for t in range(n)]
+    return np.stack([p[0] for p in pairs], axis=1), np.stack([p[1] for p in pairs], axis=1)
+
+
+def union_length(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Measure of the union of intervals per row, (P,), from (P, M) ends (empty: lo == hi)."""
+    if lo.shape[1] == 1:
+        return hi[:, 0] - lo[:, 0]
+    order = np.argsort(lo, axis=1)
+    lo = np.take_along_axis(lo, order, axis=1)
+    hi = np.take_along_axis(hi, order, axis=1)
+    reach = np.maximum.accumulate(hi, axis=1)
+    start = np.maximum(lo[:, 1:], reach[:, :-1])
+    extra = np.clip(hi[:, 1:] - start, 0.0, None)
+    return (hi[:, 0] - lo[:, 0]) + extra.sum(axis=1)
+
+
+def exact_visibility(
+    interval_sets: list[tuple[np.ndarray, np.ndarray]], mu0: float, mu1: float
+) -> np.ndarray:
+    """Fraction of the light [mu0, mu1] visible from each pixel, from the objects' intervals.
+
+    Args:
+        interval_sets: per object, (P, M) ``lo`` and ``hi`` from :func:`object_intervals`.
+        mu0, mu1: the light's range, ``mu1 > mu0``.
+
+    Returns:
+        (P,) visibility in [0, 1].
+    """
+    if not interval_sets:
+        raise ValueError("no occluders given")
+    lo = np.concatenate([s[0] for s in interval_sets], axis=1)
+    hi = np.concatenate([s[1] for s in interval_sets], axis=1)
+    return np.clip(1.0 - union_length(lo, hi) / (mu1 - mu0), 0.0, 1.0)
+
+
+def point_light_shadowed(ts: TriangleSet, pixels_h: np.ndarray, mu: float) -> np.ndarray:
+    """(P,) True where some triangle hides the single light point ``L(mu)`` (a hard shadow)."""
+    shadow = np.zeros(len(pixels_h), dtype=bool)
+    for t in range(len(ts.plane_light)):
+        u, d, sign = _constraints(ts, t, pixels_h)
+        value = u + mu * d
+        inside = np.all(value[:, :3] >= 0, axis=1) & (value[:, 3] > 0) & (sign != 0)
+        shadow |= inside
+    return shadow
