@@ -31,6 +31,8 @@ __all__ = [
     "sampled_visibility",
     "light_points",
     "SCENE_KINDS",
+    "points_document",
+    "render_flat",
 ]
 
 
@@ -454,3 +456,51 @@ def _union(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         total += np.clip(hi[:, m] - np.maximum(lo[:, m], reach), 0, None)
         reach = np.maximum(reach, hi[:, m])
     return total
+
+
+# --- files for the CLI ----------------------------------------------------------------------
+
+
+def points_document(corr: Correspondences, scene: Scene3D | None = None) -> dict:
+    """The ``--points`` JSON document of some correspondences (schema shadowpair.points/1)."""
+
+    def pts(ids, xy):
+        return {i: [float(x), float(y)] for i, (x, y) in zip(ids, xy) if np.isfinite([x, y]).all()}
+
+    doc = {"schema": "shadowpair.points/1", "planes": [], "objects": []}
+    for p in corr.planes:
+        plane = {"id": p.id, "points": {"a": pts(p.point_ids, p.points_a), "b": pts(p.point_ids, p.points_b)}}
+        if p.region_a is not None and p.region_b is not None:
+            plane["region"] = {"a": p.region_a.tolist(), "b": p.region_b.tolist()}
+        doc["planes"].append(plane)
+    for o in corr.objects:
+        doc["objects"].append(
+            {
+                "id": o.id,
+                "plane": corr.planes[o.plane].id,
+                "vertices": {"a": pts(o.vertex_ids, o.x_a), "b": pts(o.vertex_ids, o.x_b)},
+                "base": [v for v, b in zip(o.vertex_ids, o.base) if b],
+                "faces": [[o.vertex_ids[i] for i in f] for f in o.faces],
+            }
+        )
+    if scene is not None:
+        doc["intrinsics"] = {"a": scene.cameras[0].K.tolist(), "b": scene.cameras[1].K.tolist()}
+    return doc
+
+
+def render_flat(scene: Scene3D, view: int) -> np.ndarray:
+    """A simple 8-bit BGR picture of a view: checkered planes, grey-shaded objects.
+
+    Not photoreal (that is the Mitsuba data's job); it gives the CLI real image
+    files whose pixels agree with the geometry.
+    """
+    labels, pts = ray_cast(scene, view)
+    h, w = labels.shape
+    img = np.full((h, w, 3), 40, dtype=np.uint8)
+    for k, plane in enumerate(scene.planes):
+        m = labels == k
+        u = np.floor(pts[..., 0] * 4) + np.floor(pts[..., 1] * 4) + np.floor(pts[..., 2] * 4)
+        shade = np.where(u % 2 == 0, 170, 120) + 20 * k
+        img[m] = np.clip(shade[m], 0, 255)[:, None]
+    img[labels == -2] = (90, 110, 200)
+    return img

@@ -19,6 +19,7 @@ __all__ = [
     "collinear_triples",
     "orient_homography",
     "transfer_error",
+    "height_ratio_from_intrinsics",
 ]
 
 # A reference point closer than this (px) to the line through two others counts as
@@ -121,3 +122,19 @@ def transfer_error(H: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarra
     """Per-point transfer error ``|H src - dst|`` in destination pixels, (N,)."""
     mapped = homogeneous(src) @ np.asarray(H).T
     return np.linalg.norm(mapped[:, :2] / mapped[:, 2:3] - dst, axis=1)
+
+
+def height_ratio_from_intrinsics(H_ab: np.ndarray, K_a: np.ndarray, K_b: np.ndarray) -> float:
+    """``rho = h_B / h_A`` from a plane homography and both cameras' intrinsics (DESIGN §2).
+
+    ``Hhat = K_b^-1 H_ab K_a`` is ``lambda (R + t n^T / d)``; its middle singular value
+    is ``|lambda|`` and its determinant ``lambda^3 (1 + n^T R^T t / d) = lambda^3 rho``,
+    so ``rho = det(Hhat) / sigma_2(Hhat)^3`` for an oriented ``H_ab`` (lambda > 0).
+
+    Args:
+        H_ab: (3, 3) oriented homography A -> B of the base plane.
+        K_a, K_b: (3, 3) intrinsics.
+    """
+    Hhat = np.linalg.inv(K_b) @ np.asarray(H_ab, dtype=np.float64) @ np.asarray(K_a, dtype=np.float64)
+    sigma = np.linalg.svd(Hhat, compute_uv=False)
+    return float(np.linalg.det(Hhat) / sigma[1] ** 3)

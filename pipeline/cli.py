@@ -1,0 +1,201 @@
+"""The ``shadowpair`` command line.
+
+Every failure the user can cause ends in one line on stderr and a non-zero exit:
+``shadowpair: error: <what was wrong and what was expected>``. Warnings go to
+stderr as ``shadowpair: warning: ...`` and into ``report.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from shadow.scene import GeometryError
+
+from .config import PRESETS, Config, ConfigError, apply_overrides, resolve, to_toml
+from .points_io import InputError
+
+__all__ = ["main", "build_parser"]
+
+EXIT_USER_ERROR = 2
+EXIT_INTERNAL = 3
+
+
+class CliError(ValueError):
+    """A usage error found after argument parsing."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage dump
+        raise CliError(f"{message} (see {self.prog} --help)")
+
+
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", default=None, help=f"named preset: {', '.join(PRESETS)} (default balanced)")
+    p.add_argument("--config", metavar="FILE", help="TOML file of overrides (a run's config.toml reproduces it)")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], help="override one key, e.g. shadow.lights=64")
+
+
+def _add_shadow_options(p: argparse.ArgumentParser) -> None:
+    light = p.add_mutually_exclusive_group()
+    light.add_argument("--lights", type=int, metavar="N", help="sample N point lights (the paper's intensity buffer)")
+    light.add_argument("--exact", action="store_true", help="exact visibility of the whole light (default)")
+    p.add_argument("--method", choices=("closed-form", "paper"), help="closed-form (default) or the paper's five-point cross ratios")
+    p.add_argument("--strength", type=float, help="shadow darkness in [0, 1] (default 0.6)")
+    p.add_argument("--light-range", metavar="MU0,MU1", help="the light as a part of the baseline C_A (0) -> C_B (1); default 0,1")
+    p.add_argument("--height-ratio", type=float, metavar="RHO", help="h_B / h_A of the cameras above the base plane (default: from intrinsics, else 1)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="shadowpair", description="Soft shadows of a linear light between two camera centres, from two photos.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    run = sub.add_parser("run", help="synthesize the shadow for a photo pair")
+    run.add_argument("image_a")
+    run.add_argument("image_b")
+    run.add_argument("--points", metavar="JSON", help="known correspondences (schema in the README)")
+    run.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    _add_config_options(run)
+    _add_shadow_options(run)
+
+    demo = sub.add_parser("demo", help="run on the bundled default scene")
+    demo.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
+    demo.add_argument("--scene", default=None, help="bundled scene name (default: the demo default)")
+    _add_config_options(demo)
+    _add_shadow_options(demo)
+
+    cfg = sub.add_parser("config", help="configuration tools")
+    cfg_sub = cfg.add_subparsers(dest="config_command", parser_class=_Parser)
+    show = cfg_sub.add_parser("show", help="print a resolved config as TOML")
+    _add_config_options(show)
+
+    ev = sub.add_parser("evaluate", help="score a run's outputs against a bundled scene's truth")
+    ev.add_argument("out_dir")
+    ev.add_argument("--scene", required=True)
+    return parser
+
+
+def _shadow_overrides(args: argparse.Namespace) -> dict:
+    shadow: dict = {}
+    if args.method is not None:
+        shadow["method"] = args.method
+        if args.method == "paper":
+            shadow["exact"] = False
+    if args.lights is not None:
+        shadow["lights"], shadow["exact"] = args.lights, False
+    if args.exact:
+        shadow["exact"] = True
+    if args.strength is not None:
+        shadow["strength"] = args.strength
+    if args.light_range is not None:
+        shadow["light_range"] = args.light_range
+    if args.height_ratio is not None:
+        if not args.height_ratio > 0:
+            raise CliError(f"--height-ratio must be positive, got {args.height_ratio}")
+        shadow["height_ratio"] = args.height_ratio
+    return {"shadow": shadow} if shadow else {}
+
+
+def _config(args: argparse.Namespace, with_shadow: bool = True) -> Config:
+    config = resolve(args.preset, args.config, args.set)
+    if with_shadow:
+        if args.method == "paper" and args.exact:
+            raise CliError("--exact needs --method closed-form: the paper's method samples lights (use --lights N)")
+        config = apply_overrides(config, _shadow_overrides(args))
+    return config
+
+
+def _print_result(result) -> None:
+    for w in result.warnings:
+        print(f"shadowpair: warning: {w}", file=sys.stderr)
+    t = result.report["timings_s"]
+    total = sum(t.values())
+    print(f"wrote {', '.join(sorted(p.name for p in result.out_dir.iterdir() if not p.name.startswith('.')))} to {result.out_dir}")
+    print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (total {total:.2f} s)")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .run import run_with_points
+
+    config = _config(args)
+    if args.points is None:
+        raise CliError("automatic detection is not built yet: pass --points JSON with the correspondences (see README)")
+    _print_result(run_with_points(args.image_a, args.image_b, args.points, args.out, config))
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .run import run_with_points
+    from .scenes import DEFAULT_SCENE
+
+    config = _config(args)
+    scene = _load_scene(args.scene or DEFAULT_SCENE)
+    print(f"demo: scene '{scene.name}' ({scene.path})")
+    if config.shadow.height_ratio == 0 and scene.height_ratio:
+        config = apply_overrides(config, {"shadow": {"height_ratio": scene.height_ratio}})
+    result = run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, args.out, config)
+    _print_result(result)
+    from .evaluate import evaluate_run, format_table
+
+    print(format_table(evaluate_run(result.out_dir, scene)))
+    return 0
+
+
+def _cmd_config(args: argparse.Namespace) -> int:
+    if args.config_command != "show":
+        raise CliError("expected a subcommand: shadowpair config show [--preset P]")
+    sys.stdout.write(to_toml(_config(args, with_shadow=False)))
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate import evaluate_run, format_table
+
+    scene = _load_scene(args.scene)
+    try:
+        result = evaluate_run(args.out_dir, scene)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    print(format_table(result))
+    return 0
+
+
+def _load_scene(name: str):
+    from .scenes import load_scene
+
+    try:
+        return load_scene(name)
+    except (ValueError, OSError) as exc:
+        raise CliError(str(exc)) from None
+
+
+COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "config": _cmd_config, "evaluate": _cmd_evaluate}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command is None:
+            raise CliError("expected a command: run, demo, config or evaluate (see shadowpair --help)")
+        return COMMANDS[args.command](args)
+    except (CliError, ConfigError, InputError, GeometryError) as exc:
+        print(f"shadowpair: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as exc:
+        print(f"shadowpair: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("shadowpair: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: still one line, with a way to see more
+        if os.environ.get("SHADOWPAIR_DEBUG"):
+            raise
+        print(f"shadowpair: internal error: {type(exc).__name__}: {exc} (set SHADOWPAIR_DEBUG=1 for a traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,264 @@
+"""Run configuration: named frozen presets, strict overrides, and a TOML round trip.
+
+A config is a tree of frozen dataclasses. Presets are selected by name, then
+overridden from a TOML file and from ``--set section.key=value``. An unknown key or
+a bad value is an error that names the valid choices; nothing is silently dropped.
+Every run writes its resolved config as TOML, and that file reproduces the run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "ShadowConfig",
+    "Config",
+    "PRESETS",
+    "preset",
+    "apply_overrides",
+    "parse_assignments",
+    "load_toml",
+    "to_toml",
+    "to_dict",
+    "resolve",
+]
+
+
+class ConfigError(ValueError):
+    """A bad preset name, key or value; the message lists what is valid."""
+
+
+METHODS = ("closed-form", "paper")
+
+
+@dataclass(frozen=True)
+class ShadowConfig:
+    """How the linear light's shadow is computed and drawn.
+
+    Attributes:
+        method: ``closed-form`` (homography of all plane points and closed-form
+            trajectories) or ``paper`` (five-point cross ratios and edge propagation).
+        exact: exact visibility of the whole light (closed-form only); otherwise
+            ``lights`` sampled point lights.
+        lights: number of point lights when sampling.
+        strength: how dark full shadow is: pixels become ``1 - strength (1 - v)``.
+        light_range: ``(mu0, mu1)``, the light as a part of the baseline from C_A (0)
+            to C_B (1); values outside [0, 1] extend it along the line.
+        height_ratio: ``h_B / h_A``, the cameras' heights above the base plane; 0
+            means "from the cameras' intrinsics when given, else 1".
+    """
+
+    method: str = "closed-form"
+    exact: bool = True
+    lights: int = 30
+    strength: float = 0.6
+    light_range: tuple[float, float] = (0.0, 1.0)
+    height_ratio: float = 0.0
+
+    def __post_init__(self) -> None:
+        _choice("shadow.method", self.method, METHODS)
+        _in_range("shadow.lights", self.lights, 1, 100_000)
+        _in_range("shadow.strength", self.strength, 0.0, 1.0)
+        _in_range("shadow.height_ratio", self.height_ratio, 0.0, 1e6)
+        lo, hi = self.light_range
+        if not (-1e3 <= lo <= 1e3 and -1e3 <= hi <= 1e3 and hi >= lo):
+            raise ConfigError(f"shadow.light_range must be two numbers mu0 <= mu1, got {list(self.light_range)}")
+        if self.method == "paper" and self.exact:
+            raise ConfigError("shadow.exact needs shadow.method = 'closed-form': the paper's method samples lights")
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole run configuration."""
+
+    preset: str = "balanced"
+    shadow: ShadowConfig = field(default_factory=ShadowConfig)
+
+
+def _choice(key: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ConfigError(f"{key} = {value!r} is not valid: expected one of {', '.join(choices)}")
+
+
+def _in_range(key: str, value: float, lo: float, hi: float) -> None:
+    if not lo <= value <= hi:
+        raise ConfigError(f"{key} = {value!r} is out of range: expected {lo} to {hi}")
+
+
+PRESETS: dict[str, Config] = {
+    # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md), so
+    # all presets use it; they differ in the detector settings of automatic runs.
+    "fast": Config(preset="fast"),
+    "balanced": Config(preset="balanced"),
+    "accurate": Config(preset="accurate"),
+}
+
+
+def preset(name: str) -> Config:
+    """The named preset."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}': expected one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in fields(cls)}
+
+
+def _coerce(key: str, value: Any, typ: Any) -> Any:
+    """Check (and gently convert) a TOML or command-line value against a field type."""
+    origin = typing.get_origin(typ)
+    if typ is bool:
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            return value.lower() == "true"
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} expects true or false, got {value!r}")
+        return value
+    if typ is int:
+        if isinstance(value, str):
+            try:
+                value = int(value)
+            except ValueError:
+                raise ConfigError(f"{key} expects an integer, got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} expects an integer, got {value!r}")
+        return value
+    if typ is float:
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"{key} expects a number, got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} expects a number, got {value!r}")
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ConfigError(f"{key} expects a finite number, got {value!r}")
+        return float(value)
+    if typ is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} expects a string, got {value!r}")
+        return value
+    if origin is tuple:
+        if isinstance(value, str):
+            value = [v for v in value.replace(":", ",").split(",") if v.strip()]
+        args = typing.get_args(typ)
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ConfigError(f"{key} expects {len(args)} values, got {value!r}")
+        return tuple(_coerce(key, v, a) for v, a in zip(value, args))
+    if origin in (typing.Union, types.UnionType):
+        raise ConfigError(f"{key}: optional fields are not supported")  # none exist; keep configs explicit
+    raise ConfigError(f"{key}: unsupported field type {typ}")
+
+
+def apply_overrides(config: Any, overrides: dict[str, Any], prefix: str = "") -> Any:
+    """A copy of ``config`` with nested ``overrides`` applied; unknown keys are errors."""
+    types_ = _field_types(type(config))
+    changes = {}
+    for key, value in overrides.items():
+        full = f"{prefix}{key}"
+        if key not in types_:
+            valid = ", ".join(f"{prefix}{k}" for k in types_)
+            raise ConfigError(f"unknown config key '{full}': expected one of {valid}")
+        current = getattr(config, key)
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise ConfigError(f"'{full}' is a section: expected a table of keys, got {value!r}")
+            changes[key] = apply_overrides(current, value, f"{full}.")
+        else:
+            changes[key] = _coerce(full, value, types_[key])
+    try:
+        return replace(config, **changes)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def parse_assignments(items: list[str]) -> dict[str, Any]:
+    """``["shadow.lights=64", ...]`` -> nested dict of strings (coerced by :func:`apply_overrides`)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects key=value, got {item!r}")
+        key, value = item.split("=", 1)
+        node = out
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {key}: '{part}' is set twice as a value and a section")
+        node[parts[-1]] = value.strip()
+    return out
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML override file; a bad file is a one-line :class:`ConfigError`."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file '{path}' not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file '{path}' is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file '{path}': {exc.strerror}") from None
+
+
+def resolve(preset_name: str | None = None, toml_path: str | Path | None = None, assignments: list[str] = ()) -> Config:
+    """Preset, then TOML file, then ``--set`` assignments.
+
+    The preset is ``preset_name`` when given, else the file's ``preset`` key, else
+    ``balanced``; a resolved config written by a run therefore reproduces it.
+    """
+    overrides = load_toml(toml_path) if toml_path is not None else {}
+    file_preset = overrides.pop("preset", None)
+    config = preset(preset_name or (str(file_preset) if file_preset is not None else "balanced"))
+    if overrides:
+        config = apply_overrides(config, overrides)
+    if assignments:
+        config = apply_overrides(config, parse_assignments(list(assignments)))
+    return config
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """Nested plain dict (tuples as lists) of a config tree."""
+    out = {}
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            out[f.name] = to_dict(value)
+        elif isinstance(value, tuple):
+            out[f.name] = list(value)
+        else:
+            out[f.name] = value
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def to_toml(config: Any) -> str:
+    """The config as TOML that :func:`resolve` reads back to an equal config."""
+    data = to_dict(config)
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for section, table in data.items():
+        if isinstance(table, dict):
+            lines += ["", f"[{section}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,45 @@
+"""Image reading and writing at the edge of the pipeline (OpenCV; BGR order stays inside)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .points_io import InputError
+
+__all__ = ["read_image", "write_image", "to_dtype"]
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image unchanged: (H, W) gray or (H, W, 3|4) BGR(A), uint8 or uint16.
+
+    Raises:
+        InputError: missing, unreadable or unsupported file, in one line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"image '{path}' not found")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(f"cannot read image '{path}': not an image format OpenCV can decode")
+    if image.ndim == 3 and image.shape[2] not in (3, 4):
+        raise InputError(f"image '{path}' has {image.shape[2]} channels; expected 1, 3 or 4")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"image '{path}' has {image.dtype} pixels; expected 8- or 16-bit")
+    if min(image.shape[:2]) < 2:
+        raise InputError(f"image '{path}' is {image.shape[1]}x{image.shape[0]}; expected at least 2x2 pixels")
+    return image
+
+
+def to_dtype(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """Round and clip float values into an integer image dtype."""
+    info = np.iinfo(dtype)
+    return np.clip(np.rint(values), info.min, info.max).astype(dtype)
+
+
+def write_image(path: str | Path, image: np.ndarray) -> None:
+    """Write a PNG; raise OSError when OpenCV cannot."""
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"cannot write image '{path}'")

@@ -1,0 +1,236 @@
+"""A run from known correspondences: the recipe, step by step.
+
+    images, points  ->  geometry of each view  ->  visibility of each view
+                    ->  shadowed photos  ->  outputs (written all at once)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from shadow.composite import darken
+from shadow.epipolar import fundamental_from_plane
+from shadow.homography import height_ratio_from_intrinsics
+from shadow.render import OBJECT, ViewResult, view_visibility
+from shadow.scene import Correspondences, ViewGeometry, check_plane_consistency, lift_objects, solve_view
+
+from .config import Config, to_dict, to_toml
+from .imageio import read_image, to_dtype, write_image
+from .points_io import InputError, PointsFile, read_points
+
+__all__ = ["RunResult", "run_with_points", "solve_pair", "OUTPUT_FILES", "Timer"]
+
+OUTPUT_FILES = ("visibility_a.npy", "visibility_b.npy", "shadowed_a.png", "shadowed_b.png", "report.json", "config.toml")
+
+
+class Timer:
+    """Wall-clock seconds per named stage."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+
+
+@dataclass(frozen=True)
+class PairSolution:
+    """Both views solved: geometry, visibility, and the height ratio used."""
+
+    geometry: tuple[ViewGeometry, ViewGeometry]
+    views: tuple[ViewResult, ViewResult]
+    height_ratio: float
+    height_ratio_source: str
+    warnings: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run produced: the report (as written) and where."""
+
+    out_dir: Path
+    report: dict
+    warnings: tuple[str, ...] = field(default=())
+
+
+def _method(config: Config) -> str:
+    if config.shadow.method == "paper":
+        return "paper"
+    return "exact" if config.shadow.exact else "sampled"
+
+
+def _height_ratio(config: Config, corr: Correspondences, intrinsics) -> tuple[float, str, list[str]]:
+    if config.shadow.height_ratio > 0:
+        return config.shadow.height_ratio, "config", []
+    if intrinsics is None:
+        return 1.0, "default (equal camera heights)", []
+    from shadow.homography import fit_homography
+
+    H = fit_homography(corr.planes[0].points_a, corr.planes[0].points_b)
+    rho = height_ratio_from_intrinsics(H, intrinsics["a"], intrinsics["b"])
+    if not rho > 0:
+        return 1.0, "default", [f"intrinsics give a height ratio of {rho:.3g}; using 1 (check the intrinsics)"]
+    return float(rho), "intrinsics", []
+
+
+def solve_pair(
+    corr: Correspondences,
+    shapes: tuple[tuple[int, int], tuple[int, int]],
+    config: Config,
+    intrinsics: dict | None = None,
+    timer: Timer | None = None,
+) -> PairSolution:
+    """Geometry and visibility of both views from correspondences.
+
+    Args:
+        corr: correspondences (A = first image).
+        shapes: ((H_a, W_a), (H_b, W_b)).
+        config: the run config.
+        intrinsics: optional {"a": K_a, "b": K_b} to estimate the height ratio.
+    """
+    timer = timer or Timer()
+    rho, source, warnings = _height_ratio(config, corr, intrinsics)
+    mu0, mu1 = config.shadow.light_range
+    method = _method(config)
+    geoms, views = [], []
+    for view, (c, r, mus, shape) in enumerate(
+        ((corr, rho, (mu0, mu1), shapes[0]), (corr.swapped(), 1.0 / rho, (1.0 - mu1, 1.0 - mu0), shapes[1]))
+    ):
+        name = "ab"[view]
+        with timer.stage("geometry"):
+            geom = solve_view(c, r)
+            lifted, lift_warnings = lift_objects(geom, c)
+        with timer.stage(f"visibility_{name}"):
+            result = view_visibility(geom, c, lifted, shape, mus, method, config.shadow.lights)
+        tag = f"view {name}: "
+        warnings += [tag + w for w in (*geom.warnings, *lift_warnings, *result.warnings)]
+        if view == 0:
+            warnings += check_plane_consistency(geom, c)
+        geoms.append(geom)
+        views.append(result)
+    return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)))
+
+
+def _composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:
+    return to_dtype(darken(image, visibility, strength), image.dtype)
+
+
+def _report(solution: PairSolution, corr: Correspondences, inputs: dict, config: Config, timings: dict) -> dict:
+    geom_a, geom_b = solution.geometry
+    planes = []
+    for k, plane in enumerate(corr.planes):
+        H = geom_a.homographies[k] / geom_a.homographies[k][2, 2]
+        res = geom_a.plane_residuals_px[k]
+        planes.append(
+            {
+                "id": plane.id,
+                "homography_ab": H.tolist(),
+                "reference_points": len(plane.point_ids),
+                "residual_px": {"mean": float(res.mean()), "max": float(res.max())},
+                "height_ratio": geom_a.frame.plane_height_ratio(k),
+            }
+        )
+    views = {}
+    for name, result in zip("ab", solution.views):
+        vis = result.visibility
+        on_plane = result.labels >= 0
+        views[name] = {
+            "size": [int(vis.shape[1]), int(vis.shape[0])],
+            "plane_pixels": int(on_plane.sum()),
+            "object_pixels": int((result.labels == OBJECT).sum()),
+            "shadow_pixels": int((vis < 0.98).sum()),
+            "umbra_pixels": int((vis < 0.5).sum()),
+            "min_visibility": float(vis.min()),
+        }
+    return {
+        "shadowpair": "report/1",
+        "inputs": inputs,
+        "method": _method(config),
+        "planes": planes,
+        "epipole_a": (geom_a.frame.e_own / np.linalg.norm(geom_a.frame.e_own)).tolist(),
+        "epipole_b": (geom_a.frame.e_other / np.linalg.norm(geom_a.frame.e_other)).tolist(),
+        "fundamental_ab": fundamental_from_plane(geom_a.homographies[0], geom_a.frame.e_other).tolist(),
+        "epipole_residual_px": {"median": float(np.median(geom_a.epipole.residuals_px)), "max": float(geom_a.epipole.residuals_px.max())},
+        "height_ratio": solution.height_ratio,
+        "height_ratio_source": solution.height_ratio_source,
+        "light_range": list(config.shadow.light_range),
+        "objects": [{"id": o.id, "vertices": len(o.vertex_ids)} for o in corr.objects],
+        "views": views,
+        "timings_s": {k: round(v, 6) for k, v in timings.items()},
+        "warnings": list(solution.warnings),
+        "config": to_dict(config),
+    }
+
+
+def _check_points_in_images(pf: PointsFile, shapes) -> list[str]:
+    out = []
+    for plane in pf.correspondences.planes:
+        for name, pts, (h, w) in (("a", plane.points_a, shapes[0]), ("b", plane.points_b, shapes[1])):
+            outside = (pts[:, 0] < -0.5) | (pts[:, 0] > w - 0.5) | (pts[:, 1] < -0.5) | (pts[:, 1] > h - 0.5)
+            if outside.any():
+                out.append(f"plane '{plane.id}': {outside.sum()} reference points lie outside image {name} ({w}x{h})")
+    return out
+
+
+@contextmanager
+def staged_output(out_dir: Path) -> Iterator[Path]:
+    """A scratch folder inside ``out_dir`` whose files move into it only if the block succeeds.
+
+    Nothing is left behind on failure: the scratch folder goes, and so does
+    ``out_dir`` itself when this run created it.
+    """
+    created = not out_dir.exists()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output folder '{out_dir}': {exc.strerror}") from None
+    scratch = Path(tempfile.mkdtemp(prefix=".shadowpair-", dir=out_dir))
+    try:
+        yield scratch
+        for item in scratch.iterdir():
+            os.replace(item, out_dir / item.name)
+    except BaseException:
+        if created:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def run_with_points(image_a: str | Path, image_b: str | Path, points: str | Path, out_dir: str | Path, config: Config) -> RunResult:
+    """``shadowpair run A B --points P --out DIR``: shadows from known correspondences."""
+    timer = Timer()
+    with timer.stage("load"):
+        img_a, img_b = read_image(image_a), read_image(image_b)
+        pf = read_points(points)
+    shapes = (img_a.shape[:2], img_b.shape[:2])
+    solution = solve_pair(pf.correspondences, shapes, config, pf.intrinsics, timer)
+    with timer.stage("composite"):
+        shadowed = [_composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
+    inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
+    warnings = (*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings)
+    solution = PairSolution(solution.geometry, solution.views, solution.height_ratio, solution.height_ratio_source, tuple(warnings))
+    out_dir = Path(out_dir)
+    with staged_output(out_dir) as scratch, timer.stage("write"):
+        for name, result, image in zip("ab", solution.views, shadowed):
+            np.save(scratch / f"visibility_{name}.npy", result.visibility.astype(np.float32))
+            write_image(scratch / f"shadowed_{name}.png", image)
+        (scratch / "config.toml").write_text(to_toml(config))
+        report = _report(solution, pf.correspondences, inputs, config, timer.seconds)
+        (scratch / "report.json").write_text(json.dumps(report, indent=2))
+    return RunResult(out_dir, report, tuple(warnings))
