@@ -26,7 +26,7 @@ import numpy as np
 
 from .failure import Failed
 from .homography import collinear_triples
-from .projective import homogeneous, intersect_lines, line_through
+from .projective import cross2, homogeneous, intersect_lines, line_through
 
 __all__ = [
     "cross_ratio",
@@ -139,7 +139,7 @@ def choose_five(points: np.ndarray) -> np.ndarray:
     for combo in itertools.combinations(candidates, 5):
         sub = points[list(combo)]
         score = min(
-            abs(np.cross(sub[j] - sub[i], sub[k] - sub[i])) for i, j, k in itertools.combinations(range(5), 3)
+            abs(cross2(sub[j] - sub[i], sub[k] - sub[i])) for i, j, k in itertools.combinations(range(5), 3)
         )
         if score > best_score:
             best, best_score = combo, score
@@ -199,7 +199,7 @@ def _meetings_by_angle(pent: Pentagon, line: np.ndarray, exclude: int | None = N
         meet = intersect_lines(line, dl)
         if abs(meet[2]) < 1e-12:
             continue
-        sin_angle = abs(np.cross(normal, dl[:2] / np.linalg.norm(dl[:2])))
+        sin_angle = abs(cross2(normal, dl[:2] / np.linalg.norm(dl[:2])))
         ranked.append((sin_angle, i, meet[:2] / meet[2]))
     ranked.sort(key=lambda r: -r[0])
     return [(i, p) for _, i, p in ranked]
@@ -265,7 +265,7 @@ def transfer_points(pent: Pentagon, points: np.ndarray) -> np.ndarray:
         usable = [i for i in range(5) if dist[i] > 1e-6 * max(dist.max(), 1.0)]
         best, best_score = None, -1.0
         for i, j in itertools.combinations(usable, 2):
-            sin_angle = abs(np.cross(offsets[i] / dist[i], offsets[j] / dist[j]))
+            sin_angle = abs(cross2(offsets[i] / dist[i], offsets[j] / dist[j]))
             if sin_angle > best_score:
                 best, best_score = (i, j), sin_angle
         meet = intersect_lines(_line_via_reference(pent, p, best[0]), _line_via_reference(pent, p, best[1]))

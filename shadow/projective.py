@@ -21,6 +21,7 @@ __all__ = [
     "det4_rows",
     "hartley_normalization",
     "cross_matrix",
+    "cross2",
 ]
 
 
@@ -136,3 +137,9 @@ def cross_matrix(v: np.ndarray) -> np.ndarray:
     """``[v]_x``, the 3x3 matrix with ``[v]_x w = v x w``."""
     x, y, z = np.asarray(v, dtype=np.float64)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z-component of the cross product of (..., 2) vectors: ``a_x b_y - a_y b_x``."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]

@@ -344,6 +344,7 @@ def _paper_plane(geom, corr, k, objects, labels, mus, out) -> list[str]:
         return [f"plane '{plane.id}': {pent.reason}; the paper's method skipped it"]
     fars = _paper_far_shadows(geom, corr, k, pent)
     rho_k = frame.plane_height_ratio(k)
+    scale = _gamma_scale(objects)
     jobs = []
     for obj, obj_in, far in zip(objects, corr.objects, fars):
         x_own = obj.points[:, :2] / obj.points[:, 2:3]
@@ -357,7 +358,7 @@ def _paper_plane(geom, corr, k, objects, labels, mus, out) -> list[str]:
         pix, flat = _plane_pixels(labels, k, window)
         e_own = _trajectory_epipole(x_own[moving], far[moving])
         seed, c_seed = _paper_seed(x_own, far, moving, e_own)
-        tris = [t for t in obj.triangles if _casts_on(frame, k, obj.points[t])]
+        tris = [t for t in obj.triangles if _casts_on(frame, k, obj.points[t], scale)]
         jobs.append((x_own, far, ~moving & placed, _object_edges(obj), seed, c_seed, e_own, tris, pix, flat))
     buffer = _IntensityBuffer(out)
     unreached = 0
@@ -381,9 +382,8 @@ def _paper_plane(geom, corr, k, objects, labels, mus, out) -> list[str]:
     return []
 
 
-def _casts_on(frame: ViewFrame, k: int, tri: np.ndarray) -> bool:
+def _casts_on(frame: ViewFrame, k: int, tri: np.ndarray, scale: float) -> bool:
     """A face casts on plane k when it is in front of it and not lying in it (the paper's
-    "geometric relationships ... established in advance")."""
+    "geometric relationships ... established in advance"); ``scale`` is the scene's gamma range."""
     g = tri @ frame.plane_vector(k)
-    scale = np.abs(g).max()
-    return bool(scale > 0 and (g >= -COPLANAR_TOLERANCE * scale).all() and (g > COPLANAR_TOLERANCE * scale).any())
+    return bool((g >= -COPLANAR_TOLERANCE * scale).all() and (g > COPLANAR_TOLERANCE * scale).any())

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .frame import ViewFrame
-from .projective import homogeneous, intersect_lines, line_through
+from .projective import cross2, homogeneous, intersect_lines, line_through
 
 __all__ = [
     "tau_from_mu",
@@ -155,7 +155,7 @@ def propagate_edges(
                 meet = intersect_lines(shadow_line, trajectories[dst])
                 # Condition: sine of the angle between the shadow line and the trajectory.
                 n1, n2 = shadow_line[:2], trajectories[dst][:2]
-                score = abs(np.cross(n1, n2)) / (np.linalg.norm(n1) * np.linalg.norm(n2) + 1e-300)
+                score = abs(cross2(n1, n2)) / (np.linalg.norm(n1) * np.linalg.norm(n2) + 1e-300)
                 if abs(meet[2]) > 1e-300 and (best is None or score > best[0]):
                     best = (score, dst, meet[:2] / meet[2])
         if best is None:

@@ -1,0 +1,61 @@
+import numpy as np
+import pytest
+
+from shadow.homography import fit_homography, height_ratio_from_intrinsics, transfer_error
+from shadow.failure import Failed
+from tests.conftest import scene
+
+
+def metric_homography(sc, k=0):
+    """H_ab = K_b (R + t n^T / d) K_a^-1 of plane k, from the cameras (independent truth)."""
+    ca, cb = sc.cameras
+    plane = sc.planes[k]
+    # Plane in camera-A coordinates: n_a . X = d_a.
+    n_a = ca.R @ plane.normal
+    d_a = plane.d + n_a @ ca.t
+    R = cb.R @ ca.R.T
+    t = cb.t - R @ ca.t
+    return cb.K @ (R + np.outer(t, n_a) / d_a) @ np.linalg.inv(ca.K)
+
+
+@pytest.mark.parametrize("kind", ["box", "rectified", "unequal", "wall"])
+def test_dlt_recovers_the_physical_homography(kind):
+    sc = scene(kind)
+    rng = np.random.default_rng(0)
+    world = np.c_[rng.uniform(-1, 1, (10, 2)), np.zeros(10)]
+    xa, xb = sc.cameras[0].project(world), sc.cameras[1].project(world)
+    H = fit_homography(xa, xb)
+    truth = metric_homography(sc)
+    probe = rng.uniform(0, 200, (50, 2))
+    assert np.max(transfer_error(H, probe, transfer_pts(truth, probe))) < 1e-7
+
+
+def transfer_pts(H, x):
+    m = np.c_[x, np.ones(len(x))] @ H.T
+    return m[:, :2] / m[:, 2:3]
+
+
+def test_orientation_maps_plane_points_to_positive_w():
+    sc = scene("box")
+    world = np.c_[np.random.default_rng(1).uniform(-1, 1, (8, 2)), np.zeros(8)]
+    xa, xb = sc.cameras[0].project(world), sc.cameras[1].project(world)
+    H = fit_homography(xa, xb)
+    assert np.all((np.c_[xa, np.ones(8)] @ H.T)[:, 2] > 0)
+    assert np.all((np.c_[xa, np.ones(8)] @ (-H).T)[:, 2] < 0)
+
+
+def test_collinear_points_are_a_failure_with_its_reason():
+    pts = np.array([[0, 0], [1, 1], [2, 2], [3, 3.0000001], [4, 4]], float) * 50
+    result = fit_homography(pts, pts)
+    assert isinstance(result, Failed) and "collinear" in result.reason
+    assert isinstance(fit_homography(pts[:3], pts[:3]), Failed)
+
+
+@pytest.mark.parametrize("kind", ["box", "unequal"])
+def test_height_ratio_from_intrinsics_matches_the_cameras(kind):
+    sc = scene(kind)
+    world = np.c_[np.random.default_rng(2).uniform(-1, 1, (10, 2)), np.zeros(10)]
+    xa, xb = sc.cameras[0].project(world), sc.cameras[1].project(world)
+    H = fit_homography(xa, xb)
+    rho = height_ratio_from_intrinsics(H, sc.cameras[0].K, sc.cameras[1].K)
+    assert rho == pytest.approx(sc.height_ratio(), rel=1e-7)

@@ -1,0 +1,110 @@
+import numpy as np
+import pytest
+from skimage.morphology import dilation, disk
+
+from pipeline import synthetic as syn
+from shadow.render import view_visibility
+from shadow.visibility import union_length
+from tests.conftest import SIZE, scene, truth, view_inputs
+
+SHAPE = (SIZE[1], SIZE[0])
+KINDS = ["box", "rectified", "unequal", "two_boxes", "wall", "slab"]
+
+
+def edge_pixels(reference: np.ndarray) -> np.ndarray:
+    """Pixels within 1 px of a shadow edge or of a surface boundary."""
+    filled = np.where(np.isfinite(reference), reference, -1.0)
+    jump = np.zeros(reference.shape, bool)
+    jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > 0.1
+    jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > 0.1
+    return dilation(jump, disk(1))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("view", [0, 1])
+def test_exact_visibility_matches_3d_truth(kind, view):
+    geom, corr, lifted = view_inputs(kind, view)
+    result = view_visibility(geom, corr, lifted, SHAPE, (0.0, 1.0), "exact")
+    ref = truth(kind, view)
+    valid = np.isfinite(ref)
+    # The z-buffer finds exactly the receiving-plane pixels the ray caster finds.
+    assert np.array_equal(result.labels >= 0, valid)
+    assert np.all(result.visibility[~valid] == 1.0)
+    err = np.abs(result.visibility - np.where(valid, ref, 1.0))
+    edges = edge_pixels(ref)
+    assert (ref[valid] < 0.98).sum() > 50  # the scene really has a penumbra
+    assert err[valid & ~edges].max() <= 1e-3
+    assert err[valid & edges].max() <= 1e-3  # reported separately; exact here too
+
+
+@pytest.mark.parametrize("kind", ["box", "wall", "slab"])
+def test_analytic_truth_agrees_with_dense_shadow_rays(kind):
+    """The 3D truth itself against 2048 shadow rays per pixel (error bound 1/2048 per interval)."""
+    sc = scene(kind)
+    labels, pts = syn.ray_cast(sc, 0)
+    ref = truth(kind, 0)
+    rows, cols = np.nonzero((ref < 0.999) & (ref > 0.001))
+    pick = np.random.default_rng(0).choice(len(rows), min(150, len(rows)), replace=False)
+    for k in range(len(sc.planes)):
+        sel = pick[labels[rows[pick], cols[pick]] == k]
+        if not len(sel):
+            continue
+        p = pts[rows[sel], cols[sel]]
+        dense = syn.sampled_visibility(sc, k, p, (0.0, 1.0), 2048)
+        assert np.abs(dense - ref[rows[sel], cols[sel]]).max() <= 2.0 / 2048 + 1e-12
+
+
+def test_sampled_accumulation_converges_to_exact_at_rate_one_over_n():
+    geom, corr, lifted = view_inputs("box", 0)
+    exact = view_visibility(geom, corr, lifted, SHAPE, (0.0, 1.0), "exact").visibility
+    errors = []
+    for n in (4, 16, 64):
+        sampled = view_visibility(geom, corr, lifted, SHAPE, (0.0, 1.0), "sampled", lights=n).visibility
+        errors.append(np.abs(sampled - exact).max())
+        # Midpoint sampling of one occluded interval errs by at most 1/n per pixel.
+        assert errors[-1] <= 1.0 / n + 1e-6
+    assert errors[2] < errors[0] / 4
+
+
+@pytest.mark.parametrize("kind", ["box", "wall", "slab", "two_boxes"])
+def test_paper_method_agrees_with_the_closed_form_within_sampling_error(kind):
+    geom, corr, lifted = view_inputs(kind, 0)
+    n = 20
+    sampled = view_visibility(geom, corr, lifted, SHAPE, (0.0, 1.0), "sampled", lights=n).visibility
+    paper = view_visibility(geom, corr, lifted, SHAPE, (0.0, 1.0), "paper", lights=n)
+    exact = view_visibility(geom, corr, lifted, SHAPE, (0.0, 1.0), "exact").visibility
+    assert np.abs(paper.visibility - sampled).max() <= 1e-6
+    assert np.abs(paper.visibility - exact).max() <= 1.0 / n + 1e-6
+
+
+def test_point_light_gives_the_hard_shadow_of_the_other_camera():
+    """Light range [1, 1] is a point light at C_B: its shadow seen from A is B's silhouette on the plane."""
+    sc = scene("box")
+    geom, corr, lifted = view_inputs("box", 0)
+    hard = view_visibility(geom, corr, lifted, SHAPE, (1.0, 1.0), "exact").visibility
+    labels, pts = syn.ray_cast(sc, 0)
+    cb = sc.cameras[1]
+    on = labels == 0
+    # Independent truth: is the plane point hidden from camera B by the object?
+    dirs = pts[on] - cb.centre
+    t, lab = syn._first_hit(sc, np.broadcast_to(cb.centre, dirs.shape), dirs)
+    hidden = lab == -2
+    expect = np.ones(SHAPE)
+    expect[on] = np.where(hidden, 0.0, 1.0)
+    assert np.mean(hard != expect) < 2e-3  # only grazing pixels may differ
+    assert set(np.unique(hard)) <= {0.0, 1.0}
+
+
+@pytest.mark.parametrize("kind", ["wall", "slab"])
+def test_one_light_is_consistent_across_planes(kind):
+    """Each plane's height ratio in the shared frame is the true h_B / h_A of that plane."""
+    sc = scene(kind)
+    geom, _, _ = view_inputs(kind, 0)
+    for k in range(len(sc.planes)):
+        assert geom.frame.plane_height_ratio(k) == pytest.approx(sc.height_ratio(k), rel=1e-6)
+
+
+def test_union_length_of_overlapping_and_disjoint_intervals():
+    lo = np.array([[0.1, 0.3, 0.8], [0.0, 0.0, 0.0], [0.5, 0.2, 0.2]])
+    hi = np.array([[0.4, 0.5, 0.9], [0.0, 0.0, 0.0], [0.6, 0.3, 0.25]])
+    assert np.allclose(union_length(lo, hi), [0.5, 0.0, 0.2])
