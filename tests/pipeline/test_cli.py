@@ -1,0 +1,132 @@
+import hashlib
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline import synthetic as syn
+from pipeline.cli import main
+from pipeline.config import resolve
+from pipeline.run import OUTPUT_FILES
+from tests.conftest import scene, truth
+
+
+@pytest.fixture
+def pair(tmp_path):
+    """A synthetic pair on disk: two images and the points file, made from a 3D scene."""
+    sc = scene("slab")
+    corr = syn.correspondences(sc)
+    paths = {"a": tmp_path / "a.png", "b": tmp_path / "b.png", "points": tmp_path / "points.json"}
+    for v, key in enumerate("ab"):
+        cv2.imwrite(str(paths[key]), syn.render_flat(sc, v))
+    paths["points"].write_text(json.dumps(syn.points_document(corr, sc)))
+    return paths
+
+
+def digest(paths):
+    return {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in paths.items()}
+
+
+def run_cli(pair, out, *extra):
+    return main(["run", str(pair["a"]), str(pair["b"]), "--points", str(pair["points"]), "--out", str(out), *extra])
+
+
+def test_run_writes_the_output_contract(pair, tmp_path):
+    before = digest(pair)
+    out = tmp_path / "out"
+    assert run_cli(pair, out) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    assert digest(pair) == before  # inputs untouched
+    report = json.loads((out / "report.json").read_text())
+    for view in (0, 1):
+        vis = np.load(out / f"visibility_{'ab'[view]}.npy")
+        assert vis.dtype == np.float32 and vis.shape == (150, 200)
+        ref = truth("slab", view)
+        valid = np.isfinite(ref)
+        assert np.all(vis[~valid] == 1.0) and vis.min() >= 0 and vis.max() <= 1
+        assert np.abs(vis - np.where(valid, ref, 1))[valid].max() <= 1e-3
+    sc = scene("slab")
+    world = np.c_[np.random.default_rng(0).uniform(-1, 1, (5, 2)), np.zeros(5)]
+    H = np.array(report["planes"][0]["homography_ab"])
+    xa, xb = sc.cameras[0].project(world), sc.cameras[1].project(world)
+    m = np.c_[xa, np.ones(5)] @ H.T
+    assert np.allclose(m[:, :2] / m[:, 2:3], xb, atol=1e-6)  # maps view-A pixels to view-B pixels
+    e_a = np.array(report["epipole_a"])
+    ca = sc.cameras[0]
+    true_e = ca.K @ (ca.R @ sc.cameras[1].centre + ca.t)
+    assert np.linalg.norm(np.cross(e_a, true_e / np.linalg.norm(true_e))) < 1e-8
+    assert {"load", "geometry", "visibility_a", "visibility_b", "composite"} <= set(report["timings_s"])
+    assert isinstance(report["warnings"], list)
+    assert resolve(None, out / "config.toml") == resolve()
+
+
+def test_shadowed_image_darkens_only_plane_pixels(pair, tmp_path):
+    out = tmp_path / "out"
+    assert run_cli(pair, out, "--strength", "1.0") == 0
+    src = cv2.imread(str(pair["a"])).astype(float)
+    dst = cv2.imread(str(out / "shadowed_a.png")).astype(float)
+    vis = np.load(out / "visibility_a.npy")
+    assert np.abs(dst - np.rint(src * vis[..., None])).max() <= 1
+    labels, _ = syn.ray_cast(scene("slab"), 0)
+    assert np.array_equal(dst[labels == -2], src[labels == -2])
+
+
+@pytest.mark.parametrize("extra", [["--lights", "16"], ["--method", "paper", "--lights", "12"], ["--light-range=0.2,0.6", "--height-ratio", "1.3"]])
+def test_run_options_are_recorded_in_the_config(pair, tmp_path, extra):
+    out = tmp_path / "out"
+    assert run_cli(pair, out, *extra) == 0
+    config = resolve(None, out / "config.toml")
+    report = json.loads((out / "report.json").read_text())
+    if "--lights" in extra:
+        assert not config.shadow.exact and config.shadow.lights == int(extra[extra.index("--lights") + 1])
+    if "--height-ratio" in extra:
+        assert report["height_ratio"] == 1.3 and report["light_range"] == [0.2, 0.6]
+
+
+def corrupt(pair, tmp_path, what):
+    if what == "missing image":
+        return [str(tmp_path / "nope.png"), str(pair["b"]), "--points", str(pair["points"])], "not found"
+    if what == "unreadable image":
+        bad = tmp_path / "bad.png"
+        bad.write_text("not an image")
+        return [str(bad), str(pair["b"]), "--points", str(pair["points"])], "cannot read image"
+    if what == "bad json":
+        bad = tmp_path / "bad.json"
+        bad.write_text('{"planes": [')
+        return [str(pair["a"]), str(pair["b"]), "--points", str(bad)], "not valid JSON"
+    if what == "paper exact":
+        return [str(pair["a"]), str(pair["b"]), "--points", str(pair["points"]), "--method", "paper", "--exact"], "--exact needs"
+    if what == "bad preset":
+        return [str(pair["a"]), str(pair["b"]), "--points", str(pair["points"]), "--preset", "nope"], "unknown preset"
+    raise AssertionError(what)
+
+
+@pytest.mark.parametrize("what", ["missing image", "unreadable image", "bad json", "paper exact", "bad preset"])
+def test_bad_input_is_one_line_and_leaves_nothing(pair, tmp_path, what, capsys):
+    args, message = corrupt(pair, tmp_path, what)
+    out = tmp_path / "out"
+    before = digest(pair)
+    assert main(["run", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and message in err and err.startswith("shadowpair: error:")
+    assert not out.exists()
+    assert digest(pair) == before
+
+
+def test_console_script_prints_no_traceback(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "run", str(tmp_path / "x.png"), str(tmp_path / "y.png"), "--points", "p.json", "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_config_show_prints_a_preset(capsys):
+    assert main(["config", "show", "--preset", "fast"]) == 0
+    text = capsys.readouterr().out
+    assert 'preset = "fast"' in text and "[shadow]" in text
