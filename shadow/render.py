@@ -20,7 +20,7 @@ import numpy as np
 
 from . import cross_ratio
 from .frame import ViewFrame
-from .projective import cofactor4, homogeneous, line_through
+from .projective import cofactor4, cross2, homogeneous, line_through
 from .raster import bbox_pixels, convex_polygon_contains, pixel_grid, polygon_mask
 from .scene import Correspondences, LiftedObject, ViewGeometry
 from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
@@ -75,44 +75,68 @@ def surface_labels(
 
     Along a pixel's ray, ``gamma`` grows towards the own camera, so the visible
     surface is the one with the largest ``gamma``: plane k gives ``v_k . p`` inside its
-    region, an object triangle gives the ``gamma`` of its plane at ``p``.
+    region, an object triangle gives the ``gamma`` of its plane at ``p``. Depths are
+    only evaluated where surfaces overlap.
 
     Returns:
         (H, W) int16 labels.
     """
-    h, w = shape
-    grid = homogeneous(pixel_grid(slice(0, h), slice(0, w))).reshape(h, w, 3)
-    depth = np.full(shape, -np.inf)
     labels = np.full(shape, NONE, dtype=np.int16)
-    plane_depth = []
     for k, plane in enumerate(corr.planes):
-        gk = grid @ frame.plane_v[k]
-        plane_depth.append(gk)
-        nearer = polygon_mask(plane.region_a, shape) & (gk > depth)
-        depth[nearer], labels[nearer] = gk[nearer], k
+        inside = polygon_mask(plane.region_a, shape)
+        rows, cols = np.nonzero(inside & (labels != NONE))
+        if len(rows):
+            pix = homogeneous(np.stack([cols, rows], axis=1).astype(np.float64))
+            current = np.einsum("pk,pk->p", pix, frame.plane_v[labels[rows, cols]])
+            nearer = pix @ frame.plane_v[k] > current
+            labels[rows[nearer], cols[nearer]] = k
+        labels[inside & (labels == NONE)] = k
+    object_depth = np.full(shape, -np.inf)
     scale = _gamma_scale(objects)
     for obj in objects:
-        for tri in obj.points[obj.triangles]:
-            _cover_triangle(frame, tri, labels, depth, plane_depth, scale, shape)
+        for tri in obj.points[_front_faces(obj)]:
+            _cover_triangle(frame, tri, labels, object_depth, scale)
     return labels
 
 
-def _cover_triangle(frame, tri, labels, depth, plane_depth, scale, shape) -> None:
+def _cover_triangle(frame: ViewFrame, tri: np.ndarray, labels: np.ndarray, object_depth: np.ndarray, scale: float) -> None:
+    """Label the pixels where this triangle is nearer than what they show (in place)."""
     xy = tri[:, :2] / tri[:, 2:3]
-    window = bbox_pixels(xy.min(0), xy.max(0), shape)
+    window = bbox_pixels(xy.min(0), xy.max(0), labels.shape)
     normal = cofactor4(tri[0], tri[1], tri[2], 3)
     if window is None or abs(normal[3]) < 1e-300:
         return
     rows, cols = window
     pix = pixel_grid(rows, cols)
-    inside = convex_polygon_contains(xy, pix).reshape(rows.stop - rows.start, cols.stop - cols.start)
-    gamma = -(homogeneous(pix) @ normal[:3]).reshape(inside.shape) / normal[3]
-    lab, dep = labels[rows, cols], depth[rows, cols]
-    coplanar = [k for k in range(len(plane_depth)) if _coplanar(frame, k, tri, scale)]
-    hides = inside & (gamma > dep)
-    for k in coplanar:
-        hides &= lab != k
-    lab[hides], dep[hides] = OBJECT, gamma[hides]
+    inside = convex_polygon_contains(xy, pix)
+    pix, lab = pix[inside], labels[rows, cols].ravel()[inside]
+    pix_h = homogeneous(pix)
+    gamma = -(pix_h @ normal[:3]) / normal[3]
+    on_plane = lab >= 0
+    current = object_depth[rows, cols].ravel()[inside]
+    current[on_plane] = np.einsum("pk,pk->p", pix_h[on_plane], frame.plane_v[lab[on_plane]])
+    hides = gamma > current
+    # A triangle lying in a receiving plane (a slab's top) never hides that plane.
+    for k in range(len(frame.plane_v)):
+        if _coplanar(frame, k, tri, scale):
+            hides &= lab != k
+    r, c = pix[hides, 1].astype(np.int64), pix[hides, 0].astype(np.int64)
+    labels[r, c] = OBJECT
+    object_depth[r, c] = gamma[hides]
+
+
+def _front_faces(obj: LiftedObject) -> np.ndarray:
+    """Triangles that can be visible: for a convex solid, those facing the own camera.
+
+    Every pixel of a closed solid's back face is also covered by a nearer front
+    face, so culling back faces changes no label. Non-convex objects keep all.
+    """
+    if not obj.convex or not len(obj.triangles):
+        return obj.triangles
+    pts = obj.points[obj.triangles]
+    normals = cofactor4(pts[:, 0], pts[:, 1], pts[:, 2], 3)
+    normals *= -np.sign(normals @ np.nanmean(obj.points, axis=0))[:, None]  # outward
+    return obj.triangles[normals[:, 3] > 0]  # N . C_own > 0 with C_own = (0, 0, 0, 1)
 
 
 def light_samples(mu0: float, mu1: float, n: int) -> np.ndarray:
@@ -120,27 +144,56 @@ def light_samples(mu0: float, mu1: float, n: int) -> np.ndarray:
     return mu0 + (np.arange(n) + 0.5) * (mu1 - mu0) / n
 
 
-def _shadow_window(frame: ViewFrame, k: int, obj: LiftedObject, mu0: float, mu1: float, shape) -> tuple[slice, slice] | None:
-    """Pixel window that contains the object's shadow on plane k for every light in [mu0, mu1]."""
+def _shadow_reach(frame: ViewFrame, k: int, obj: LiftedObject, mu0: float, mu1: float, shape):
+    """Where on plane k the object's shadow can fall for any light in [mu0, mu1].
+
+    Each vertex's shadow moves along a segment between its shadows under the two
+    end lights, and every shadow point is a positive combination of vertex shadows,
+    so the convex hull of those 2V points bounds the whole soft shadow.
+
+    Returns:
+        ``(window, hull)``: pixel slices and (M, 2) hull vertices (None when a
+        vertex is above the light and the shadow is unbounded), or None when
+        nothing of the object is in front of the plane.
+    """
     pts = obj.points[np.unique(obj.triangles)]
     plane = frame.plane_vector(k)
     if not (pts @ plane > 0).any():
-        return None  # nothing in front of the plane casts on it
-    corners = [project_from_light(pts, plane, frame.light(mu)) for mu in (mu0, mu1)]
-    proj = np.concatenate(corners)
+        return None
+    proj = np.concatenate([project_from_light(pts, plane, frame.light(mu)) for mu in (mu0, mu1)])
     if not (proj[:, 2] > 0).all():
         h, w = shape
-        return slice(0, h), slice(0, w)  # a vertex above the light: unbounded
+        return (slice(0, h), slice(0, w)), None
     xy = proj[:, :2] / proj[:, 2:3]
-    return bbox_pixels(xy.min(0), xy.max(0), shape)
+    window = bbox_pixels(xy.min(0), xy.max(0), shape)
+    return (window, _convex_hull_2d(xy)) if window is not None else None
 
 
-def _plane_pixels(labels: np.ndarray, k: int, window) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels of plane k in a window: (P, 2) coordinates and the flat indices into the image."""
+def _convex_hull_2d(points: np.ndarray) -> np.ndarray:
+    """Monotone-chain convex hull, counter-clockwise (M, 2); a few points, so plain Python."""
+    pts = sorted(map(tuple, np.round(points, 9)))
+    if len(pts) < 3:
+        return np.array(pts)
+
+    def half(seq):
+        out = []
+        for p in seq:
+            while len(out) >= 2 and cross2(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 0:
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return np.array(half(pts) + half(pts[::-1]))
+
+
+def _plane_pixels(labels: np.ndarray, k: int, window, hull: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of plane k in a window (and inside ``hull``): (P, 2) coordinates and flat image indices."""
     rows, cols = window
     pix = pixel_grid(rows, cols)
     mask = (labels[rows, cols] == k).ravel()
     pix = pix[mask]
+    if hull is not None and len(hull) >= 3:
+        pix = pix[convex_polygon_contains(hull, pix)]
     flat = pix[:, 1].astype(np.int64) * labels.shape[1] + pix[:, 0].astype(np.int64)
     return pix, flat
 
@@ -156,6 +209,25 @@ def _casting_triangles(frame: ViewFrame, k: int, obj: LiftedObject, scale: float
     return obj.triangles[(g > COPLANAR_TOLERANCE * scale).any(axis=1)]
 
 
+def _facing_some(frame: ViewFrame, obj: LiftedObject, tris: np.ndarray, k: int, pix: np.ndarray) -> np.ndarray:
+    """Of a convex object's triangles, those that face at least one of the pixels' plane points.
+
+    A segment from a light to P that crosses a convex object leaves it through a
+    face that faces P, so faces that face no pixel can be dropped without changing
+    any interval union. Facing is a linear function of the pixel, so its sign over
+    the pixels' bounding box is decided at the box's corners.
+    """
+    pts = obj.points[tris]
+    normals = cofactor4(pts[:, 0], pts[:, 1], pts[:, 2], 3)
+    centre = np.nanmean(obj.points, axis=0)
+    normals *= -np.sign(normals @ centre)[:, None]  # outward: the centre is inside
+    lo, hi = pix.min(0), pix.max(0)
+    corners = homogeneous(np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]]]))
+    m = np.vstack([np.eye(3), frame.plane_v[k][None, :]])
+    facing = (corners @ m.T @ normals.T) > 0  # (4, T)
+    return tris[facing.any(axis=0)]
+
+
 def _objects_on_plane(frame, k, objects, labels, mu0, mu1):
     """Yield (triangle points (T, 3, 4), convex, pixel coordinates, flat indices) per object.
 
@@ -167,12 +239,15 @@ def _objects_on_plane(frame, k, objects, labels, mu0, mu1):
         tris = _casting_triangles(frame, k, obj, scale)
         if not len(tris):
             continue
-        window = _shadow_window(frame, k, obj, mu0, mu1, labels.shape)
-        if window is None:
+        reach = _shadow_reach(frame, k, obj, mu0, mu1, labels.shape)
+        if reach is None:
             continue
-        pix, flat = _plane_pixels(labels, k, window)
-        if len(pix):
-            yield obj.points[tris], obj.convex, pix, flat
+        pix, flat = _plane_pixels(labels, k, *reach)
+        if not len(pix):
+            continue
+        if obj.convex:
+            tris = _facing_some(frame, obj, tris, k, pix)
+        yield obj.points[tris], obj.convex, pix, flat
 
 
 def _exact_plane(frame, k, objects, labels, mu0, mu1, out) -> None:
@@ -264,7 +339,7 @@ def view_visibility(
     mu0, mu1 = sorted(float(m) for m in mu_range)
     warnings = _light_warnings(frame, corr, mu0, mu1)
     labels = surface_labels(frame, corr, objects, shape)
-    vis = np.ones(shape, dtype=np.float64)
+    vis = np.ones(shape, dtype=np.float32)
     mus = light_samples(mu0, mu1, lights)
     for k in range(len(corr.planes)):
         if method == "exact":
@@ -275,7 +350,7 @@ def view_visibility(
             warnings += _paper_plane(geom, corr, k, objects, labels, mus, vis)
         else:
             raise ValueError(f"unknown method '{method}': expected exact, sampled or paper")
-    return ViewResult(vis.astype(np.float32), labels, tuple(warnings))
+    return ViewResult(vis, labels, tuple(warnings))
 
 
 def _light_warnings(frame: ViewFrame, corr: Correspondences, mu0: float, mu1: float) -> list[str]:
@@ -352,10 +427,10 @@ def _paper_plane(geom, corr, k, objects, labels, mus, out) -> list[str]:
         moving = placed & ~(obj_in.base & (obj_in.plane == k))
         if moving.sum() < 2:
             continue
-        window = _shadow_window(frame, k, obj, mus.min(), mus.max(), labels.shape)
-        if window is None:
+        reach = _shadow_reach(frame, k, obj, mus.min(), mus.max(), labels.shape)
+        if reach is None:
             continue
-        pix, flat = _plane_pixels(labels, k, window)
+        pix, flat = _plane_pixels(labels, k, *reach)
         e_own = _trajectory_epipole(x_own[moving], far[moving])
         seed, c_seed = _paper_seed(x_own, far, moving, e_own)
         tris = [t for t in obj.triangles if _casts_on(frame, k, obj.points[t], scale)]

@@ -92,73 +92,86 @@ def triangle_set(frame: ViewFrame, k: int, triangles: np.ndarray) -> TriangleSet
     return TriangleSet(edge0, edge1, normal @ m, np.stack([normal @ l0, normal @ l1], axis=1))
 
 
-def _constraints(ts: TriangleSet, t: int, pixels_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Values at mu=0 and slopes of triangle t's four constraints, (P, 4) each, and the strictness mask."""
-    sign = np.sign(pixels_h @ ts.plane_pix[t])
-    u = np.empty((len(pixels_h), 4))
-    w = np.empty_like(u)
-    u[:, :3] = (pixels_h @ ts.edge0[t].T) * sign[:, None]
-    w[:, :3] = (pixels_h @ ts.edge1[t].T) * sign[:, None]
-    u[:, 3] = -sign * ts.plane_light[t, 0]
-    w[:, 3] = -sign * ts.plane_light[t, 1]
-    return u, w - u, sign
+def _constraint_values(ts: TriangleSet, pixels_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Values at mu=0 and slopes of every triangle's four constraints, (P, T, 4) each, and (P, T) signs.
+
+    One matrix product evaluates all the pixel covectors; the sign factor ``s``
+    makes the edge tests read ``>= 0`` and the side test ``> 0`` for both windings.
+    """
+    n = len(ts.plane_light)
+    cov = np.concatenate([ts.edge0, ts.edge1, ts.plane_pix[:, None, :]], axis=1)  # (T, 7, 3)
+    vals = (pixels_h @ cov.reshape(-1, 3).T).reshape(len(pixels_h), n, 7)
+    sign = np.sign(vals[..., 6])
+    u = np.empty((len(pixels_h), n, 4))
+    d = np.empty_like(u)
+    u[..., :3] = vals[..., 0:3] * sign[..., None]
+    d[..., :3] = vals[..., 3:6] * sign[..., None] - u[..., :3]
+    u[..., 3] = -sign * ts.plane_light[None, :, 0]
+    d[..., 3] = -sign * ts.plane_light[None, :, 1] - u[..., 3]
+    return u, d, sign
 
 
 def _interval_from_constraints(u: np.ndarray, d: np.ndarray, mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
-    """Intersect the half-lines ``u + mu d >= 0`` (last one strict) with [mu0, mu1]; (P,) lo, hi."""
+    """Intersect the half-lines ``u + mu d >= 0`` (the last one strict) with [mu0, mu1].
+
+    Args:
+        u, d: (..., 4) values at mu = 0 and slopes.
+
+    Returns:
+        (...) ``lo`` and ``hi``; empty intervals are ``lo == hi == mu0``.
+    """
     with np.errstate(divide="ignore", invalid="ignore"):
         root = -u / d
-    lower = np.where(d > 0, root, -np.inf)
-    upper = np.where(d < 0, root, np.inf)
+    lo = np.maximum(np.where(d > 0, root, -np.inf).max(axis=-1), mu0)
+    hi = np.minimum(np.where(d < 0, root, np.inf).min(axis=-1), mu1)
     # A constant constraint is all or nothing (strict for the side test).
-    dead = (d == 0) & (u < 0)
-    dead[:, 3] |= (d[:, 3] == 0) & (u[:, 3] <= 0)
-    lo = np.maximum(lower.max(axis=1), mu0)
-    hi = np.minimum(upper.min(axis=1), mu1)
-    empty = dead.any(axis=1) | ~(hi > lo)
+    flat = d == 0
+    dead = (flat & (u < 0)).any(axis=-1) | (flat[..., 3] & (u[..., 3] <= 0))
+    empty = dead | ~(hi > lo)
     return np.where(empty, mu0, lo), np.where(empty, mu0, hi)
 
 
-def occlusion_intervals(ts: TriangleSet, t: int, pixels_h: np.ndarray, mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
-    """The interval of ``mu`` in [mu0, mu1] over which triangle t hides the light from each pixel.
+def occlusion_intervals(ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
+    """The interval of ``mu`` in [mu0, mu1] over which each triangle hides the light from each pixel.
 
     Args:
         ts: coefficients from :func:`triangle_set`.
-        t: triangle index.
         pixels_h: (P, 3) homogeneous pixels of the receiving plane.
 
     Returns:
-        (P,) ``lo`` and (P,) ``hi``; empty intervals have ``lo == hi == mu0``.
+        (P, T) ``lo`` and (P, T) ``hi``; empty intervals have ``lo == hi == mu0``.
+        A pixel on a triangle's own plane (sign 0) is never hidden by it: its side
+        test is ``0 > 0``.
     """
-    u, d, sign = _constraints(ts, t, pixels_h)
-    lo, hi = _interval_from_constraints(u, d, mu0, mu1)
-    # A pixel on the triangle's own plane is never hidden by it (sign 0).
-    on_plane = sign == 0
-    return np.where(on_plane, mu0, lo), np.where(on_plane, mu0, hi)
+    u, d, _ = _constraint_values(ts, pixels_h)
+    return _interval_from_constraints(u, d, mu0, mu1)
 
 
 def object_intervals(
-    ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: float, convex: bool
+    ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: float, convex: bool, chunk: int = 8192
 ) -> tuple[np.ndarray, np.ndarray]:
     """Occluded intervals of one object: (P, 1) for a convex object, else (P, T).
 
     A convex object hides one interval of the light from any point (the light
     segment meets the cone from the point over a convex set in a convex set), so
-    its triangles' intervals merge by their extremes.
+    its triangles' intervals merge by their extremes. Pixels are processed in
+    chunks to bound memory.
     """
-    n = len(ts.plane_light)
-    if convex:
-        lo = np.full(len(pixels_h), np.inf)
-        hi = np.full(len(pixels_h), -np.inf)
-        for t in range(n):
-            tlo, thi = occlusion_intervals(ts, t, pixels_h, mu0, mu1)
-            hit = thi > tlo
-            lo = np.where(hit, np.minimum(lo, tlo), lo)
-            hi = np.where(hit, np.maximum(hi, thi), hi)
-        empty = ~(hi > lo)
-        return np.where(empty, mu0, lo)[:, None], np.where(empty, mu0, hi)[:, None]
-    pairs = [occlusion_intervals(ts, t, pixels_h, mu0, mu1) for t in range(n)]
-    return np.stack([p[0] for p in pairs], axis=1), np.stack([p[1] for p in pairs], axis=1)
+    parts_lo, parts_hi = [], []
+    for start in range(0, len(pixels_h), chunk):
+        lo, hi = occlusion_intervals(ts, pixels_h[start : start + chunk], mu0, mu1)
+        if convex:
+            hit = hi > lo
+            lo = np.where(hit, lo, np.inf).min(axis=1, keepdims=True)
+            hi = np.where(hit, hi, -np.inf).max(axis=1, keepdims=True)
+            empty = ~(hi > lo)
+            lo, hi = np.where(empty, mu0, lo), np.where(empty, mu0, hi)
+        parts_lo.append(lo)
+        parts_hi.append(hi)
+    if not parts_lo:
+        width = 1 if convex else len(ts.plane_light)
+        return np.empty((0, width)), np.empty((0, width))
+    return np.concatenate(parts_lo), np.concatenate(parts_hi)
 
 
 def union_length(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -195,10 +208,7 @@ def exact_visibility(
 
 def point_light_shadowed(ts: TriangleSet, pixels_h: np.ndarray, mu: float) -> np.ndarray:
     """(P,) True where some triangle hides the single light point ``L(mu)`` (a hard shadow)."""
-    shadow = np.zeros(len(pixels_h), dtype=bool)
-    for t in range(len(ts.plane_light)):
-        u, d, sign = _constraints(ts, t, pixels_h)
-        value = u + mu * d
-        inside = np.all(value[:, :3] >= 0, axis=1) & (value[:, 3] > 0) & (sign != 0)
-        shadow |= inside
-    return shadow
+    u, d, sign = _constraint_values(ts, pixels_h)
+    value = u + mu * d
+    inside = np.all(value[..., :3] >= 0, axis=-1) & (value[..., 3] > 0) & (sign != 0)
+    return inside.any(axis=1)
