@@ -84,6 +84,9 @@ def surface_labels(
     labels = np.full(shape, NONE, dtype=np.int16)
     for k, plane in enumerate(corr.planes):
         inside = polygon_mask(plane.region_a, shape)
+        if k == 0:
+            labels[inside] = 0
+            continue
         rows, cols = np.nonzero(inside & (labels != NONE))
         if len(rows):
             pix = homogeneous(np.stack([cols, rows], axis=1).astype(np.float64))
@@ -107,22 +110,21 @@ def _cover_triangle(frame: ViewFrame, tri: np.ndarray, labels: np.ndarray, objec
     if window is None or abs(normal[3]) < 1e-300:
         return
     rows, cols = window
-    pix = pixel_grid(rows, cols)
-    inside = convex_polygon_contains(xy, pix)
-    pix, lab = pix[inside], labels[rows, cols].ravel()[inside]
-    pix_h = homogeneous(pix)
+    r, c = np.nonzero(polygon_mask(xy - [cols.start, rows.start], (rows.stop - rows.start, cols.stop - cols.start)))
+    r, c = r + rows.start, c + cols.start
+    lab = labels[r, c]
+    pix_h = homogeneous(np.stack([c, r], axis=1).astype(np.float64))
     gamma = -(pix_h @ normal[:3]) / normal[3]
     on_plane = lab >= 0
-    current = object_depth[rows, cols].ravel()[inside]
+    current = object_depth[r, c]
     current[on_plane] = np.einsum("pk,pk->p", pix_h[on_plane], frame.plane_v[lab[on_plane]])
     hides = gamma > current
     # A triangle lying in a receiving plane (a slab's top) never hides that plane.
     for k in range(len(frame.plane_v)):
         if _coplanar(frame, k, tri, scale):
             hides &= lab != k
-    r, c = pix[hides, 1].astype(np.int64), pix[hides, 0].astype(np.int64)
-    labels[r, c] = OBJECT
-    object_depth[r, c] = gamma[hides]
+    labels[r[hides], c[hides]] = OBJECT
+    object_depth[r[hides], c[hides]] = gamma[hides]
 
 
 def _front_faces(obj: LiftedObject) -> np.ndarray:
@@ -189,13 +191,12 @@ def _convex_hull_2d(points: np.ndarray) -> np.ndarray:
 def _plane_pixels(labels: np.ndarray, k: int, window, hull: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pixels of plane k in a window (and inside ``hull``): (P, 2) coordinates and flat image indices."""
     rows, cols = window
-    pix = pixel_grid(rows, cols)
-    mask = (labels[rows, cols] == k).ravel()
-    pix = pix[mask]
+    mask = labels[rows, cols] == k
     if hull is not None and len(hull) >= 3:
-        pix = pix[convex_polygon_contains(hull, pix)]
-    flat = pix[:, 1].astype(np.int64) * labels.shape[1] + pix[:, 0].astype(np.int64)
-    return pix, flat
+        mask &= polygon_mask(hull - [cols.start, rows.start], mask.shape)
+    r, c = np.nonzero(mask)
+    r, c = r + rows.start, c + cols.start
+    return np.stack([c, r], axis=1).astype(np.float64), r * labels.shape[1] + c
 
 
 def _casting_triangles(frame: ViewFrame, k: int, obj: LiftedObject, scale: float) -> np.ndarray:
@@ -266,6 +267,10 @@ def _exact_plane(frame, k, objects, labels, mu0, mu1, out) -> None:
 
 def _merge_objects(parts, mu0, mu1, out) -> None:
     """Union the occluded intervals of several objects on their common pixels."""
+    if len(parts) == 1:
+        flat, lo, hi = parts[0]
+        out.reshape(-1)[flat] = exact_visibility([(lo, hi)], mu0, mu1)
+        return
     all_flat = np.unique(np.concatenate([p[0] for p in parts]))
     width = sum(p[1].shape[1] for p in parts)
     lo = np.full((len(all_flat), width), mu0, dtype=np.float64)

@@ -92,43 +92,54 @@ def triangle_set(frame: ViewFrame, k: int, triangles: np.ndarray) -> TriangleSet
     return TriangleSet(edge0, edge1, normal @ m, np.stack([normal @ l0, normal @ l1], axis=1))
 
 
-def _constraint_values(ts: TriangleSet, pixels_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Values at mu=0 and slopes of every triangle's four constraints, (P, T, 4) each, and (P, T) signs.
+def _constraint_values(ts: TriangleSet, pixels_h: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+    """Values at mu=0 and slopes of every triangle's four constraints, and the signs.
 
     One matrix product evaluates all the pixel covectors; the sign factor ``s``
     makes the edge tests read ``>= 0`` and the side test ``> 0`` for both windings.
+    Arrays are laid out (T, P), one per constraint, so that the reductions over the
+    four constraints are elementwise maxima of contiguous arrays.
+
+    Returns:
+        ``u`` and ``d``: lists of four (T, P) arrays; ``sign``: (T, P).
     """
     n = len(ts.plane_light)
     cov = np.concatenate([ts.edge0, ts.edge1, ts.plane_pix[:, None, :]], axis=1)  # (T, 7, 3)
-    vals = (pixels_h @ cov.reshape(-1, 3).T).reshape(len(pixels_h), n, 7)
-    sign = np.sign(vals[..., 6])
-    u = np.empty((len(pixels_h), n, 4))
-    d = np.empty_like(u)
-    u[..., :3] = vals[..., 0:3] * sign[..., None]
-    d[..., :3] = vals[..., 3:6] * sign[..., None] - u[..., :3]
-    u[..., 3] = -sign * ts.plane_light[None, :, 0]
-    d[..., 3] = -sign * ts.plane_light[None, :, 1] - u[..., 3]
+    flat = cov.reshape(-1, 3)
+    # Broadcast multiply-adds, not a BLAS call: for these thin shapes a threaded
+    # GEMM costs more in thread wake-ups than the arithmetic.
+    vals = (flat[:, 0:1] * pixels_h[:, 0] + flat[:, 1:2] * pixels_h[:, 1] + flat[:, 2:3] * pixels_h[:, 2]).reshape(n, 7, -1)
+    sign = np.sign(vals[:, 6])
+    u = [vals[:, c] * sign for c in range(3)]
+    d = [vals[:, 3 + c] * sign - u[c] for c in range(3)]
+    u.append(-sign * ts.plane_light[:, 0:1])
+    d.append(-sign * ts.plane_light[:, 1:2] - u[3])
     return u, d, sign
 
 
-def _interval_from_constraints(u: np.ndarray, d: np.ndarray, mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
-    """Intersect the half-lines ``u + mu d >= 0`` (the last one strict) with [mu0, mu1].
+def _interval_from_constraints(u: list[np.ndarray], d: list[np.ndarray], mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Intersect the half-lines ``u_c + mu d_c >= 0`` (the last one strict) with [mu0, mu1].
 
     Args:
-        u, d: (..., 4) values at mu = 0 and slopes.
+        u, d: per constraint, arrays of one shape: values at mu = 0 and slopes.
 
     Returns:
-        (...) ``lo`` and ``hi``; empty intervals are ``lo == hi == mu0``.
+        ``lo`` and ``hi`` of that shape; empty intervals are ``lo == hi == mu0``.
     """
+    lo = np.full(u[0].shape, mu0)
+    hi = np.full(u[0].shape, mu1)
+    dead = np.zeros(u[0].shape, dtype=bool)
     with np.errstate(divide="ignore", invalid="ignore"):
-        root = -u / d
-    lo = np.maximum(np.where(d > 0, root, -np.inf).max(axis=-1), mu0)
-    hi = np.minimum(np.where(d < 0, root, np.inf).min(axis=-1), mu1)
-    # A constant constraint is all or nothing (strict for the side test).
-    flat = d == 0
-    dead = (flat & (u < 0)).any(axis=-1) | (flat[..., 3] & (u[..., 3] <= 0))
+        for c, (uc, dc) in enumerate(zip(u, d)):
+            root = -uc / dc
+            np.maximum(lo, np.where(dc > 0, root, -np.inf), out=lo)
+            np.minimum(hi, np.where(dc < 0, root, np.inf), out=hi)
+            # A constant constraint is all or nothing (strict for the side test).
+            dead |= (dc == 0) & ((uc <= 0) if c == 3 else (uc < 0))
     empty = dead | ~(hi > lo)
-    return np.where(empty, mu0, lo), np.where(empty, mu0, hi)
+    lo[empty] = mu0
+    hi[empty] = mu0
+    return lo, hi
 
 
 def occlusion_intervals(ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +150,7 @@ def occlusion_intervals(ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: 
         pixels_h: (P, 3) homogeneous pixels of the receiving plane.
 
     Returns:
-        (P, T) ``lo`` and (P, T) ``hi``; empty intervals have ``lo == hi == mu0``.
+        (T, P) ``lo`` and (T, P) ``hi``; empty intervals have ``lo == hi == mu0``.
         A pixel on a triangle's own plane (sign 0) is never hidden by it: its side
         test is ``0 > 0``.
     """
@@ -162,12 +173,12 @@ def object_intervals(
         lo, hi = occlusion_intervals(ts, pixels_h[start : start + chunk], mu0, mu1)
         if convex:
             hit = hi > lo
-            lo = np.where(hit, lo, np.inf).min(axis=1, keepdims=True)
-            hi = np.where(hit, hi, -np.inf).max(axis=1, keepdims=True)
+            lo = np.where(hit, lo, np.inf).min(axis=0)
+            hi = np.where(hit, hi, -np.inf).max(axis=0)
             empty = ~(hi > lo)
-            lo, hi = np.where(empty, mu0, lo), np.where(empty, mu0, hi)
-        parts_lo.append(lo)
-        parts_hi.append(hi)
+            lo, hi = np.where(empty, mu0, lo)[None], np.where(empty, mu0, hi)[None]
+        parts_lo.append(lo.T)
+        parts_hi.append(hi.T)
     if not parts_lo:
         width = 1 if convex else len(ts.plane_light)
         return np.empty((0, width)), np.empty((0, width))
@@ -209,6 +220,7 @@ def exact_visibility(
 def point_light_shadowed(ts: TriangleSet, pixels_h: np.ndarray, mu: float) -> np.ndarray:
     """(P,) True where some triangle hides the single light point ``L(mu)`` (a hard shadow)."""
     u, d, sign = _constraint_values(ts, pixels_h)
-    value = u + mu * d
-    inside = np.all(value[..., :3] >= 0, axis=-1) & (value[..., 3] > 0) & (sign != 0)
-    return inside.any(axis=1)
+    inside = (sign != 0) & (u[3] + mu * d[3] > 0)
+    for c in range(3):
+        inside &= u[c] + mu * d[c] >= 0
+    return inside.any(axis=0)

@@ -1,0 +1,29 @@
+"""The README's promises that code can check."""
+
+import json
+import re
+from pathlib import Path
+
+from pipeline.points_io import parse_points
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def test_readme_has_exactly_two_fresh_machine_commands_with_torch_pinned():
+    commands = re.findall(r"^python3 -m venv .*$", README, flags=re.M)
+    assert len(commands) == 2
+    assert all("pip install torch==2.13.0" in c for c in commands)
+    assert commands[0].endswith("shadowpair demo") and commands[1].endswith("python -m pytest")
+
+
+def test_ci_runs_the_readme_test_command():
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert "Set up and run the tests:" in ci and 'bash -c "$test_command"' in ci
+    assert '-eq 5' in ci
+
+
+def test_points_example_in_readme_is_valid():
+    block = README.split("### The points file", 1)[1].split("```json", 1)[1].split("```", 1)[0]
+    pf = parse_points(json.loads(block))
+    assert pf.correspondences.objects[0].base.sum() == 4
