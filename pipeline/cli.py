@@ -133,9 +133,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     config = _config(args)
     scene = _load_scene(args.scene or DEFAULT_SCENE)
     print(f"demo: scene '{scene.name}' ({scene.path})")
-    if config.shadow.height_ratio == 0 and scene.height_ratio:
-        config = apply_overrides(config, {"shadow": {"height_ratio": scene.height_ratio}})
-    result = run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, args.out, config)
+    # The bundled scene knows its cameras: their intrinsics let the run estimate the
+    # height ratio, as a user's calibrated cameras would.
+    intrinsics = {v: scene.cameras[v].K for v in "ab"} if scene.cameras else None
+    result = run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, args.out, config, intrinsics)
     _print_result(result)
     from .evaluate import evaluate_run, format_table
 

@@ -212,14 +212,25 @@ def staged_output(out_dir: Path) -> Iterator[Path]:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def run_with_points(image_a: str | Path, image_b: str | Path, points: str | Path, out_dir: str | Path, config: Config) -> RunResult:
-    """``shadowpair run A B --points P --out DIR``: shadows from known correspondences."""
+def run_with_points(
+    image_a: str | Path,
+    image_b: str | Path,
+    points: str | Path,
+    out_dir: str | Path,
+    config: Config,
+    intrinsics: dict[str, np.ndarray] | None = None,
+) -> RunResult:
+    """``shadowpair run A B --points P --out DIR``: shadows from known correspondences.
+
+    Args:
+        intrinsics: optional {"a": K_a, "b": K_b}; overrides the points file's.
+    """
     timer = Timer()
     with timer.stage("load"):
         img_a, img_b = read_image(image_a), read_image(image_b)
         pf = read_points(points)
     shapes = (img_a.shape[:2], img_b.shape[:2])
-    solution = solve_pair(pf.correspondences, shapes, config, pf.intrinsics, timer)
+    solution = solve_pair(pf.correspondences, shapes, config, intrinsics or pf.intrinsics, timer)
     with timer.stage("composite"):
         shadowed = [_composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
     inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
