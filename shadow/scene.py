@@ -216,6 +216,7 @@ def solve_view(corr: Correspondences, rho: float) -> ViewGeometry:
     e_own = -np.linalg.solve(H0, e_other)
     frame = ViewFrame(H=H0, e_other=e_other, e_own=e_own, plane_v=v, rho=float(rho))
     warnings += _frame_warnings(frame, corr, epipole)
+    warnings += _base_point_warnings(corr, homographies)
     return ViewGeometry(frame, tuple(homographies), tuple(residuals), epipole, tuple(warnings))
 
 
@@ -229,6 +230,21 @@ def _frame_warnings(frame: ViewFrame, corr: Correspondences, epipole: Epipole) -
         if frame.plane_height_ratio(k) <= 0:
             warnings.append(f"plane '{plane.id}': the two cameras are on opposite sides of it")
     return warnings
+
+
+def _base_point_warnings(corr: Correspondences, homographies: list[np.ndarray], tol_px: float = 2.0) -> list[str]:
+    """Base points seen in both views must obey their plane's homography."""
+    out = []
+    for obj in corr.objects:
+        both = _both_views(obj.x_a, obj.x_b) & obj.base
+        if both.any():
+            err = transfer_error(homographies[obj.plane], obj.x_a[both], obj.x_b[both])
+            worst = int(np.argmax(err))
+            if err[worst] > tol_px:
+                name = np.array(obj.vertex_ids)[both][worst]
+                plane = corr.planes[obj.plane].id
+                out.append(f"object '{obj.id}': base vertex {name} is {err[worst]:.1f} px off plane '{plane}' in view B; is it really on the plane?")
+    return out
 
 
 def _faces_to_triangles(faces: tuple[tuple[int, ...], ...]) -> np.ndarray:

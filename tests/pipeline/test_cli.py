@@ -130,3 +130,28 @@ def test_config_show_prints_a_preset(capsys):
     assert main(["config", "show", "--preset", "fast"]) == 0
     text = capsys.readouterr().out
     assert 'preset = "fast"' in text and "[shadow]" in text
+
+
+def test_objects_without_parallax_are_a_clear_geometry_error(pair, tmp_path, capsys):
+    doc = json.loads(pair["points"].read_text())
+    for obj in doc["objects"]:
+        obj["vertices"]["b"] = {}  # every vertex in one view only: nothing off the plane is matched
+        obj["base"] = list(obj["vertices"]["a"])
+    pair["points"].write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    assert run_cli(pair, out) == 2
+    err = capsys.readouterr().err
+    # The slab's own reference points still give parallax; what is missing is an
+    # object vertex to tell the side of the plane the objects stand on.
+    assert "no object vertex off its plane is seen in both views" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_a_wrong_base_flag_is_warned(pair, tmp_path):
+    doc = json.loads(pair["points"].read_text())
+    doc["objects"][1]["base"].append(next(v for v in doc["objects"][1]["vertices"]["a"] if v not in doc["objects"][1]["base"]))
+    pair["points"].write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    assert run_cli(pair, out) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert any("off plane" in w for w in report["warnings"])
