@@ -1,0 +1,254 @@
+"""Square fiducial markers (ArUco and AprilTag dictionaries) through ``cv2.aruco``.
+
+OpenCV's corner refinements are biased on 8-bit rendered or photographed images:
+the marker's black border is encoded with the sRGB transfer curve, so the 50 %
+crossing of the *encoded* intensity lies inside the true edge, and the corner
+refiners (``SUBPIX``, ``CONTOUR``) pull corners a further fraction of a pixel into
+the dark square. Measured on ``data/scenes/box_markers`` against the projected 3D
+corners: ~0.5 px mean error, nearly all of it inward. The ``"lines"`` refinement
+here undoes the sRGB curve, locates each edge at sub-pixel precision along many
+normal profiles (area-preserving: the integral of the normalised profile), fits a
+line to each of the four edges, and intersects adjacent lines (the corners of a
+projected square are the meets of its projected edges, H&Z §2.2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from shadow.failure import Failed
+
+from .types import Markers
+
+__all__ = [
+    "ARUCO_DICTIONARIES",
+    "APRILTAG_DICTIONARIES",
+    "REFINEMENTS",
+    "MarkerOptions",
+    "detect_markers",
+    "srgb_to_linear",
+    "refine_corners_lines",
+    "marker_correspondences",
+]
+
+ARUCO_DICTIONARIES: tuple[str, ...] = (
+    "DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_4X4_1000",
+    "DICT_5X5_50", "DICT_5X5_100", "DICT_5X5_250", "DICT_5X5_1000",
+    "DICT_6X6_50", "DICT_6X6_100", "DICT_6X6_250", "DICT_6X6_1000",
+    "DICT_7X7_50", "DICT_7X7_100", "DICT_7X7_250", "DICT_7X7_1000",
+    "DICT_ARUCO_ORIGINAL", "DICT_ARUCO_MIP_36h12",
+)
+APRILTAG_DICTIONARIES: tuple[str, ...] = (
+    "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10", "DICT_APRILTAG_36h11",
+)
+# Auto-detection tries the largest dictionary of each family (the small ones are
+# their prefixes, so their ids are found too) and the AprilTag families.
+AUTO_DICTIONARIES: tuple[str, ...] = (
+    "DICT_4X4_1000", "DICT_5X5_1000", "DICT_6X6_1000", "DICT_7X7_1000",
+    "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_36h11", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10",
+)
+REFINEMENTS: tuple[str, ...] = ("lines", "subpix", "contour", "apriltag", "none")
+_CV_REFINE = {
+    "none": cv2.aruco.CORNER_REFINE_NONE,
+    "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+    "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
+    "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+}
+# CORNER_REFINE_APRILTAG reports corners with pixel *edges* at integers; shift to centres.
+APRILTAG_OFFSET_PX = -0.5
+
+
+@dataclass(frozen=True)
+class MarkerOptions:
+    """How to find and refine markers.
+
+    Attributes:
+        dictionary: a name from ``ARUCO_DICTIONARIES + APRILTAG_DICTIONARIES`` or ``"auto"``
+            (try ``candidates`` and keep the one with the most detections).
+        candidates: dictionaries tried by ``"auto"``.
+        refinement: one of ``REFINEMENTS``. ``"lines"`` starts from OpenCV's sub-pixel
+            corners and refits them from the four edge lines on linear intensities.
+        srgb: the image is sRGB-encoded (undo the transfer curve before edge fitting).
+        edge_iterations: how often ``"lines"`` re-centres its profiles on the new edges.
+    """
+
+    dictionary: str = "auto"
+    candidates: tuple[str, ...] = AUTO_DICTIONARIES
+    refinement: str = "lines"
+    srgb: bool = True
+    edge_iterations: int = 2
+
+    def __post_init__(self) -> None:
+        valid = ARUCO_DICTIONARIES + APRILTAG_DICTIONARIES
+        if self.dictionary != "auto" and self.dictionary not in valid:
+            raise ValueError(f"dictionary {self.dictionary!r} is not 'auto' or one of {valid}")
+        bad = [c for c in self.candidates if c not in valid]
+        if bad or not self.candidates:
+            raise ValueError(f"candidates {bad or self.candidates!r} must be non-empty names from {valid}")
+        if self.refinement not in REFINEMENTS:
+            raise ValueError(f"refinement {self.refinement!r} is not one of {REFINEMENTS}")
+        if not 1 <= self.edge_iterations <= 10:
+            raise ValueError(f"edge_iterations {self.edge_iterations} must be in [1, 10]")
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 grey image from (H, W) or (H, W, 3) uint8 BGR/RGB (luma only)."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise ValueError(f"expected a uint8 image, got dtype {image.dtype}")
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim != 2:
+        raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {image.shape}")
+    return image
+
+
+def srgb_to_linear(gray: np.ndarray) -> np.ndarray:
+    """Linear intensity in [0, 1] from an sRGB-encoded uint8 image (IEC 61966-2-1), float32."""
+    c = np.asarray(gray, dtype=np.float32) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _detect(gray: np.ndarray, name: str, refinement: str) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) ids and (M, 4, 2) corners of dictionary ``name`` with an OpenCV refinement."""
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = _CV_REFINE[refinement]
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)), params)
+    corners, ids, _ = detector.detectMarkers(gray)
+    if ids is None or len(ids) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 4, 2))
+    order = np.argsort(ids.ravel())
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)[order]
+    if refinement == "apriltag":
+        corners = corners + APRILTAG_OFFSET_PX
+    return ids.ravel()[order].astype(np.int64), corners
+
+
+def detect_markers(image: np.ndarray, options: MarkerOptions = MarkerOptions()) -> Markers | Failed:
+    """Find square markers and their sub-pixel corners.
+
+    Args:
+        image: (H, W) or (H, W, 3) uint8 image (BGR or RGB: only luma is used).
+        options: see :class:`MarkerOptions`.
+
+    Returns:
+        :class:`Markers` sorted by id, or :class:`Failed` when no marker is found.
+    """
+    gray = _gray(image)
+    names = options.candidates if options.dictionary == "auto" else (options.dictionary,)
+    base = "subpix" if options.refinement == "lines" else options.refinement
+    best_name, best_ids, best_corners = names[0], np.zeros(0, np.int64), np.zeros((0, 4, 2))
+    for name in names:
+        ids, corners = _detect(gray, name, base)
+        if len(ids) > len(best_ids):
+            best_name, best_ids, best_corners = name, ids, corners
+    if len(best_ids) == 0:
+        return Failed(f"no markers of {', '.join(names)} found in a {gray.shape[1]}x{gray.shape[0]} image")
+    if options.refinement == "lines":
+        linear = srgb_to_linear(gray) if options.srgb else gray.astype(np.float32) / 255.0
+        bits = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, best_name)).markerSize
+        best_corners = np.stack([refine_corners_lines(linear, c, bits, options.edge_iterations) for c in best_corners])
+    return Markers(best_ids, best_corners, best_name)
+
+
+def _edge_profiles(linear: np.ndarray, p: np.ndarray, q: np.ndarray, outward: np.ndarray,
+                   halfwidth: float, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intensity profiles across edge ``p -> q``: (T, 2) base points, (S,) offsets, (T, S) values."""
+    length = float(np.linalg.norm(q - p))
+    u = (q - p) / length
+    ts = np.arange(margin, length - margin + 1e-9, 0.5)
+    ss = np.linspace(-halfwidth, halfwidth, 2 * int(np.ceil(halfwidth / 0.25)) + 1)  # symmetric, <= 0.25 px steps
+    base = p + ts[:, None] * u
+    pts = base[:, None, :] + ss[None, :, None] * outward
+    maps = pts.astype(np.float32)
+    vals = cv2.remap(linear, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return base, ss, vals
+
+
+def _edge_line(linear: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndarray, module_px: float) -> np.ndarray | None:
+    """(3,) line ``(a, b, c)``, ``a x + b y + c = 0`` with unit normal, of the dark-to-bright edge near ``p -> q``.
+
+    The edge offset on each profile is ``halfwidth - integral(f)`` for the profile
+    ``f`` normalised to 0 inside (dark) and 1 outside (bright): exact for a step
+    blurred by any symmetric kernel and for box-filtered pixels.
+    """
+    u = (q - p) / np.linalg.norm(q - p)
+    outward = np.array([u[1], -u[0]])
+    if np.dot(outward, (p + q) / 2 - centre) < 0:
+        outward = -outward
+    halfwidth = float(np.clip(0.45 * module_px, 1.5, 4.0))
+    base, ss, vals = _edge_profiles(linear, p, q, outward, halfwidth, margin=halfwidth + 1.5)
+    if len(base) < 3:
+        return None
+    lo, hi = np.median(vals[:, :2]), np.median(vals[:, -2:])
+    if hi - lo < 0.05:
+        return None
+    f = (vals - lo) / (hi - lo)  # no clipping: it would bias noisy profiles
+    offsets = halfwidth - np.trapezoid(f, ss, axis=1)
+    pts = base + offsets[:, None] * outward
+    for _ in range(2):  # total least squares, then drop outlying profiles once
+        mean = pts.mean(axis=0)
+        normal = np.linalg.svd(pts - mean)[2][1]
+        dist = (pts - mean) @ normal
+        mad = np.median(np.abs(dist - np.median(dist))) + 1e-6
+        keep = np.abs(dist) < max(4.0 * 1.4826 * mad, 0.05)
+        if keep.sum() < 3:
+            break
+        pts = pts[keep]
+    mean = pts.mean(axis=0)
+    normal = np.linalg.svd(pts - mean)[2][1]
+    return np.array([normal[0], normal[1], -normal @ mean])
+
+
+def refine_corners_lines(linear: np.ndarray, corners: np.ndarray, bits: int = 4, iterations: int = 2) -> np.ndarray:
+    """Corners of one marker as the meets of its four fitted edge lines.
+
+    Args:
+        linear: (H, W) float32 linear intensity.
+        corners: (4, 2) initial corners in contour order (within ~1 px).
+        bits: marker grid size (4 for DICT_4X4_*); the border module is 1/(bits + 2) of a side.
+        iterations: re-centre the edge profiles on the refined corners this often.
+
+    Returns:
+        (4, 2) refined corners; an edge that cannot be fitted keeps its input corners.
+    """
+    corners = np.asarray(corners, dtype=np.float64)
+    # The black border is one module of a (bits + 2)-module square.
+    module_px = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1))) / (bits + 2)
+    for _ in range(iterations):
+        centre = corners.mean(axis=0)
+        lines = [_edge_line(linear, corners[k], corners[(k + 1) % 4], centre, module_px) for k in range(4)]
+        if any(line is None for line in lines):
+            return corners
+        new = np.empty_like(corners)
+        for k in range(4):
+            x = np.cross(lines[k - 1], lines[k])
+            if abs(x[2]) < 1e-12:
+                return corners
+            new[k] = x[:2] / x[2]
+        if np.max(np.linalg.norm(new - corners, axis=1)) > 3.0:
+            return corners  # a wild fit (occluded edge): keep the detector's corners
+        corners = new
+    return corners
+
+
+def marker_correspondences(markers_a: Markers, markers_b: Markers) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+    """Corner correspondences from markers seen in both views.
+
+    Args:
+        markers_a, markers_b: markers of views A and B (same dictionary).
+
+    Returns:
+        (ids, xy_a, xy_b): 4K names ``m{id}_{k}`` and (4K, 2) pixels in A and B for the
+        K marker ids present in both.
+    """
+    if markers_a.dictionary != markers_b.dictionary:
+        raise ValueError(f"views use different dictionaries: {markers_a.dictionary} and {markers_b.dictionary}")
+    common = np.intersect1d(markers_a.ids, markers_b.ids)
+    ia = np.searchsorted(markers_a.ids, common)
+    ib = np.searchsorted(markers_b.ids, common)
+    names = tuple(f"m{i}_{k}" for i in common for k in range(4))
+    return names, markers_a.corners[ia].reshape(-1, 2), markers_b.corners[ib].reshape(-1, 2)
