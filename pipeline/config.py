@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
-import types
 import typing
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -153,8 +152,6 @@ def _coerce(key: str, value: Any, typ: Any) -> Any:
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
             raise ConfigError(f"{key} expects {len(args)} values, got {value!r}")
         return tuple(_coerce(key, v, a) for v, a in zip(value, args))
-    if origin in (typing.Union, types.UnionType):
-        raise ConfigError(f"{key}: optional fields are not supported")  # none exist; keep configs explicit
     raise ConfigError(f"{key}: unsupported field type {typ}")
 
 

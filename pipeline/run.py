@@ -20,7 +20,8 @@ import numpy as np
 
 from shadow.composite import darken
 from shadow.epipolar import fundamental_from_plane
-from shadow.homography import height_ratio_from_intrinsics
+from shadow.failure import Failed
+from shadow.homography import fit_homography, height_ratio_from_intrinsics
 from shadow.render import OBJECT, ViewResult, view_visibility
 from shadow.scene import Correspondences, ViewGeometry, check_plane_consistency, lift_objects, solve_view
 
@@ -79,9 +80,9 @@ def _height_ratio(config: Config, corr: Correspondences, intrinsics) -> tuple[fl
         return config.shadow.height_ratio, "config", []
     if intrinsics is None:
         return 1.0, "default (equal camera heights)", []
-    from shadow.homography import fit_homography
-
     H = fit_homography(corr.planes[0].points_a, corr.planes[0].points_b)
+    if isinstance(H, Failed):
+        return 1.0, "default", []  # solve_view reports why the plane failed
     rho = height_ratio_from_intrinsics(H, intrinsics["a"], intrinsics["b"])
     if not rho > 0:
         return 1.0, "default", [f"intrinsics give a height ratio of {rho:.3g}; using 1 (check the intrinsics)"]

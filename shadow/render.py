@@ -359,10 +359,10 @@ def view_visibility(
 
 
 def _light_warnings(frame: ViewFrame, corr: Correspondences, mu0: float, mu1: float) -> list[str]:
+    """Warn where part of the light is behind a receiving plane (it lights none of it)."""
     out = []
     for k, plane in enumerate(corr.planes):
-        heights = [plane_side for plane_side in (frame.plane_vector(k) @ frame.light(mu) for mu in (mu0, mu1))]
-        if min(heights) <= 0:
+        if min(frame.plane_vector(k) @ frame.light(mu) for mu in (mu0, mu1)) <= 0:
             out.append(f"plane '{plane.id}': part of the light range lies behind the plane and lights none of it")
     return out
 
