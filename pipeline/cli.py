@@ -66,6 +66,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(demo)
     _add_shadow_options(demo)
 
+    batch = sub.add_parser("batch", help="run many pairs (subfolders with a.png, b.png, points.json)")
+    batch.add_argument("folder")
+    batch.add_argument("--out", required=True, metavar="DIR", help="output folder: one subfolder per pair and summary.csv")
+    batch.add_argument("--workers", type=int, default=1, metavar="N", help="pairs in parallel processes (default 1)")
+    _add_config_options(batch)
+    _add_shadow_options(batch)
+
     cfg = sub.add_parser("config", help="configuration tools")
     cfg_sub = cfg.add_subparsers(dest="config_command", parser_class=_Parser)
     show = cfg_sub.add_parser("show", help="print a resolved config as TOML")
@@ -144,6 +151,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from .batch import run_batch
+
+    summary, rows = run_batch(args.folder, args.out, _config(args), args.workers)
+    failed = [r for r in rows if r["status"] != "ok"]
+    print(f"{len(rows) - len(failed)} of {len(rows)} pairs ok; summary in {summary}")
+    for r in failed:
+        print(f"shadowpair: pair '{r['pair']}' failed: {r['message']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def _cmd_config(args: argparse.Namespace) -> int:
     if args.config_command != "show":
         raise CliError("expected a subcommand: shadowpair config show [--preset P]")
@@ -172,7 +190,7 @@ def _load_scene(name: str):
         raise CliError(str(exc)) from None
 
 
-COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "config": _cmd_config, "evaluate": _cmd_evaluate}
+COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "config": _cmd_config, "evaluate": _cmd_evaluate}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command is None:
-            raise CliError("expected a command: run, demo, config or evaluate (see shadowpair --help)")
+            raise CliError("expected a command: run, demo, batch, config or evaluate (see shadowpair --help)")
         return COMMANDS[args.command](args)
     except (CliError, ConfigError, InputError, GeometryError) as exc:
         print(f"shadowpair: error: {exc}", file=sys.stderr)

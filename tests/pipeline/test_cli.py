@@ -155,3 +155,34 @@ def test_a_wrong_base_flag_is_warned(pair, tmp_path):
     assert run_cli(pair, out) == 0
     report = json.loads((out / "report.json").read_text())
     assert any("off plane" in w for w in report["warnings"])
+
+
+@pytest.mark.parametrize("kind", ["gray", "bgra", "uint16"])
+def test_image_formats_are_kept(pair, tmp_path, kind):
+    img = cv2.imread(str(pair["a"]))
+    if kind == "gray":
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    elif kind == "bgra":
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2BGRA)
+        img[..., 3] = 77
+    else:
+        img = img.astype(np.uint16) * 257
+    cv2.imwrite(str(pair["a"]), img)
+    out = tmp_path / "out"
+    assert run_cli(pair, out, "--strength", "1") == 0
+    got = cv2.imread(str(out / "shadowed_a.png"), cv2.IMREAD_UNCHANGED)
+    assert got.dtype == img.dtype and got.shape == img.shape
+    vis = np.load(out / "visibility_a.npy")
+    expect = img.astype(float) * (vis if img.ndim == 2 else vis[..., None])
+    if kind == "bgra":
+        expect[..., 3] = 77
+    assert np.abs(got.astype(float) - np.rint(expect)).max() <= 1
+
+
+def test_images_of_different_sizes_each_keep_their_own(pair, tmp_path):
+    img = cv2.imread(str(pair["b"]))
+    cv2.imwrite(str(pair["b"]), np.pad(img, ((0, 20), (0, 30), (0, 0))))  # extra margin: same pixel coordinates
+    out = tmp_path / "out"
+    assert run_cli(pair, out) == 0
+    assert np.load(out / "visibility_b.npy").shape == (img.shape[0] + 20, img.shape[1] + 30)
+    assert np.load(out / "visibility_a.npy").shape == img.shape[:2]

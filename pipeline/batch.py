@@ -1,0 +1,143 @@
+"""``shadowpair batch DIR --out OUT``: many pairs, one row each in a summary table.
+
+A pair is a folder holding ``a.*`` and ``b.*`` images (png, jpg, tif) and, until
+automatic detection lands, a ``points.json``. Every pair runs on its own; a
+failing pair is reported in its row and never stops the batch. ``--workers N``
+runs pairs in parallel processes.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from shadow.scene import GeometryError
+
+from .config import Config, ConfigError
+from .points_io import InputError
+
+__all__ = ["PairJob", "find_pairs", "run_batch", "SUMMARY_FIELDS"]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+SUMMARY_FIELDS = (
+    "pair",
+    "status",
+    "message",
+    "seconds",
+    "t_geometry",
+    "t_visibility_a",
+    "t_visibility_b",
+    "planes",
+    "objects",
+    "shadow_pixels_a",
+    "shadow_pixels_b",
+    "warnings",
+)
+
+
+@dataclass(frozen=True)
+class PairJob:
+    name: str
+    image_a: Path
+    image_b: Path
+    points: Path | None
+
+
+def _image(folder: Path, stem: str) -> Path | None:
+    for suffix in IMAGE_SUFFIXES:
+        for candidate in (folder / f"{stem}{suffix}", folder / f"{stem}{suffix.upper()}"):
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def find_pairs(root: str | Path) -> list[PairJob]:
+    """Every subfolder of ``root`` (and ``root`` itself) that holds an ``a`` and a ``b`` image."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"batch folder '{root}' not found")
+    jobs = []
+    for folder in [root, *sorted(p for p in root.iterdir() if p.is_dir())]:
+        a, b = _image(folder, "a"), _image(folder, "b")
+        if a and b:
+            points = folder / "points.json"
+            jobs.append(PairJob(folder.name if folder != root else root.name, a, b, points if points.is_file() else None))
+    if not jobs:
+        raise InputError(f"no pairs in '{root}': expected subfolders with a.png and b.png (and points.json)")
+    return jobs
+
+
+def _run_one(job: PairJob, out_root: Path, config: Config) -> dict:
+    from .run import run_with_points
+
+    row = {f: "" for f in SUMMARY_FIELDS}
+    row["pair"] = job.name
+    start = time.perf_counter()
+    try:
+        if job.points is None:
+            raise InputError("no points.json: automatic detection is not built yet")
+        result = run_with_points(job.image_a, job.image_b, job.points, out_root / job.name, config)
+    except (InputError, ConfigError, GeometryError, OSError) as exc:
+        row.update(status="error", message=str(exc))
+    except Exception as exc:  # one bad pair never stops the batch
+        row.update(status="internal error", message=f"{type(exc).__name__}: {exc}")
+    else:
+        report = result.report
+        t = report["timings_s"]
+        row.update(
+            status="ok",
+            t_geometry=f"{t.get('geometry', 0):.4f}",
+            t_visibility_a=f"{t.get('visibility_a', 0):.4f}",
+            t_visibility_b=f"{t.get('visibility_b', 0):.4f}",
+            planes=len(report["planes"]),
+            objects=len(report["objects"]),
+            shadow_pixels_a=report["views"]["a"]["shadow_pixels"],
+            shadow_pixels_b=report["views"]["b"]["shadow_pixels"],
+            warnings=len(report["warnings"]),
+            message="; ".join(report["warnings"])[:500],
+        )
+    row["seconds"] = f"{time.perf_counter() - start:.3f}"
+    return row
+
+
+def _progress(done: int, total: int, row: dict) -> None:
+    width = 30
+    filled = int(width * done / total)
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {row['pair'][:30]:30s} {row['status']:14s}")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def run_batch(root: str | Path, out_root: str | Path, config: Config, workers: int = 1, progress: bool = True) -> tuple[Path, list[dict]]:
+    """Run every pair under ``root``; write ``OUT/summary.csv``; return its path and rows."""
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    jobs = find_pairs(root)
+    out_root = Path(out_root)
+    out_root.mkdir(parents=True, exist_ok=True)
+    rows: dict[str, dict] = {}
+    if workers == 1:
+        for n, job in enumerate(jobs, 1):
+            rows[job.name] = _run_one(job, out_root, config)
+            if progress:
+                _progress(n, len(jobs), rows[job.name])
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_run_one, job, out_root, config): job for job in jobs}
+            for n, future in enumerate(as_completed(futures), 1):
+                row = future.result()
+                rows[row["pair"]] = row
+                if progress:
+                    _progress(n, len(jobs), row)
+    ordered = [rows[j.name] for j in jobs]
+    summary = out_root / "summary.csv"
+    with open(summary, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=SUMMARY_FIELDS)
+        writer.writeheader()
+        writer.writerows(ordered)
+    return summary, ordered
