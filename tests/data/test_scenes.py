@@ -286,3 +286,14 @@ def test_evaluate_missing_files(tmp_path):
         ev.evaluate_run(tmp_path, s)
     with pytest.raises(ValueError, match="does not exist"):
         ev.evaluate_run(tmp_path / "nothing", s)
+
+
+def test_points_json_accepted_by_cli_reader(scene):
+    """The CLI's own reader (pipeline.points_io) accepts the oracle file as is."""
+    try:
+        from pipeline.points_io import read_points
+    except ImportError as exc:  # the CLI side is developed in parallel
+        pytest.skip(f"pipeline.points_io not importable: {exc}")
+    pf = read_points(scene.points_path)
+    assert [p.id for p in pf.correspondences.planes] == scene.plane_ids
+    assert not pf.warnings
