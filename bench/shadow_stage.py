@@ -5,8 +5,9 @@ Times, per view and for both views, in one run on the same data:
 - region generation: the 30 lights' shadow polygons (closed form; and the paper's
   five-point transfer with edge propagation);
 - sampled accumulation: rasterising them into the intensity buffer;
-- exact visibility: the analytic interval stage, with and without the surface
-  labelling it shares with every method;
+- exact visibility: the analytic interval stage, with and without labelling the
+  surfaces of the window the shadow can reach (the whole image's labelling is
+  timed too, for reference);
 - the naive baseline: one ``cv2.fillPoly`` per light, summed.
 
 Each is the median of repeated runs. It also scores each result against the 3D
@@ -135,7 +136,11 @@ def main() -> None:
         truth = syn.truth_visibility(sc, view)
         view_mus = mus if view == 0 else 1.0 - mus
         r = {}
-        r["labels"], labels = median_ms(lambda: render.surface_labels(geom.frame, corr, lifted, shape), args.repeats)
+        reaches = render._reaches(geom.frame, 1, lifted, 0.0, 1.0, shape)
+        window = render._union_window(reaches, shape)
+        r["labels_full_image"], full = median_ms(lambda: render.surface_labels(geom.frame, corr, lifted, shape), args.repeats)
+        r["labels_shadow_window"], lm = median_ms(lambda: render.surface_labels(geom.frame, corr, lifted, shape, window), args.repeats)
+        labels = full.labels
         r["regions_closed_form"], regions = median_ms(lambda: closed_form_regions(geom, lifted, view_mus), args.repeats)
         r["regions_paper"], paper = median_ms(lambda: paper_regions(geom, corr, lifted, view_mus), args.repeats)
         r["accumulate_exact_raster"], sampled = median_ms(lambda: accumulate(regions, labels, shape), args.repeats)
@@ -143,7 +148,7 @@ def main() -> None:
 
         def exact_only():
             vis = np.ones(shape, np.float32)
-            render._exact_plane(geom.frame, 0, lifted, labels, 0.0, 1.0, vis)
+            render._exact_plane(geom.frame, 0, lifted, lm, reaches, 0.0, 1.0, vis)
             return vis
 
         r["exact_given_labels"], exact = median_ms(exact_only, args.repeats)

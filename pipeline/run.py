@@ -22,7 +22,7 @@ from shadow.composite import darken
 from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
 from shadow.homography import fit_homography, height_ratio_from_intrinsics
-from shadow.render import OBJECT, ViewResult, view_visibility
+from shadow.render import ViewResult, view_visibility
 from shadow.scene import Correspondences, ViewGeometry, check_plane_consistency, lift_objects, solve_view
 
 from .config import Config, to_dict, to_toml
@@ -149,11 +149,8 @@ def _report(solution: PairSolution, corr: Correspondences, inputs: dict, config:
     views = {}
     for name, result in zip("ab", solution.views):
         vis = result.visibility
-        on_plane = result.labels >= 0
         views[name] = {
             "size": [int(vis.shape[1]), int(vis.shape[0])],
-            "plane_pixels": int(on_plane.sum()),
-            "object_pixels": int((result.labels == OBJECT).sum()),
             "shadow_pixels": int((vis < 0.98).sum()),
             "umbra_pixels": int((vis < 0.5).sum()),
             "min_visibility": float(vis.min()),

@@ -49,12 +49,13 @@ class ViewResult:
 
     Attributes:
         visibility: (H, W) float32 in [0, 1]; 1 off the receiving planes.
-        labels: (H, W) int16: plane index, :data:`OBJECT` or :data:`NONE`.
+        labels: surface labels of the window that shadows can reach (call
+            :func:`surface_labels` for a whole image).
         warnings: tuple of strings.
     """
 
     visibility: np.ndarray
-    labels: np.ndarray
+    labels: "LabelMap"
     warnings: tuple[str, ...]
 
 
@@ -68,9 +69,33 @@ def _coplanar(frame: ViewFrame, k: int, tri: np.ndarray, scale: float) -> bool:
     return bool(np.abs(tri @ frame.plane_vector(k)).max() <= COPLANAR_TOLERANCE * scale)
 
 
+@dataclass(frozen=True)
+class LabelMap:
+    """Surface labels of a window of the own view.
+
+    Attributes:
+        labels: (h, w) int16: plane index, :data:`OBJECT` or :data:`NONE`.
+        rows, cols: the window's slices in the full image.
+    """
+
+    labels: np.ndarray
+    rows: slice
+    cols: slice
+
+    def full(self, shape: tuple[int, int]) -> np.ndarray:
+        """(H, W) labels with :data:`NONE` outside the window."""
+        out = np.full(shape, NONE, dtype=np.int16)
+        out[self.rows, self.cols] = self.labels
+        return out
+
+
 def surface_labels(
-    frame: ViewFrame, corr: Correspondences, objects: list[LiftedObject], shape: tuple[int, int]
-) -> np.ndarray:
+    frame: ViewFrame,
+    corr: Correspondences,
+    objects: list[LiftedObject],
+    shape: tuple[int, int],
+    window: tuple[slice, slice] | None = None,
+) -> LabelMap:
     """Which surface each pixel of the own view shows, by a z-buffer in ``gamma``.
 
     Along a pixel's ray, ``gamma`` grows towards the own camera, so the visible
@@ -78,33 +103,81 @@ def surface_labels(
     region, an object triangle gives the ``gamma`` of its plane at ``p``. Depths are
     only evaluated where surfaces overlap.
 
-    Returns:
-        (H, W) int16 labels.
+    Args:
+        shape: (H, W) of the image.
+        window: rows and columns to label (default: the whole image).
     """
-    labels = np.full(shape, NONE, dtype=np.int16)
+    rows, cols = window if window is not None else (slice(0, shape[0]), slice(0, shape[1]))
+    size = (rows.stop - rows.start, cols.stop - cols.start)
+    origin = np.array([cols.start, rows.start], dtype=np.float64)
+    labels = np.full(size, NONE, dtype=np.int16)
     for k, plane in enumerate(corr.planes):
-        inside = polygon_mask(plane.region_a, shape)
+        inside = polygon_mask(None if plane.region_a is None else plane.region_a - origin, size)
         if k == 0:
             labels[inside] = 0
             continue
-        rows, cols = np.nonzero(inside & (labels != NONE))
-        if len(rows):
-            pix = homogeneous(np.stack([cols, rows], axis=1).astype(np.float64))
-            current = np.einsum("pk,pk->p", pix, frame.plane_v[labels[rows, cols]])
+        r, c = np.nonzero(inside & (labels != NONE))
+        if len(r):
+            pix = homogeneous(np.stack([c, r], axis=1) + origin)
+            current = np.einsum("pk,pk->p", pix, frame.plane_v[labels[r, c]])
             nearer = pix @ frame.plane_v[k] > current
-            labels[rows[nearer], cols[nearer]] = k
+            labels[r[nearer], c[nearer]] = k
         labels[inside & (labels == NONE)] = k
-    object_depth = np.full(shape, -np.inf)
+    object_depth = np.full(size, -np.inf)
     scale = _gamma_scale(objects)
     for obj in objects:
-        for tri in obj.points[_front_faces(obj)]:
-            _cover_triangle(frame, tri, labels, object_depth, scale)
-    return labels
+        if obj.convex and len(obj.triangles):
+            _cover_convex(frame, obj, labels, object_depth, origin, scale)
+        else:
+            for tri in obj.points[obj.triangles]:
+                _cover_triangle(frame, tri, labels, object_depth, origin, scale)
+    return LabelMap(labels, rows, cols)
 
 
-def _cover_triangle(frame: ViewFrame, tri: np.ndarray, labels: np.ndarray, object_depth: np.ndarray, scale: float) -> None:
+def _cover_convex(frame, obj: LiftedObject, labels, object_depth, origin, scale) -> None:
+    """Label a convex object's pixels in one pass (in place).
+
+    Its image is the convex hull of its projected vertices, and along a pixel's ray
+    it is entered where the last front-face half-space is crossed: the smallest
+    ``gamma`` among its front faces' planes at that pixel.
+    """
+    tris = _front_faces(obj)
+    if not len(tris):
+        return
+    pts = obj.points[np.unique(tris)]
+    hull = _convex_hull_2d(pts[:, :2] / pts[:, 2:3] - origin)
+    if len(hull) < 3:
+        return
+    window = bbox_pixels(hull.min(0), hull.max(0), labels.shape)
+    if window is None:
+        return
+    rows, cols = window
+    r, c = np.nonzero(polygon_mask(hull - [cols.start, rows.start], (rows.stop - rows.start, cols.stop - cols.start)))
+    r, c = r + rows.start, c + cols.start
+    pix_h = homogeneous(np.stack([c, r], axis=1) + origin)
+    corners = obj.points[tris]
+    normals = cofactor4(corners[:, 0], corners[:, 1], corners[:, 2], 3)
+    usable = np.abs(normals[:, 3]) > 1e-300
+    face_gamma = -(pix_h @ normals[usable, :3].T) / normals[usable, 3]  # (P, F)
+    entry = np.argmin(face_gamma, axis=1)
+    gamma = face_gamma[np.arange(len(r)), entry]
+    lab = labels[r, c]
+    on_plane = lab >= 0
+    current = object_depth[r, c]
+    current[on_plane] = np.einsum("pk,pk->p", pix_h[on_plane], frame.plane_v[lab[on_plane]])
+    hides = gamma > current
+    # A face lying in a receiving plane (a slab's top) never hides that plane.
+    for f, tri in enumerate(corners[usable]):
+        for k in range(len(frame.plane_v)):
+            if _coplanar(frame, k, tri, scale):
+                hides &= ~((entry == f) & (lab == k))
+    labels[r[hides], c[hides]] = OBJECT
+    object_depth[r[hides], c[hides]] = gamma[hides]
+
+
+def _cover_triangle(frame, tri, labels, object_depth, origin, scale) -> None:
     """Label the pixels where this triangle is nearer than what they show (in place)."""
-    xy = tri[:, :2] / tri[:, 2:3]
+    xy = tri[:, :2] / tri[:, 2:3] - origin
     window = bbox_pixels(xy.min(0), xy.max(0), labels.shape)
     normal = cofactor4(tri[0], tri[1], tri[2], 3)
     if window is None or abs(normal[3]) < 1e-300:
@@ -113,7 +186,7 @@ def _cover_triangle(frame: ViewFrame, tri: np.ndarray, labels: np.ndarray, objec
     r, c = np.nonzero(polygon_mask(xy - [cols.start, rows.start], (rows.stop - rows.start, cols.stop - cols.start)))
     r, c = r + rows.start, c + cols.start
     lab = labels[r, c]
-    pix_h = homogeneous(np.stack([c, r], axis=1).astype(np.float64))
+    pix_h = homogeneous(np.stack([c, r], axis=1) + origin)
     gamma = -(pix_h @ normal[:3]) / normal[3]
     on_plane = lab >= 0
     current = object_depth[r, c]
@@ -188,15 +261,18 @@ def _convex_hull_2d(points: np.ndarray) -> np.ndarray:
     return np.array(half(pts) + half(pts[::-1]))
 
 
-def _plane_pixels(labels: np.ndarray, k: int, window, hull: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels of plane k in a window (and inside ``hull``): (P, 2) coordinates and flat image indices."""
-    rows, cols = window
-    mask = labels[rows, cols] == k
+def _plane_pixels(lm: LabelMap, k: int, width: int, window, hull: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of plane k in a window (and inside ``hull``): (P, 2) coordinates and flat indices into the image."""
+    rows = slice(max(window[0].start, lm.rows.start), min(window[0].stop, lm.rows.stop))
+    cols = slice(max(window[1].start, lm.cols.start), min(window[1].stop, lm.cols.stop))
+    if rows.start >= rows.stop or cols.start >= cols.stop:
+        return np.empty((0, 2)), np.empty(0, dtype=np.int64)
+    mask = lm.labels[rows.start - lm.rows.start : rows.stop - lm.rows.start, cols.start - lm.cols.start : cols.stop - lm.cols.start] == k
     if hull is not None and len(hull) >= 3:
         mask &= polygon_mask(hull - [cols.start, rows.start], mask.shape)
     r, c = np.nonzero(mask)
     r, c = r + rows.start, c + cols.start
-    return np.stack([c, r], axis=1).astype(np.float64), r * labels.shape[1] + c
+    return np.stack([c, r], axis=1).astype(np.float64), r * width + c
 
 
 def _casting_triangles(frame: ViewFrame, k: int, obj: LiftedObject, scale: float) -> np.ndarray:
@@ -229,21 +305,41 @@ def _facing_some(frame: ViewFrame, obj: LiftedObject, tris: np.ndarray, k: int, 
     return tris[facing.any(axis=0)]
 
 
-def _objects_on_plane(frame, k, objects, labels, mu0, mu1):
+def _reaches(frame: ViewFrame, n_planes: int, objects: list[LiftedObject], mu0: float, mu1: float, shape) -> dict:
+    """``(k, object index) -> (triangles, window, hull)`` for every object that can shadow plane k."""
+    scale = _gamma_scale(objects)
+    out = {}
+    for k in range(n_planes):
+        for n, obj in enumerate(objects):
+            tris = _casting_triangles(frame, k, obj, scale)
+            reach = _shadow_reach(frame, k, obj, mu0, mu1, shape) if len(tris) else None
+            if reach is not None:
+                out[k, n] = (tris, *reach)
+    return out
+
+
+def _union_window(reaches: dict, shape) -> tuple[slice, slice] | None:
+    """The smallest window holding every shadow reach."""
+    if not reaches:
+        return None
+    windows = [r[1] for r in reaches.values()]
+    return (
+        slice(min(w[0].start for w in windows), max(w[0].stop for w in windows)),
+        slice(min(w[1].start for w in windows), max(w[1].stop for w in windows)),
+    )
+
+
+def _objects_on_plane(frame, k, objects, lm: LabelMap, reaches: dict, width: int):
     """Yield (triangle points (T, 3, 4), convex, pixel coordinates, flat indices) per object.
 
     The pixels are those of plane k that the object's shadow can reach for a light
-    anywhere in [mu0, mu1].
+    anywhere in the light range.
     """
-    scale = _gamma_scale(objects)
-    for obj in objects:
-        tris = _casting_triangles(frame, k, obj, scale)
-        if not len(tris):
+    for n, obj in enumerate(objects):
+        if (k, n) not in reaches:
             continue
-        reach = _shadow_reach(frame, k, obj, mu0, mu1, labels.shape)
-        if reach is None:
-            continue
-        pix, flat = _plane_pixels(labels, k, *reach)
+        tris, window, hull = reaches[k, n]
+        pix, flat = _plane_pixels(lm, k, width, window, hull)
         if not len(pix):
             continue
         if obj.convex:
@@ -251,9 +347,9 @@ def _objects_on_plane(frame, k, objects, labels, mu0, mu1):
         yield obj.points[tris], obj.convex, pix, flat
 
 
-def _exact_plane(frame, k, objects, labels, mu0, mu1, out) -> None:
+def _exact_plane(frame, k, objects, lm, reaches, mu0, mu1, out) -> None:
     parts = []
-    for tris, convex, pix, flat in _objects_on_plane(frame, k, objects, labels, mu0, mu1):
+    for tris, convex, pix, flat in _objects_on_plane(frame, k, objects, lm, reaches, out.shape[1]):
         ts = triangle_set(frame, k, tris)
         if mu1 == mu0:
             hit = point_light_shadowed(ts, homogeneous(pix), mu0)
@@ -284,9 +380,9 @@ def _merge_objects(parts, mu0, mu1, out) -> None:
     out.reshape(-1)[all_flat] = exact_visibility([(lo, hi)], mu0, mu1)
 
 
-def _sampled_plane(frame, k, objects, labels, mus, out) -> None:
+def _sampled_plane(frame, k, objects, lm, reaches, mus, out) -> None:
     """Closed-form trajectories: per light, rasterise each triangle's clipped shadow polygon."""
-    reach = list(_objects_on_plane(frame, k, objects, labels, mus.min(), mus.max()))
+    reach = list(_objects_on_plane(frame, k, objects, lm, reaches, out.shape[1]))
     buffer = _IntensityBuffer(out)
     for mu in mus:
         for tris, _, pix, flat in reach:
@@ -343,19 +439,25 @@ def view_visibility(
     frame = geom.frame
     mu0, mu1 = sorted(float(m) for m in mu_range)
     warnings = _light_warnings(frame, corr, mu0, mu1)
-    labels = surface_labels(frame, corr, objects, shape)
+    if method not in ("exact", "sampled", "paper"):
+        raise ValueError(f"unknown method '{method}': expected exact, sampled or paper")
     vis = np.ones(shape, dtype=np.float32)
     mus = light_samples(mu0, mu1, lights)
+    span = (mu0, mu1) if method == "exact" else (float(mus.min()), float(mus.max()))
+    reaches = _reaches(frame, len(corr.planes), objects, *span, shape)
+    window = _union_window(reaches, shape)
+    if window is None:  # no object can shadow any plane
+        return ViewResult(vis, LabelMap(np.empty((0, 0), np.int16), slice(0, 0), slice(0, 0)), tuple(warnings))
+    # Only the pixels some shadow can reach need to know what surface they show.
+    lm = surface_labels(frame, corr, objects, shape, window)
     for k in range(len(corr.planes)):
         if method == "exact":
-            _exact_plane(frame, k, objects, labels, mu0, mu1, vis)
+            _exact_plane(frame, k, objects, lm, reaches, mu0, mu1, vis)
         elif method == "sampled":
-            _sampled_plane(frame, k, objects, labels, mus, vis)
-        elif method == "paper":
-            warnings += _paper_plane(geom, corr, k, objects, labels, mus, vis)
+            _sampled_plane(frame, k, objects, lm, reaches, mus, vis)
         else:
-            raise ValueError(f"unknown method '{method}': expected exact, sampled or paper")
-    return ViewResult(vis, labels, tuple(warnings))
+            warnings += _paper_plane(geom, corr, k, objects, lm, reaches, mus, vis)
+    return ViewResult(vis, lm, tuple(warnings))
 
 
 def _light_warnings(frame: ViewFrame, corr: Correspondences, mu0: float, mu1: float) -> list[str]:
@@ -413,7 +515,7 @@ def _object_edges(obj: LiftedObject) -> np.ndarray:
     return np.unique(np.sort(edges, axis=1), axis=0)
 
 
-def _paper_plane(geom, corr, k, objects, labels, mus, out) -> list[str]:
+def _paper_plane(geom, corr, k, objects, lm, reaches, mus, out) -> list[str]:
     plane = corr.planes[k]
     frame = geom.frame
     if len(plane.point_ids) < 5:
@@ -426,16 +528,14 @@ def _paper_plane(geom, corr, k, objects, labels, mus, out) -> list[str]:
     rho_k = frame.plane_height_ratio(k)
     scale = _gamma_scale(objects)
     jobs = []
-    for obj, obj_in, far in zip(objects, corr.objects, fars):
+    for n, (obj, obj_in, far) in enumerate(zip(objects, corr.objects, fars)):
         x_own = obj.points[:, :2] / obj.points[:, 2:3]
         placed = np.isfinite(far).all(1) & np.isfinite(x_own).all(1)
         moving = placed & ~(obj_in.base & (obj_in.plane == k))
-        if moving.sum() < 2:
+        if moving.sum() < 2 or (k, n) not in reaches:
             continue
-        reach = _shadow_reach(frame, k, obj, mus.min(), mus.max(), labels.shape)
-        if reach is None:
-            continue
-        pix, flat = _plane_pixels(labels, k, *reach)
+        _, window, hull = reaches[k, n]
+        pix, flat = _plane_pixels(lm, k, out.shape[1], window, hull)
         e_own = _trajectory_epipole(x_own[moving], far[moving])
         seed, c_seed = _paper_seed(x_own, far, moving, e_own)
         tris = [t for t in obj.triangles if _casts_on(frame, k, obj.points[t], scale)]

@@ -3,7 +3,7 @@ import pytest
 from skimage.morphology import dilation, disk
 
 from pipeline import synthetic as syn
-from shadow.render import view_visibility
+from shadow.render import surface_labels, view_visibility
 from shadow.visibility import union_length
 from tests.conftest import SIZE, scene, truth, view_inputs
 
@@ -28,7 +28,11 @@ def test_exact_visibility_matches_3d_truth(kind, view):
     ref = truth(kind, view)
     valid = np.isfinite(ref)
     # The z-buffer finds exactly the receiving-plane pixels the ray caster finds.
-    assert np.array_equal(result.labels >= 0, valid)
+    labels = surface_labels(geom.frame, corr, lifted, SHAPE).labels
+    assert np.array_equal(labels >= 0, valid)
+    # ... and the window the run labels agrees with the full map.
+    lm = result.labels
+    assert np.array_equal(lm.labels, labels[lm.rows, lm.cols])
     assert np.all(result.visibility[~valid] == 1.0)
     err = np.abs(result.visibility - np.where(valid, ref, 1.0))
     edges = edge_pixels(ref)
