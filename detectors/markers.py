@@ -191,7 +191,7 @@ def _edge_line(linear: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndar
     pts = base + offsets[:, None] * outward
     for _ in range(2):  # total least squares, then drop outlying profiles once
         mean = pts.mean(axis=0)
-        normal = np.linalg.svd(pts - mean)[2][1]
+        normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
         dist = (pts - mean) @ normal
         mad = np.median(np.abs(dist - np.median(dist))) + 1e-6
         keep = np.abs(dist) < max(4.0 * 1.4826 * mad, 0.05)
@@ -199,7 +199,7 @@ def _edge_line(linear: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndar
             break
         pts = pts[keep]
     mean = pts.mean(axis=0)
-    normal = np.linalg.svd(pts - mean)[2][1]
+    normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
     return np.array([normal[0], normal[1], -normal @ mean])
 
 

@@ -1,0 +1,3 @@
+"""Feature backends, one module per library; look them up through :mod:`detectors.registry`."""
+
+__all__: list[str] = []

@@ -1,0 +1,245 @@
+"""Object corners inside a mask, and the fewest-vertex polygon that fits a silhouette.
+
+DESIGN §6: model no more than the scene needs, a polygon with the fewest vertices
+that fits the silhouette to about a pixel. :func:`fit_polygon` searches the
+Douglas–Peucker tolerance (``cv2.approxPolyDP``) for the fewest vertices whose
+outline stays within ``tol_px`` (symmetric Hausdorff distance) of the mask's
+sub-pixel boundary, then refines each vertex as the meet of lines fitted to the
+boundary runs on either side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import skimage.measure
+from scipy.spatial import cKDTree
+
+from shadow.failure import Failed
+
+from .features import check_mask, to_gray
+from .types import Polygon
+
+__all__ = ["CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon"]
+
+
+@dataclass(frozen=True)
+class CornerOptions:
+    """Shi–Tomasi / Harris corner options (``cv2.goodFeaturesToTrack`` + ``cv2.cornerSubPix``).
+
+    Attributes:
+        max_corners: at most this many corners (>= 1).
+        quality_level: minimum eigenvalue (or Harris response) relative to the best, in (0, 1).
+        min_distance_px: minimum spacing between corners (>= 0).
+        block_size: structure-tensor window (odd, >= 3).
+        harris: use the Harris response instead of Shi–Tomasi's minimum eigenvalue.
+        harris_k: Harris ``k`` in (0, 0.25).
+        subpix_radius: ``cornerSubPix`` half window (>= 1); 0 disables sub-pixel refinement.
+    """
+
+    max_corners: int = 200
+    quality_level: float = 0.01
+    min_distance_px: float = 5.0
+    block_size: int = 5
+    harris: bool = False
+    harris_k: float = 0.04
+    subpix_radius: int = 4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.max_corners, int) or self.max_corners < 1:
+            raise ValueError(f"max_corners {self.max_corners!r} must be an int >= 1")
+        if not 0.0 < self.quality_level < 1.0:
+            raise ValueError(f"quality_level {self.quality_level!r} must be in (0, 1)")
+        if not self.min_distance_px >= 0:
+            raise ValueError(f"min_distance_px {self.min_distance_px!r} must be >= 0")
+        if not isinstance(self.block_size, int) or self.block_size < 3 or self.block_size % 2 == 0:
+            raise ValueError(f"block_size {self.block_size!r} must be an odd int >= 3")
+        if not 0.0 < self.harris_k < 0.25:
+            raise ValueError(f"harris_k {self.harris_k!r} must be in (0, 0.25)")
+        if not isinstance(self.subpix_radius, int) or self.subpix_radius < 0:
+            raise ValueError(f"subpix_radius {self.subpix_radius!r} must be an int >= 0")
+
+
+def detect_corners(image: np.ndarray, mask: np.ndarray | None = None,
+                   options: CornerOptions = CornerOptions()) -> np.ndarray:
+    """Corners (Shi & Tomasi 1994, or Harris & Stephens 1988), optionally sub-pixel.
+
+    Args:
+        image: (H, W) or (H, W, 3) uint8 image.
+        mask: optional (H, W) bool; corners only where True.
+        options: see :class:`CornerOptions`.
+
+    Returns:
+        (N, 2) float64 corner pixels, strongest first; (0, 2) if none.
+    """
+    gray = to_gray(image)
+    mask = check_mask(mask, gray.shape)
+    cv_mask = None if mask is None else mask.astype(np.uint8) * 255
+    pts = cv2.goodFeaturesToTrack(gray, options.max_corners, options.quality_level, options.min_distance_px,
+                                  mask=cv_mask, blockSize=options.block_size,
+                                  useHarrisDetector=options.harris, k=options.harris_k)
+    if pts is None:
+        return np.zeros((0, 2))
+    pts = pts.reshape(-1, 2).astype(np.float32)
+    if options.subpix_radius > 0:
+        win = (options.subpix_radius, options.subpix_radius)
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-3)
+        pts = cv2.cornerSubPix(gray, pts.reshape(-1, 1, 2), win, (-1, -1), crit).reshape(-1, 2)
+    return pts.astype(np.float64)
+
+
+def mask_boundary(mask: np.ndarray) -> np.ndarray | Failed:
+    """Sub-pixel outer boundary of the largest region of a binary mask.
+
+    The boundary is the 0.5 iso-line between pixel centres (``skimage.measure.find_contours``),
+    i.e. half a pixel outside the outermost True pixel centres: the region's area outline.
+
+    Args:
+        mask: (H, W) bool.
+
+    Returns:
+        (K, 2) (x, y) closed boundary (first point not repeated), or :class:`Failed` if empty.
+    """
+    mask = np.asarray(mask).astype(bool)
+    if mask.ndim != 2:
+        raise ValueError(f"mask must be (H, W), got shape {mask.shape}")
+    if not mask.any():
+        return Failed("mask is empty: no silhouette to fit")
+    padded = np.pad(mask, 1).astype(np.float64)
+    contours = skimage.measure.find_contours(padded, 0.5)
+    # largest area region's outer contour (shoelace area)
+    def area(c: np.ndarray) -> float:
+        return 0.5 * abs(np.dot(c[:, 0], np.roll(c[:, 1], 1)) - np.dot(c[:, 1], np.roll(c[:, 0], 1)))
+    rc = max(contours, key=area)
+    xy = rc[:, ::-1] - 1.0  # (row, col) -> (x, y), undo the padding
+    if np.allclose(xy[0], xy[-1]):
+        xy = xy[:-1]
+    return xy
+
+
+def _densify(poly: np.ndarray, step_px: float) -> np.ndarray:
+    """Points every ``step_px`` or closer along the closed (V, 2) polyline, (M, 2)."""
+    nxt = np.roll(poly, -1, axis=0)
+    counts = np.maximum(1, np.ceil(np.linalg.norm(nxt - poly, axis=1) / step_px).astype(int))
+    return np.concatenate([a + np.arange(n)[:, None] / n * (b - a) for a, b, n in zip(poly, nxt, counts)])
+
+
+def _to_outline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """(N,) exact distance of (N, 2) points to the closed (V, 2) polygon outline."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(((points[:, None] - a[None]) * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0, 1)
+    return np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=-1).min(axis=1)
+
+
+class _Boundary:
+    """A closed boundary with a KD-tree of its densified samples, for repeated distance queries."""
+
+    def __init__(self, boundary: np.ndarray, step_px: float = 0.1) -> None:
+        self.points = boundary
+        self.tree = cKDTree(_densify(boundary, step_px))
+        self.step_px = step_px
+
+    def hausdorff(self, poly: np.ndarray) -> float:
+        forward = _to_outline(self.points, poly).max()
+        backward = self.tree.query(_densify(poly, self.step_px))[0].max()
+        return float(max(forward, backward))
+
+
+def hausdorff_to_polygon(boundary: np.ndarray, poly: np.ndarray, step_px: float = 0.1) -> float:
+    """Symmetric Hausdorff distance (px) between a (K, 2) closed boundary and a (V, 2) polygon outline.
+
+    Boundary points to the outline are exact; outline to boundary uses samples every
+    ``step_px`` (overestimates by at most ``step_px / 2``).
+    """
+    return _Boundary(np.asarray(boundary, dtype=np.float64), step_px).hausdorff(np.asarray(poly, dtype=np.float64))
+
+
+def _dp(boundary: np.ndarray, eps: float, start: int) -> np.ndarray:
+    """Douglas–Peucker on the closed boundary rotated to begin at index ``start``."""
+    rolled = np.roll(boundary, -start, axis=0).astype(np.float32).reshape(-1, 1, 2)
+    return cv2.approxPolyDP(rolled, eps, True).reshape(-1, 2).astype(np.float64)
+
+
+def _refine_vertices(boundary: np.ndarray, poly: np.ndarray, trim_px: float = 1.5) -> np.ndarray:
+    """Vertices as meets of total-least-squares lines fitted to each edge's boundary run.
+
+    Boundary points within ``trim_px`` of a vertex (the rounded corner) are left out.
+    """
+    lines = []
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        ab = b - a
+        length = np.linalg.norm(ab)
+        t = (boundary - a) @ ab / max(length**2, 1e-12)
+        d = np.abs(np.cross(ab, boundary - a)) / max(length, 1e-12)
+        run = boundary[(t * length > trim_px) & ((1 - t) * length > trim_px) & (d < 2.0)]
+        if len(run) < 3:
+            return poly
+        mean = run.mean(axis=0)
+        normal = np.linalg.svd(run - mean, full_matrices=False)[2][1]
+        lines.append(np.array([normal[0], normal[1], -normal @ mean]))
+    out = np.empty_like(poly)
+    for k in range(len(poly)):
+        x = np.cross(lines[k - 1], lines[k])
+        if abs(x[2]) < 1e-9:
+            return poly
+        out[k] = x[:2] / x[2]
+    return out
+
+
+def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, starts: int = 4,
+                refine: bool = True) -> Polygon | Failed:
+    """The polygon with the fewest vertices within ``tol_px`` (Hausdorff) of the mask's boundary.
+
+    Binary search on the Douglas–Peucker tolerance for the largest one whose polygon
+    (after vertex refinement, if ``refine``) still fits, from ``starts`` evenly spaced
+    starting points of the closed boundary (DP on a closed curve depends on where it
+    starts); the fewest vertices win, then the smaller distance.
+
+    Args:
+        mask: (H, W) bool silhouette (its largest region is used).
+        tol_px: fit tolerance in pixels (> 0).
+        max_vertices: a fit needing more vertices is a failure (>= 3).
+        starts: number of starting points tried (>= 1).
+        refine: move the vertices to the meets of lines fitted to the edges' boundary runs.
+
+    Returns:
+        :class:`Polygon` (vertices in boundary order), or :class:`Failed`.
+    """
+    if not tol_px > 0:
+        raise ValueError(f"tol_px {tol_px!r} must be > 0")
+    if max_vertices < 3 or starts < 1:
+        raise ValueError(f"max_vertices {max_vertices!r} must be >= 3 and starts {starts!r} >= 1")
+    boundary = mask_boundary(mask)
+    if isinstance(boundary, Failed):
+        return boundary
+    index = _Boundary(boundary)
+    span = float(np.ptp(boundary, axis=0).max())
+
+    def attempt(eps: float, start: int) -> tuple[np.ndarray, float] | None:
+        poly = _dp(boundary, eps, start)
+        if len(poly) < 3:
+            return None
+        if refine:
+            poly = _refine_vertices(boundary, poly)
+        dist = index.hausdorff(poly)
+        return (poly, dist) if dist <= tol_px else None
+
+    best: tuple[np.ndarray, float] | None = None
+    for start in np.linspace(0, len(boundary), starts, endpoint=False).astype(int):
+        lo, hi = 0.0, max(2.0 * tol_px, 0.25 * span)
+        found = attempt(0.5 * tol_px, start)
+        for _ in range(16):
+            mid = 0.5 * (lo + hi)
+            fit = attempt(mid, start)
+            if fit is not None:
+                lo, found = mid, fit
+            else:
+                hi = mid
+        if found is not None and (best is None or (len(found[0]), found[1]) < (len(best[0]), best[1])):
+            best = found
+    if best is None or len(best[0]) > max_vertices:
+        return Failed(f"no polygon with at most {max_vertices} vertices fits the silhouette within {tol_px} px")
+    return Polygon(vertices=best[0], hausdorff_px=best[1])

@@ -1,0 +1,222 @@
+"""Natural keypoints: the backend protocol, shared options and preprocessing, and matching.
+
+Each backend (``detectors/backends/*``) turns one grey image into :class:`Keypoints`;
+:func:`match_keypoints` turns two sets into :class:`Matches` with Lowe's ratio test
+(Lowe 2004, §7.1), mutual nearest neighbours, or both.
+
+Low-texture floors (the concrete of Middlebury's motorcycle pair) need their own
+settings: a lower ``contrast_threshold``, ``clahe=True``, and a detection ``mask``
+restricted to the candidate plane region, so that the keypoint budget is not spent
+on the textured objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+import torch
+
+from .types import Keypoints, Matches
+
+__all__ = [
+    "FeatureOptions",
+    "MatchOptions",
+    "FeatureBackend",
+    "MATCH_METHODS",
+    "to_gray",
+    "preprocess",
+    "check_mask",
+    "keep_in_mask",
+    "top_k",
+    "descriptor_distances",
+    "match_keypoints",
+]
+
+MATCH_METHODS: tuple[str, ...] = ("ratio", "mutual", "ratio_mutual")
+
+
+@dataclass(frozen=True)
+class FeatureOptions:
+    """Detection options shared by all backends.
+
+    Attributes:
+        max_keypoints: keep at most this many keypoints, strongest first (> 0).
+        contrast_threshold: SIFT's DoG contrast threshold on [0, 1] intensities (OpenCV
+            default 0.04; 0.01 for low-texture floors). Backends without DoG map it
+            onto their own threshold (documented per backend), in (0, 1).
+        clahe: equalise contrast locally (CLAHE) before detection.
+        clahe_clip: CLAHE clip limit (> 0).
+        clahe_tiles: CLAHE tile grid size per axis (>= 1).
+    """
+
+    max_keypoints: int = 4000
+    contrast_threshold: float = 0.04
+    clahe: bool = False
+    clahe_clip: float = 2.0
+    clahe_tiles: int = 8
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.max_keypoints, int) or self.max_keypoints < 1:
+            raise ValueError(f"max_keypoints {self.max_keypoints!r} must be a positive int")
+        if not 0.0 < self.contrast_threshold < 1.0:
+            raise ValueError(f"contrast_threshold {self.contrast_threshold!r} must be in (0, 1)")
+        if not self.clahe_clip > 0:
+            raise ValueError(f"clahe_clip {self.clahe_clip!r} must be > 0")
+        if not isinstance(self.clahe_tiles, int) or self.clahe_tiles < 1:
+            raise ValueError(f"clahe_tiles {self.clahe_tiles!r} must be an int >= 1")
+
+
+@dataclass(frozen=True)
+class MatchOptions:
+    """How descriptors are matched.
+
+    Attributes:
+        method: one of ``MATCH_METHODS``: ``"ratio"`` (Lowe's test A -> B),
+            ``"mutual"`` (mutual nearest neighbours), ``"ratio_mutual"`` (both).
+        ratio: Lowe's ratio of nearest to second-nearest distance, in (0, 1].
+        max_distance: reject matches whose descriptor distance exceeds this (None: no limit).
+    """
+
+    method: str = "ratio_mutual"
+    ratio: float = 0.8
+    max_distance: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in MATCH_METHODS:
+            raise ValueError(f"method {self.method!r} is not one of {MATCH_METHODS}")
+        if not 0.0 < self.ratio <= 1.0:
+            raise ValueError(f"ratio {self.ratio!r} must be in (0, 1]")
+        if self.max_distance is not None and not self.max_distance > 0:
+            raise ValueError(f"max_distance {self.max_distance!r} must be > 0 or None")
+
+
+@runtime_checkable
+class FeatureBackend(Protocol):
+    """A keypoint detector + descriptor."""
+
+    name: str
+
+    def detect(self, image: np.ndarray, options: FeatureOptions = FeatureOptions(),
+               mask: np.ndarray | None = None) -> Keypoints:
+        """Keypoints of one image.
+
+        Args:
+            image: (H, W) or (H, W, 3) uint8 image (3 channels read as BGR).
+            options: detection options.
+            mask: optional (H, W) bool; keypoints are detected only where True.
+        """
+        ...
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 grey image from (H, W) or (H, W, 3) uint8 BGR."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise ValueError(f"expected a uint8 image, got dtype {image.dtype}")
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim != 2:
+        raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {image.shape}")
+    return image
+
+
+def preprocess(image: np.ndarray, options: FeatureOptions) -> np.ndarray:
+    """(H, W) uint8 grey image, CLAHE-equalised when ``options.clahe``."""
+    gray = to_gray(image)
+    if options.clahe:
+        tiles = (options.clahe_tiles, options.clahe_tiles)
+        gray = cv2.createCLAHE(clipLimit=options.clahe_clip, tileGridSize=tiles).apply(gray)
+    return gray
+
+
+def check_mask(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    """The mask as (H, W) bool, or None; ValueError if its shape is not the image's ``shape``."""
+    if mask is None:
+        return None
+    mask = np.asarray(mask)
+    if mask.shape != tuple(shape):
+        raise ValueError(f"mask shape {mask.shape} differs from the image's {tuple(shape)}")
+    return mask.astype(bool)
+
+
+def keep_in_mask(xy: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """(N,) bool: which of the (N, 2) pixels fall on True pixels of the (H, W) mask."""
+    if mask is None:
+        return np.ones(len(xy), dtype=bool)
+    ij = np.rint(xy).astype(np.int64)
+    h, w = mask.shape
+    inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+    keep = np.zeros(len(xy), dtype=bool)
+    keep[inside] = mask[ij[inside, 1], ij[inside, 0]]
+    return keep
+
+
+def top_k(kp: Keypoints, k: int) -> Keypoints:
+    """The ``k`` highest-scoring keypoints (all of them if there are fewer)."""
+    if len(kp) <= k:
+        return kp
+    order = np.argsort(-kp.scores, kind="stable")[:k]
+    return Keypoints(kp.xy[order], kp.descriptors[order], kp.scores[order], kp.scales[order])
+
+
+def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
+    """(Na, Nb) float32 distances: Hamming bits for uint8 (packed binary), else L2.
+
+    Args:
+        desc_a: (Na, D) descriptors of A.
+        desc_b: (Nb, D) descriptors of B, same dtype and width.
+    """
+    if desc_a.shape[1:] != desc_b.shape[1:] or desc_a.dtype != desc_b.dtype:
+        raise ValueError(f"descriptors differ: {desc_a.shape} {desc_a.dtype} vs {desc_b.shape} {desc_b.dtype}")
+    if desc_a.dtype == np.uint8:
+        bits_a = torch.from_numpy(np.unpackbits(desc_a, axis=1).astype(np.float32))
+        bits_b = torch.from_numpy(np.unpackbits(desc_b, axis=1).astype(np.float32))
+        # Hamming = |a| + |b| - 2 a.b for 0/1 vectors
+        d = bits_a.sum(1, keepdim=True) + bits_b.sum(1)[None] - 2.0 * bits_a @ bits_b.T
+        return d.numpy()
+    a = torch.from_numpy(np.ascontiguousarray(desc_a, dtype=np.float32))
+    b = torch.from_numpy(np.ascontiguousarray(desc_b, dtype=np.float32))
+    return torch.cdist(a, b).numpy()
+
+
+def match_keypoints(kp_a: Keypoints, kp_b: Keypoints, options: MatchOptions = MatchOptions()) -> Matches:
+    """Putative matches between two keypoint sets.
+
+    The score is ``1 - d1 / d2`` (the ratio test's margin; 1 when B has one keypoint).
+
+    Args:
+        kp_a, kp_b: keypoints of A and B from the same backend.
+        options: see :class:`MatchOptions`.
+
+    Returns:
+        :class:`Matches` with ``idx_a`` ascending; empty if either set is empty.
+    """
+    if len(kp_a) == 0 or len(kp_b) == 0:
+        return _empty_matches()
+    dist = descriptor_distances(kp_a.descriptors, kp_b.descriptors)
+    rows = np.arange(len(kp_a))
+    nn_ab = np.argmin(dist, axis=1)
+    d1 = dist[rows, nn_ab]
+    if dist.shape[1] > 1:
+        d2 = np.partition(dist, 1, axis=1)[:, 1]
+    else:
+        d2 = np.full(len(kp_a), np.inf)
+    ratio = np.where(d2 > 0, d1 / np.where(d2 > 0, d2, 1.0), 1.0)
+    keep = np.ones(len(kp_a), dtype=bool)
+    if options.method in ("ratio", "ratio_mutual"):
+        keep &= ratio <= options.ratio
+    if options.method in ("mutual", "ratio_mutual"):
+        keep &= np.argmin(dist, axis=0)[nn_ab] == rows
+    if options.max_distance is not None:
+        keep &= d1 <= options.max_distance
+    ia, ib = rows[keep], nn_ab[keep]
+    return Matches(kp_a.xy[ia], kp_b.xy[ib], (1.0 - ratio[keep]).astype(np.float64), ia.astype(np.int64), ib.astype(np.int64))
+
+
+def _empty_matches() -> Matches:
+    z = np.zeros((0, 2))
+    e = np.zeros(0, dtype=np.int64)
+    return Matches(z, z.copy(), np.zeros(0), e, e.copy())

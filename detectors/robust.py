@@ -1,0 +1,370 @@
+"""Robust two-view geometry from matches: plane homographies, the epipole, guided matching.
+
+* :func:`fit_plane_homography`: ``cv2.findHomography`` with USAC MAGSAC++ (Barath et al.
+  2020), then the normalised DLT of :mod:`shadow.homography` on its inliers.
+* :func:`fit_planes`: sequential RANSAC over several planes with a significance test
+  for each added plane (support, spatial extent, and difference from the planes
+  already found), so a single-plane scene yields one plane.
+* :func:`fit_epipole_robust`: RANSAC (``skimage.measure.ransac``) over plane-parallax
+  lines (DESIGN §4), then least squares with :func:`shadow.epipolar.fit_epipole`.
+* :func:`guided_corner_matches`: object corners matched along epipolar lines of
+  ``F = [e_b]_x H_ab`` (Hartley & Zisserman eq. 13.3) by patch NCC with a mutual check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import skimage.measure
+
+from shadow.epipolar import fit_epipole, fundamental_from_plane
+from shadow.failure import Failed
+from shadow.homography import fit_homography, transfer_error
+from shadow.projective import homogeneous
+
+from .types import EpipoleFit, Matches, PlaneFit
+
+__all__ = [
+    "HOMOGRAPHY_METHODS",
+    "HomographyOptions",
+    "MultiPlaneOptions",
+    "EpipoleOptions",
+    "GuidedOptions",
+    "fit_plane_homography",
+    "fit_planes",
+    "fit_epipole_robust",
+    "epipolar_distance",
+    "guided_corner_matches",
+]
+
+HOMOGRAPHY_METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC, "usac_accurate": cv2.USAC_ACCURATE}
+
+
+@dataclass(frozen=True)
+class HomographyOptions:
+    """Robust homography options.
+
+    Attributes:
+        method: one of ``HOMOGRAPHY_METHODS``.
+        threshold_px: inlier threshold on the transfer error in B, pixels (> 0).
+        min_inliers: fewer inliers than this is a failure (>= 4).
+        confidence: RANSAC confidence in (0, 1).
+        max_iters: RANSAC iteration cap (>= 1).
+    """
+
+    method: str = "magsac"
+    threshold_px: float = 2.0
+    min_inliers: int = 30
+    confidence: float = 0.999
+    max_iters: int = 10000
+
+    def __post_init__(self) -> None:
+        if self.method not in HOMOGRAPHY_METHODS:
+            raise ValueError(f"method {self.method!r} is not one of {sorted(HOMOGRAPHY_METHODS)}")
+        if not self.threshold_px > 0:
+            raise ValueError(f"threshold_px {self.threshold_px!r} must be > 0")
+        if not isinstance(self.min_inliers, int) or self.min_inliers < 4:
+            raise ValueError(f"min_inliers {self.min_inliers!r} must be an int >= 4")
+        if not 0.0 < self.confidence < 1.0:
+            raise ValueError(f"confidence {self.confidence!r} must be in (0, 1)")
+        if not isinstance(self.max_iters, int) or self.max_iters < 1:
+            raise ValueError(f"max_iters {self.max_iters!r} must be an int >= 1")
+
+
+@dataclass(frozen=True)
+class MultiPlaneOptions:
+    """When sequential fitting accepts another plane.
+
+    Attributes:
+        homography: options of each single-plane fit (its ``min_inliers`` is the floor).
+        max_planes: stop after this many planes (>= 1).
+        min_support: a further plane needs at least this fraction of all matches, in (0, 1).
+        min_extent: its inliers' convex hull must cover at least this fraction of the
+            hull of all matches in A, in [0, 1) (rejects clustered chance fits).
+        min_separation_px: its inliers' median transfer error under every plane already
+            found must exceed this (else it is the same plane), > 0.
+    """
+
+    homography: HomographyOptions = HomographyOptions()
+    max_planes: int = 4
+    min_support: float = 0.1
+    min_extent: float = 0.02
+    min_separation_px: float = 4.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.max_planes, int) or self.max_planes < 1:
+            raise ValueError(f"max_planes {self.max_planes!r} must be an int >= 1")
+        if not 0.0 < self.min_support < 1.0:
+            raise ValueError(f"min_support {self.min_support!r} must be in (0, 1)")
+        if not 0.0 <= self.min_extent < 1.0:
+            raise ValueError(f"min_extent {self.min_extent!r} must be in [0, 1)")
+        if not self.min_separation_px > 0:
+            raise ValueError(f"min_separation_px {self.min_separation_px!r} must be > 0")
+
+
+def fit_plane_homography(matches: Matches, options: HomographyOptions = HomographyOptions()) -> PlaneFit | Failed:
+    """Robust plane homography ``H_ab`` (A -> B) from putative matches.
+
+    Args:
+        matches: N putative matches (``xy_a``, ``xy_b``: (N, 2) pixels).
+        options: see :class:`HomographyOptions`.
+
+    Returns:
+        :class:`PlaneFit` (H refitted by normalised DLT on the inliers, oriented, unit
+        norm; inliers re-decided at ``threshold_px``), or :class:`Failed` with the counts.
+    """
+    n = len(matches)
+    need = options.min_inliers
+    if n < need:
+        return Failed(f"{n} matches, a plane needs {need}")
+    H, mask = cv2.findHomography(matches.xy_a.astype(np.float64), matches.xy_b.astype(np.float64),
+                                 HOMOGRAPHY_METHODS[options.method], options.threshold_px,
+                                 maxIters=options.max_iters, confidence=options.confidence)
+    if H is None:
+        return Failed(f"{options.method} found no homography among {n} matches")
+    inliers = mask.ravel().astype(bool)
+    if inliers.sum() < need:
+        return Failed(f"{int(inliers.sum())} inliers of {n} matches, needs {need}")
+    for _ in range(2):  # DLT on the inliers, re-decide the inliers once
+        refit = fit_homography(matches.xy_a[inliers], matches.xy_b[inliers])
+        if not refit:
+            return Failed(f"inliers are degenerate: {refit.reason}")
+        residuals = transfer_error(refit, matches.xy_a, matches.xy_b)
+        new = residuals < options.threshold_px
+        if new.sum() < need:
+            break
+        inliers = new
+    if inliers.sum() < need:
+        return Failed(f"{int(inliers.sum())} inliers of {n} matches, needs {need}")
+    return PlaneFit(H_ab=refit, inliers=inliers, residuals_px=residuals)
+
+
+def _hull_area(xy: np.ndarray) -> float:
+    """Area of the convex hull of (N, 2) points, px^2 (0 for fewer than 3)."""
+    if len(xy) < 3:
+        return 0.0
+    return float(cv2.contourArea(cv2.convexHull(xy.astype(np.float32))))
+
+
+def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions()) -> list[PlaneFit] | Failed:
+    """Planes found one after another, each on the matches the previous ones left.
+
+    A plane after the first is kept only if it is significant: at least
+    ``min_support`` of all matches and ``homography.min_inliers``, inliers spread over
+    ``min_extent`` of the matched area, and not explained (within ``min_separation_px``)
+    by a plane already found. Each :class:`PlaneFit`'s masks index the full ``matches``;
+    a match belongs to the first plane that claims it.
+
+    Returns:
+        The planes, largest support first, or :class:`Failed` if not even one is found.
+    """
+    first = fit_plane_homography(matches, options.homography)
+    if not first:
+        return first
+    planes = [first]
+    claimed = first.inliers.copy()
+    total_area = _hull_area(matches.xy_a)
+    while len(planes) < options.max_planes:
+        rest = np.flatnonzero(~claimed)
+        need = max(options.homography.min_inliers, int(np.ceil(options.min_support * len(matches))))
+        if len(rest) < need:
+            break
+        fit = fit_plane_homography(matches.subset(rest), options.homography)
+        if not fit or fit.n_inliers < need:
+            break
+        idx = rest[fit.inliers]
+        if _hull_area(matches.xy_a[idx]) < options.min_extent * total_area:
+            break
+        if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < options.min_separation_px
+               for p in planes):
+            break
+        inliers = np.zeros(len(matches), dtype=bool)
+        inliers[idx] = True
+        residuals = transfer_error(fit.H_ab, matches.xy_a, matches.xy_b)
+        planes.append(PlaneFit(fit.H_ab, inliers, residuals))
+        claimed |= inliers
+    return planes
+
+
+@dataclass(frozen=True)
+class EpipoleOptions:
+    """Robust epipole options.
+
+    Attributes:
+        threshold_px: inlier threshold on the distance of ``x_b`` from its epipolar line (> 0).
+        min_parallax_px: matches with less plane parallax carry no direction and are skipped (> 0).
+        min_inliers: fewer inliers is a failure (>= 2).
+        max_trials: RANSAC trials (>= 1).
+        seed: RANSAC's random seed.
+    """
+
+    threshold_px: float = 1.5
+    min_parallax_px: float = 3.0
+    min_inliers: int = 8
+    max_trials: int = 1000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("threshold_px", "min_parallax_px"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} {getattr(self, name)!r} must be > 0")
+        if not isinstance(self.min_inliers, int) or self.min_inliers < 2:
+            raise ValueError(f"min_inliers {self.min_inliers!r} must be an int >= 2")
+        if not isinstance(self.max_trials, int) or self.max_trials < 1:
+            raise ValueError(f"max_trials {self.max_trials!r} must be an int >= 1")
+
+
+class _EpipoleModel:
+    """RANSAC model for ``skimage.measure.ransac``: the meet of parallax lines.
+
+    Data: ``mapped`` (N, 2) = ``H_ab x_a`` and ``x_b`` (N, 2), both in B.
+    """
+
+    def __init__(self, e: np.ndarray | None = None) -> None:
+        self.e = e
+
+    def __bool__(self) -> bool:
+        return self.e is not None
+
+    @classmethod
+    def from_estimate(cls, mapped: np.ndarray, x_b: np.ndarray) -> "_EpipoleModel":
+        lines = np.cross(homogeneous(x_b), homogeneous(mapped))
+        norms = np.linalg.norm(lines[:, :2], axis=1)
+        if np.any(norms < 1e-9):
+            return cls(None)
+        _, s, vt = np.linalg.svd(lines / norms[:, None])
+        if len(lines) == 2 and s[1] < 1e-9:  # parallel, identical lines
+            return cls(None)
+        return cls(vt[-1])
+
+    def residuals(self, mapped: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+        return epipolar_distance(self.e, mapped, x_b)
+
+
+def epipolar_distance(e_b: np.ndarray, mapped: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+    """(N,) distance in px of each ``x_b`` from the line through ``mapped`` and ``e_b``.
+
+    Args:
+        e_b: (3,) homogeneous epipole in B (may be at infinity).
+        mapped: (N, 2) plane-transferred points ``H_ab x_a`` in B.
+        x_b: (N, 2) measured points in B.
+    """
+    lines = np.cross(homogeneous(mapped), np.broadcast_to(e_b, (len(mapped), 3)))
+    norms = np.linalg.norm(lines[:, :2], axis=1)
+    return np.abs((lines * homogeneous(x_b)).sum(axis=1)) / np.where(norms > 0, norms, np.inf)
+
+
+def fit_epipole_robust(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray,
+                       options: EpipoleOptions = EpipoleOptions()) -> EpipoleFit | Failed:
+    """The epipole ``e_b`` (image of C_A in B) from off-plane matches, robust to mismatches.
+
+    Args:
+        H_ab: (3, 3) plane homography A -> B.
+        x_a, x_b: (N, 2) matches, mostly off the plane (on-plane ones are skipped).
+        options: see :class:`EpipoleOptions`.
+
+    Returns:
+        :class:`EpipoleFit` with masks over all N matches (points with too little
+        parallax are never inliers), or :class:`Failed`.
+    """
+    x_a = np.asarray(x_a, dtype=np.float64)
+    x_b = np.asarray(x_b, dtype=np.float64)
+    if x_a.shape != x_b.shape or x_a.ndim != 2 or x_a.shape[1] != 2:
+        raise ValueError(f"expected two (N, 2) arrays of equal shape, got {x_a.shape} and {x_b.shape}")
+    m = homogeneous(x_a) @ np.asarray(H_ab, dtype=np.float64).T
+    mapped = m[:, :2] / m[:, 2:3]
+    usable = np.flatnonzero(np.linalg.norm(x_b - mapped, axis=1) >= options.min_parallax_px)
+    if len(usable) < options.min_inliers:
+        return Failed(f"{len(usable)} matches with parallax >= {options.min_parallax_px} px, the epipole needs "
+                      f"{options.min_inliers}")
+    model, inl = skimage.measure.ransac((mapped[usable], x_b[usable]), _EpipoleModel, min_samples=2,
+                                        residual_threshold=options.threshold_px, max_trials=options.max_trials,
+                                        rng=np.random.default_rng(options.seed))
+    if not model or inl is None or inl.sum() < options.min_inliers:
+        got = 0 if inl is None else int(inl.sum())
+        return Failed(f"{got} epipole inliers of {len(usable)} parallax lines, needs {options.min_inliers}")
+    idx = usable[inl]
+    ls = fit_epipole(H_ab, x_a[idx], x_b[idx])
+    if not ls:
+        return Failed(f"least-squares epipole failed: {ls.reason}")
+    residuals = epipolar_distance(ls.e, mapped, x_b)
+    inliers = np.zeros(len(x_a), dtype=bool)
+    inliers[usable] = residuals[usable] < options.threshold_px
+    return EpipoleFit(e_b=ls.e, inliers=inliers, residuals_px=residuals)
+
+
+@dataclass(frozen=True)
+class GuidedOptions:
+    """Guided matching of corners along epipolar lines.
+
+    Attributes:
+        max_line_distance_px: candidates lie within this of the epipolar line (> 0).
+        patch_radius: NCC patch half-size in pixels (patch is 2r+1 square, >= 1).
+        min_ncc: reject best matches scoring below this NCC, in [-1, 1].
+    """
+
+    max_line_distance_px: float = 2.0
+    patch_radius: int = 7
+    min_ncc: float = 0.6
+
+    def __post_init__(self) -> None:
+        if not self.max_line_distance_px > 0:
+            raise ValueError(f"max_line_distance_px {self.max_line_distance_px!r} must be > 0")
+        if not isinstance(self.patch_radius, int) or self.patch_radius < 1:
+            raise ValueError(f"patch_radius {self.patch_radius!r} must be an int >= 1")
+        if not -1.0 <= self.min_ncc <= 1.0:
+            raise ValueError(f"min_ncc {self.min_ncc!r} must be in [-1, 1]")
+
+
+def _patches(gray: np.ndarray, xy: np.ndarray, r: int) -> np.ndarray:
+    """(N, (2r+1)^2) zero-mean, unit-norm patches around (N, 2) sub-pixel points (bilinear)."""
+    offs = np.arange(-r, r + 1, dtype=np.float32)
+    gx, gy = np.meshgrid(offs, offs)
+    mx = (xy[:, 0, None, None] + gx[None]).astype(np.float32).reshape(len(xy), -1)
+    my = (xy[:, 1, None, None] + gy[None]).astype(np.float32).reshape(len(xy), -1)
+    vals = cv2.remap(gray.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    vals = vals - vals.mean(axis=1, keepdims=True)
+    norms = np.linalg.norm(vals, axis=1, keepdims=True)
+    return vals / np.where(norms > 1e-6, norms, np.inf)
+
+
+def guided_corner_matches(gray_a: np.ndarray, gray_b: np.ndarray, corners_a: np.ndarray, corners_b: np.ndarray,
+                          H_ab: np.ndarray, e_b: np.ndarray,
+                          options: GuidedOptions = GuidedOptions()) -> Matches:
+    """Match corners of A to corners of B along the epipolar lines of ``F = [e_b]_x H_ab``.
+
+    Each corner of A takes, among B's corners within ``max_line_distance_px`` of its
+    epipolar line, the one with the highest patch NCC; a pair is kept if it is also
+    B's best along B's line ``F^T x_b`` (mutual) and scores at least ``min_ncc``.
+
+    Args:
+        gray_a, gray_b: (H, W) grey images (any real dtype).
+        corners_a: (Na, 2) corner pixels in A.
+        corners_b: (Nb, 2) corner pixels in B.
+        H_ab: (3, 3) plane homography A -> B.
+        e_b: (3,) homogeneous epipole in B.
+        options: see :class:`GuidedOptions`.
+
+    Returns:
+        :class:`Matches` whose ``idx_a``/``idx_b`` index the corner arrays and whose
+        ``score`` is the NCC.
+    """
+    corners_a = np.asarray(corners_a, dtype=np.float64).reshape(-1, 2)
+    corners_b = np.asarray(corners_b, dtype=np.float64).reshape(-1, 2)
+    if len(corners_a) == 0 or len(corners_b) == 0:
+        z, e = np.zeros((0, 2)), np.zeros(0, np.int64)
+        return Matches(z, z.copy(), np.zeros(0), e, e.copy())
+    F = fundamental_from_plane(H_ab, e_b)
+    lines_b = homogeneous(corners_a) @ F.T          # l_b = F x_a, (Na, 3)
+    dist = np.abs(lines_b @ homogeneous(corners_b).T) / np.linalg.norm(lines_b[:, :2], axis=1, keepdims=True)
+    ncc = _patches(gray_a, corners_a, options.patch_radius) @ _patches(gray_b, corners_b, options.patch_radius).T
+    score = np.where(dist <= options.max_line_distance_px, ncc, -np.inf)
+    best_b = np.argmax(score, axis=1)
+    best_a = np.argmax(score, axis=0)
+    ia = np.arange(len(corners_a))
+    keep = (best_a[best_b] == ia) & (score[ia, best_b] >= options.min_ncc)
+    ia, ib = ia[keep], best_b[keep]
+    return Matches(corners_a[ia], corners_b[ib], score[ia, ib].astype(np.float64), ia.astype(np.int64),
+                   ib.astype(np.int64))
