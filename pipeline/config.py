@@ -18,6 +18,7 @@ from typing import Any
 __all__ = [
     "ConfigError",
     "ShadowConfig",
+    "RefineConfig",
     "Config",
     "PRESETS",
     "preset",
@@ -73,12 +74,38 @@ class ShadowConfig:
             raise ConfigError("shadow.exact needs shadow.method = 'closed-form': the paper's method samples lights")
 
 
+LOSSES = ("huber", "cauchy", "l2")
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """The differentiable refinement of all correspondences onto one two-view model.
+
+    Attributes:
+        enabled: refine before the shadow is computed.
+        sigma_px: the detection noise the point displacements are measured in.
+        max_iter: Levenberg-Marquardt iterations at most.
+        loss: robust loss on the displacements.
+    """
+
+    enabled: bool = True
+    sigma_px: float = 1.0
+    max_iter: int = 50
+    loss: str = "huber"
+
+    def __post_init__(self) -> None:
+        _in_range("refine.sigma_px", self.sigma_px, 1e-3, 100.0)
+        _in_range("refine.max_iter", self.max_iter, 1, 10_000)
+        _choice("refine.loss", self.loss, LOSSES)
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole run configuration."""
 
     preset: str = "balanced"
     shadow: ShadowConfig = field(default_factory=ShadowConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
 
 
 def _choice(key: str, value: Any, choices: tuple[str, ...]) -> None:

@@ -12,7 +12,7 @@ import shutil
 import tempfile
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterator
 
@@ -23,7 +23,8 @@ from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
 from shadow.homography import fit_homography, height_ratio_from_intrinsics
 from shadow.render import ViewResult, view_visibility
-from shadow.scene import Correspondences, ViewGeometry, check_plane_consistency, lift_objects, solve_view
+from shadow.refine import RefineResult, refine_correspondences
+from shadow.scene import Correspondences, ViewGeometry, base_point_warnings, check_plane_consistency, lift_objects, solve_view
 
 from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype, write_image
@@ -58,6 +59,8 @@ class PairSolution:
     height_ratio: float
     height_ratio_source: str
     warnings: tuple[str, ...]
+    refinement: RefineResult | None = None
+    correspondences: Correspondences | None = None  # as used (refined when refinement is on)
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,16 @@ def solve_pair(
         intrinsics: optional {"a": K_a, "b": K_b} to estimate the height ratio.
     """
     timer = timer or Timer()
+    refinement, raw_warnings = None, []
+    if config.refine.enabled:
+        with timer.stage("refine"):
+            # Refinement puts base points on their plane; a wrong base flag must be
+            # reported from the raw data, before it is made consistent.
+            raw_warnings = base_point_warnings(corr, [fit_homography(p.points_a, p.points_b) for p in corr.planes])
+            refinement = refine_correspondences(corr, config.refine.sigma_px, config.refine.max_iter, config.refine.loss)
+        corr = refinement.correspondences
     rho, source, warnings = _height_ratio(config, corr, intrinsics)
+    warnings = raw_warnings + [f"refine: {w}" for w in (refinement.warnings if refinement else ())] + warnings
     mu0, mu1 = config.shadow.light_range
     method = _method(config)
     geoms, views = [], []
@@ -124,7 +136,7 @@ def solve_pair(
             warnings += check_plane_consistency(geom, c)
         geoms.append(geom)
         views.append(result)
-    return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)))
+    return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)), refinement, corr)
 
 
 def _composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:
@@ -169,9 +181,36 @@ def _report(solution: PairSolution, corr: Correspondences, inputs: dict, config:
         "light_range": list(config.shadow.light_range),
         "objects": [{"id": o.id, "vertices": len(o.vertex_ids)} for o in corr.objects],
         "views": views,
+        "refine": _refine_report(solution.refinement),
         "timings_s": {k: round(v, 6) for k, v in timings.items()},
         "warnings": list(solution.warnings),
         "config": to_dict(config),
+    }
+
+
+def _stats(values) -> dict:
+    v = np.concatenate([np.ravel(x) for x in values]) if isinstance(values, tuple) else np.ravel(values)
+    v = v[np.isfinite(v)]
+    return {"median": float(np.median(v)), "max": float(v.max())} if len(v) else {"median": None, "max": None}
+
+
+def _refine_report(result: RefineResult | None) -> dict:
+    if result is None:
+        return {"enabled": False}
+    return {
+        "enabled": True,
+        "plane_residual_px_before": _stats(result.plane_residuals_px_before),
+        "plane_residual_px_after": _stats(result.plane_residuals_px_after),
+        "parallax_residual_px_before": _stats(result.parallax_residuals_px_before),
+        "parallax_residual_px_after": _stats(result.parallax_residuals_px_after),
+        "corrections_px": _stats((*result.plane_corrections_px, *result.object_corrections_px)),
+        "cost_before": result.cost_before,
+        "cost_after": result.cost_after,
+        "iterations": result.iterations,
+        "converged": result.converged,
+        "condition": result.condition,
+        "seconds": result.seconds,
+        "warnings": list(result.warnings),
     }
 
 
@@ -233,13 +272,13 @@ def run_with_points(
         shadowed = [_composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
     inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
     warnings = (*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings)
-    solution = PairSolution(solution.geometry, solution.views, solution.height_ratio, solution.height_ratio_source, tuple(warnings))
+    solution = replace(solution, warnings=tuple(warnings))
     out_dir = Path(out_dir)
     with staged_output(out_dir) as scratch, timer.stage("write"):
         for name, result, image in zip("ab", solution.views, shadowed):
             np.save(scratch / f"visibility_{name}.npy", result.visibility.astype(np.float32))
             write_image(scratch / f"shadowed_{name}.png", image)
         (scratch / "config.toml").write_text(to_toml(config))
-        report = _report(solution, pf.correspondences, inputs, config, timer.seconds)
+        report = _report(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
     return RunResult(out_dir, report, tuple(warnings))

@@ -29,6 +29,7 @@ __all__ = [
     "solve_view",
     "lift_objects",
     "check_plane_consistency",
+    "base_point_warnings",
 ]
 
 
@@ -216,7 +217,7 @@ def solve_view(corr: Correspondences, rho: float) -> ViewGeometry:
     e_own = -np.linalg.solve(H0, e_other)
     frame = ViewFrame(H=H0, e_other=e_other, e_own=e_own, plane_v=v, rho=float(rho))
     warnings += _frame_warnings(frame, corr, epipole)
-    warnings += _base_point_warnings(corr, homographies)
+    warnings += base_point_warnings(corr, homographies)
     return ViewGeometry(frame, tuple(homographies), tuple(residuals), epipole, tuple(warnings))
 
 
@@ -232,12 +233,12 @@ def _frame_warnings(frame: ViewFrame, corr: Correspondences, epipole: Epipole) -
     return warnings
 
 
-def _base_point_warnings(corr: Correspondences, homographies: list[np.ndarray], tol_px: float = 2.0) -> list[str]:
-    """Base points seen in both views must obey their plane's homography."""
+def base_point_warnings(corr: Correspondences, homographies: list[np.ndarray], tol_px: float = 2.0) -> list[str]:
+    """Base points seen in both views must obey their plane's homography (per plane, A -> B)."""
     out = []
     for obj in corr.objects:
         both = _both_views(obj.x_a, obj.x_b) & obj.base
-        if both.any():
+        if both.any() and not isinstance(homographies[obj.plane], Failed):
             err = transfer_error(homographies[obj.plane], obj.x_a[both], obj.x_b[both])
             worst = int(np.argmax(err))
             if err[worst] > tol_px:
