@@ -34,7 +34,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from .epipolar import fit_epipole, parallax_px, relative_affine_structure
+from .epipolar import fit_epipole, parallax_lines, parallax_px, relative_affine_structure
 from .failure import Failed
 from .homography import fit_homography
 from .projective import homogeneous
@@ -271,7 +271,12 @@ def _reduced_condition(A_gg, W, U) -> torch.Tensor:
     """Jacobi-scaled condition number of the undamped reduced system, (B,)."""
     zero = torch.zeros(A_gg.shape[0], dtype=A_gg.dtype, device=A_gg.device)
     S = A_gg - _reduce(W, _inv3(_damped(U, zero)))[1]
-    d = torch.diagonal(S, dim1=-2, dim2=-1).clamp(min=1e-300).rsqrt()
+    diag = torch.diagonal(S, dim1=-2, dim2=-1)
+    # Parameters nothing depends on (the epipole when no point is off plane 0) are not
+    # part of the problem: leave them out rather than call the system singular.
+    unused = diag <= 1e-12 * diag.amax(-1, keepdim=True)
+    S = torch.where(unused[:, :, None] | unused[:, None, :], torch.diag_embed(unused.to(S.dtype)), S)
+    d = torch.where(unused, torch.ones_like(diag), diag).clamp(min=1e-300).rsqrt()
     ev = torch.linalg.eigvalsh(S * d[:, :, None] * d[:, None, :])
     return ev[:, -1] / ev[:, 0].clamp(min=1e-300)
 
@@ -375,11 +380,13 @@ def _closed_form(lay: _Layout, corr: Correspondences, Ta: np.ndarray, Tb: np.nda
         raise GeometryError(f"plane '{p0.id}': {H_px.reason}")
     off = lay.plane != 0
     e_px = np.array([1.0, 0.0, 0.0])
-    if off.sum() >= 2:
+    if off.sum() >= 3:
         # Parallax-weighted lines: a point error moves a line by (error / parallax).
         est = fit_epipole(H_px, lay.xa[off], lay.xb[off], weights=parallax_px(H_px, lay.xa[off], lay.xb[off]))
         if est:
             e_px = est.e
+    elif off.sum() == 2:  # fit_epipole needs three lines (its conditioning reads s[2])
+        e_px = np.cross(*parallax_lines(H_px, lay.xa[off], lay.xb[off]))
     H = Tb @ H_px @ np.linalg.inv(Ta)
     H /= np.linalg.norm(H)
     e = Tb @ e_px

@@ -202,3 +202,22 @@ def test_residuals_before_and_after_are_reported_per_plane_and_parallax():
 def test_bad_arguments_raise(kwargs):
     with pytest.raises(ValueError):
         rf.refine_correspondences(clean("box", 0, 8), **kwargs)
+
+
+def test_plane_only_pair_is_well_posed_and_consistent_after():
+    corr = noisy(clean("box", 6, 20), np.random.default_rng(6), 1.0)
+    res = rf.refine_correspondences(Correspondences(corr.planes, ()))
+    assert not res.warnings
+    p = res.correspondences.planes[0]
+    mapped = np.c_[p.points_a, np.ones(20)] @ res.homographies_ab[0].T
+    assert np.abs(mapped[:, :2] / mapped[:, 2:3] - p.points_b).max() < 1e-9
+
+
+def test_a_single_parallax_point_leaves_the_epipole_free_and_says_so():
+    corr = noisy(clean("box", 6, 20), np.random.default_rng(6), 1.0)
+    obj = corr.objects[0]
+    x_b = obj.x_b.copy()
+    x_b[5:] = np.nan  # only one top vertex (index 4) is seen in both views
+    res = rf.refine_correspondences(Correspondences(corr.planes, (replace(obj, x_b=x_b),)))
+    assert res.condition > rf.CONDITION_WARNING
+    assert any("ill-conditioned" in w for w in res.warnings)
