@@ -67,7 +67,8 @@ class MarkerOptions:
 
     Attributes:
         dictionary: a name from ``ARUCO_DICTIONARIES + APRILTAG_DICTIONARIES`` or ``"auto"``
-            (try ``candidates`` and keep the one with the most detections).
+            (try ``candidates`` and keep the one with the most detections, reported as the
+            smallest standard ArUco dictionary holding the ids found, e.g. ``DICT_4X4_50``).
         candidates: dictionaries tried by ``"auto"``.
         refinement: one of ``REFINEMENTS``. ``"lines"`` starts from OpenCV's sub-pixel
             corners and refits them from the four edge lines on linear intensities.
@@ -112,6 +113,18 @@ def srgb_to_linear(gray: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
+def _smallest_prefix(name: str, max_id: int) -> str:
+    """The smallest ``DICT_NxN_K`` holding ids up to ``max_id`` (OpenCV's K = 50, 100, 250 are
+    prefixes of K = 1000); other dictionaries are returned unchanged."""
+    stem, _, count = name.rpartition("_")
+    if not stem.startswith("DICT_") or "X" not in stem or not count.isdigit():
+        return name
+    for k in (50, 100, 250, 1000):
+        if max_id < k and f"{stem}_{k}" in ARUCO_DICTIONARIES:
+            return f"{stem}_{k}"
+    return name
+
+
 def _detect(gray: np.ndarray, name: str, refinement: str) -> tuple[np.ndarray, np.ndarray]:
     """(M,) ids and (M, 4, 2) corners of dictionary ``name`` with an OpenCV refinement."""
     params = cv2.aruco.DetectorParameters()
@@ -145,6 +158,8 @@ def detect_markers(image: np.ndarray, options: MarkerOptions = MarkerOptions()) 
         ids, corners = _detect(gray, name, base)
         if len(ids) > len(best_ids):
             best_name, best_ids, best_corners = name, ids, corners
+    if options.dictionary == "auto":
+        best_name = _smallest_prefix(best_name, int(best_ids.max(initial=0)))
     if len(best_ids) == 0:
         return Failed(f"no markers of {', '.join(names)} found in a {gray.shape[1]}x{gray.shape[0]} image")
     if options.refinement == "lines":

@@ -1,6 +1,6 @@
 """kornia keypoints from handcrafted, differentiable parts only (no learned weights).
 
-``kornia_dog`` is kornia's SIFT: a DoG scale-space detector, dominant-gradient
+``kornia_dog`` is kornia's scale-space SIFT: DoG extrema, dominant-gradient
 orientation and the SIFT descriptor (RootSIFT). ``kornia_harris`` swaps the
 response for multi-scale Harris corners, which fire on the corners of boxes and
 slabs that DoG blobs miss. kornia keypoints (LAF centres) use pixel centres at
@@ -29,26 +29,25 @@ def _tensor(gray: np.ndarray) -> torch.Tensor:
 
 
 def _to_keypoints(lafs: torch.Tensor, responses: torch.Tensor, descs: torch.Tensor, threshold: float,
-                  mask: np.ndarray | None, k: int, relative: bool = False) -> Keypoints:
+                  mask: np.ndarray | None, k: int) -> Keypoints:
     """Keypoints from kornia's (1, N, 2, 3) LAFs, (1, N) responses and (1, N, D) descriptors.
 
-    Keeps responses above ``threshold`` (times the largest response when ``relative``)
-    and never zero responses (kornia pads with them).
+    Keeps the ``k`` strongest with non-zero response magnitude at least ``threshold``, inside ``mask``.
     """
     xy = KF.get_laf_center(lafs)[0].detach().double().numpy()
     scales = KF.get_laf_scale(lafs)[0, :, 0, 0].detach().double().numpy()
     scores = responses[0].detach().double().numpy()
     desc = descs[0].detach().float().numpy()
-    floor = threshold * (np.abs(scores).max(initial=0.0) if relative else 1.0)
-    keep = keep_in_mask(xy, mask) & (np.abs(scores) >= floor) & (scores != 0)
+    keep = keep_in_mask(xy, mask) & (np.abs(scores) >= threshold) & (scores != 0)
     kp = Keypoints(xy[keep], desc[keep], np.abs(scores[keep]), scales[keep])
     return top_k(kp, k)
 
 
 @dataclass(frozen=True)
 class KorniaDoG:
-    """kornia ``SIFTFeature`` (DoG + RootSIFT). ``contrast_threshold`` is a DoG response floor,
-    scaled by 1/10 (0.04 -> 0.004 on kornia's scale-normalised responses)."""
+    """kornia ``SIFTFeatureScaleSpace`` (DoG scale-space extrema with sub-pixel refinement, RootSIFT
+    from the gradient pyramid). ``contrast_threshold`` is a DoG response floor scaled by 1/10
+    (0.04 -> 0.004 on kornia's responses). About 2 s per 320x240 image on 2 CPU cores."""
 
     name: str = "kornia_dog"
 
@@ -57,18 +56,22 @@ class KorniaDoG:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
         gray = preprocess(image, options)
         mask = check_mask(mask, gray.shape)
-        feature = KF.SIFTFeature(num_features=options.max_keypoints if mask is None else 2 * options.max_keypoints,
-                                 upright=False, rootsift=True)
+        slots = options.max_keypoints if mask is None else 2 * options.max_keypoints
+        feature = KF.SIFTFeatureScaleSpace(num_features=slots, upright=False, rootsift=True,
+                                           descriptor_backend="pyramid")
         with torch.no_grad():
             lafs, responses, descs = feature(_tensor(gray))
-        return _to_keypoints(lafs, responses, descs, options.contrast_threshold / 10.0, mask, options.max_keypoints)
+        filled = KF.laf_is_filled(lafs)[0]
+        return _to_keypoints(lafs[:, filled], responses[:, filled], descs[:, filled],
+                             options.contrast_threshold / 10.0, mask, options.max_keypoints)
 
 
 @dataclass(frozen=True)
 class KorniaHarris:
-    """Multi-scale Harris (``CornerHarris``) + orientation + ``SIFTDescriptor`` through ``LAFDescriptor``.
-    Harris responses scale with the fourth power of contrast, so ``contrast_threshold``
-    is a floor relative to the strongest response: ``c / 40`` of it (0.04 -> 1e-3)."""
+    """Multi-scale Harris (``CornerHarris``) + dominant orientation + ``SIFTDescriptor`` through
+    ``LAFDescriptor`` (descriptors only for the kept frames). Harris responses scale with the
+    fourth power of contrast, so ``contrast_threshold`` is a floor relative to the strongest
+    response: ``c / 40`` of it (0.04 -> 1e-3)."""
 
     name: str = "kornia_harris"
 
@@ -77,13 +80,17 @@ class KorniaHarris:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
         gray = preprocess(image, options)
         mask = check_mask(mask, gray.shape)
-        n = options.max_keypoints if mask is None else 2 * options.max_keypoints
-        detector = KF.ScaleSpaceDetector(num_features=n, resp_module=KF.CornerHarris(0.04),
+        slots = options.max_keypoints if mask is None else 2 * options.max_keypoints
+        detector = KF.ScaleSpaceDetector(num_features=slots, resp_module=KF.CornerHarris(0.04),
                                          ori_module=KF.LAFOrienter(PATCH_SIZE), mr_size=6.0)
         descriptor = KF.LAFDescriptor(KF.SIFTDescriptor(PATCH_SIZE, rootsift=True), patch_size=PATCH_SIZE)
         with torch.no_grad():
             img = _tensor(gray)
             lafs, responses = detector(img)
-            descs = descriptor(img, lafs)
-        return _to_keypoints(lafs, responses, descs, options.contrast_threshold / 40.0, mask, options.max_keypoints,
-                             relative=True)
+            xy = KF.get_laf_center(lafs)[0].double().numpy()
+            score = responses[0].abs().double().numpy()
+            keep = keep_in_mask(xy, mask) & (score > 0) & (score >= options.contrast_threshold / 40.0 * score.max(initial=0.0))
+            keep_t = torch.from_numpy(keep)
+            lafs, responses = lafs[:, keep_t], responses[:, keep_t]
+            descs = descriptor(img, lafs) if keep.any() else torch.zeros(1, 0, 128)
+        return _to_keypoints(lafs, responses, descs, 0.0, None, options.max_keypoints)

@@ -1,0 +1,132 @@
+"""Keypoint backends and matching against a physically induced plane homography."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import det_synth as syn
+from detectors.features import FeatureOptions, MatchOptions, descriptor_distances, match_keypoints
+from detectors.registry import DEFAULT_BACKEND, FEATURE_BACKENDS, get_backend
+from detectors.types import Keypoints
+from shadow.homography import transfer_error
+
+# (backend, image size, min inlier ratio, max median error px, min matches). Sizes are small
+# for the slow backends (kornia and scikit-image SIFT run on CPU).
+CASES = [
+    ("opencv_sift", (320, 240), 0.85, 0.6, 100),
+    ("opencv_orb", (320, 240), 0.65, 1.2, 30),
+    ("skimage_orb", (160, 120), 0.7, 1.2, 15),
+    ("skimage_sift", (160, 120), 0.85, 0.6, 60),
+    ("kornia_dog", (160, 120), 0.85, 0.6, 40),
+    ("kornia_harris", (160, 120), 0.7, 1.2, 5),
+]
+
+
+def test_every_backend_is_tested_and_registered():
+    assert {c[0] for c in CASES} == set(FEATURE_BACKENDS)
+    assert DEFAULT_BACKEND == "opencv_sift"
+    for name, backend in FEATURE_BACKENDS.items():
+        assert backend.name == name
+
+
+def test_unknown_backend_lists_valid_names():
+    with pytest.raises(ValueError, match="opencv_sift"):
+        get_backend("superpoint")
+
+
+@pytest.mark.parametrize("name,size,min_ratio,max_median,min_matches", CASES)
+def test_matches_obey_the_plane_homography(name, size, min_ratio, max_median, min_matches):
+    a, b, H_ab = syn.warped_pair(size, seed=3)
+    backend = get_backend(name)
+    options = FeatureOptions(max_keypoints=800)
+    kp_a, kp_b = backend.detect(a, options), backend.detect(b, options)
+    matches = match_keypoints(kp_a, kp_b)
+    err = transfer_error(H_ab, matches.xy_a, matches.xy_b)
+    assert len(matches) >= min_matches
+    assert np.mean(err < 2.0) >= min_ratio
+    assert np.median(err) <= max_median
+    assert np.array_equal(matches.xy_a, kp_a.xy[matches.idx_a])
+    assert np.array_equal(matches.xy_b, kp_b.xy[matches.idx_b])
+
+
+@pytest.mark.parametrize("name", ["opencv_sift", "opencv_orb", "skimage_orb"])
+def test_keypoints_only_inside_the_mask(name):
+    a, _, _ = syn.warped_pair((160, 120), seed=4)
+    mask = np.zeros(a.shape, bool)
+    mask[20:80, 30:110] = True
+    kp = get_backend(name).detect(a, FeatureOptions(max_keypoints=300), mask=mask)
+    assert len(kp) > 5
+    ij = np.rint(kp.xy).astype(int)
+    # OpenCV's own masking keeps keypoints whose rounded centre is on the mask.
+    assert mask[ij[:, 1], ij[:, 0]].all()
+
+
+def test_mask_of_the_wrong_shape_is_rejected():
+    a, _, _ = syn.warped_pair((160, 120))
+    with pytest.raises(ValueError, match="mask shape"):
+        get_backend("opencv_sift").detect(a, mask=np.ones((10, 10), bool))
+
+
+def test_low_texture_floor_needs_low_threshold_and_clahe():
+    """A faint texture (contrast x0.08) yields few SIFT matches at defaults; the floor settings recover it."""
+    a, b, H_ab = syn.warped_pair((320, 240), seed=5, contrast=0.08)
+    sift = get_backend("opencv_sift")
+
+    def good(options: FeatureOptions) -> int:
+        m = match_keypoints(sift.detect(a, options), sift.detect(b, options))
+        return int(np.count_nonzero(transfer_error(H_ab, m.xy_a, m.xy_b) < 2.0)) if len(m) else 0
+
+    default = good(FeatureOptions())
+    floor = good(FeatureOptions(contrast_threshold=0.005, clahe=True))
+    assert floor >= 3 * max(default, 10)
+
+
+def test_blank_image_gives_no_keypoints_and_no_matches():
+    blank = np.full((120, 160), 90, np.uint8)
+    for name in ("opencv_sift", "opencv_orb", "skimage_orb"):
+        kp = get_backend(name).detect(blank)
+        assert len(kp) == 0
+        assert len(match_keypoints(kp, kp)) == 0
+
+
+def _keypoints(desc: np.ndarray) -> Keypoints:
+    n = len(desc)
+    return Keypoints(np.arange(2 * n, dtype=float).reshape(n, 2), desc, np.ones(n), np.ones(n))
+
+
+@pytest.mark.parametrize("method", ["ratio", "mutual", "ratio_mutual"])
+def test_matching_recovers_a_permutation_of_noisy_descriptors(method, rng):
+    desc_a = rng.standard_normal((200, 64)).astype(np.float32)
+    perm = rng.permutation(200)
+    desc_b = desc_a[perm] + 0.05 * rng.standard_normal((200, 64)).astype(np.float32)
+    m = match_keypoints(_keypoints(desc_a), _keypoints(desc_b), MatchOptions(method=method))
+    assert len(m) == 200
+    assert np.array_equal(perm[m.idx_b], m.idx_a)
+
+
+def test_ratio_test_rejects_ambiguous_matches(rng):
+    desc_b = rng.standard_normal((50, 32)).astype(np.float32)
+    twin = np.concatenate([desc_b, desc_b[:10] + 1e-3])       # 10 of A's targets are duplicated
+    desc_a = desc_b[:20] + 0.01
+    m = match_keypoints(_keypoints(desc_a), _keypoints(twin), MatchOptions(method="ratio"))
+    assert set(m.idx_a) == set(range(10, 20))
+
+
+def test_hamming_distance_of_binary_descriptors(rng):
+    a = rng.integers(0, 256, (30, 32), dtype=np.uint8)
+    b = rng.integers(0, 256, (40, 32), dtype=np.uint8)
+    expected = np.array([[np.unpackbits(x ^ y).sum() for y in b] for x in a])
+    assert np.array_equal(descriptor_distances(a, b), expected)
+
+
+@pytest.mark.parametrize("bad", [dict(max_keypoints=0), dict(contrast_threshold=0.0), dict(clahe_clip=-1.0),
+                                 dict(clahe_tiles=0)])
+def test_bad_feature_options_raise(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        FeatureOptions(**bad)
+
+
+def test_bad_match_method_lists_choices():
+    with pytest.raises(ValueError, match="ratio_mutual"):
+        MatchOptions(method="lightglue")

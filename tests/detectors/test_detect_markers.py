@@ -1,0 +1,106 @@
+"""Marker detection and corner refinement against exact synthetic and rendered truth."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+import det_synth as syn
+from detectors.markers import MarkerOptions, detect_markers, marker_correspondences, srgb_to_linear
+from shadow.failure import Failed
+
+
+def _mean_error(refinement: str, seeds=range(4), noise: float = 0.01) -> float:
+    errs = []
+    for seed in seeds:
+        img, truth = syn.marker_image(syn.marker_homography(seed), noise=noise, seed=seed)
+        found = detect_markers(img, MarkerOptions(dictionary="DICT_4X4_50", refinement=refinement))
+        assert found and list(found.ids) == [3]
+        errs.append(np.linalg.norm(found.corners[0] - truth, axis=1))
+    return float(np.mean(errs))
+
+
+def test_line_refinement_removes_the_inward_bias_on_synthetic_markers():
+    """Box-filtered, sRGB-encoded, noisy markers: OpenCV's subpix sits ~0.4 px off, line fits ~0.02 px."""
+    lines = _mean_error("lines")
+    subpix = _mean_error("subpix")
+    assert lines < 0.05
+    assert subpix > 0.25
+
+
+def test_apriltag_refinement_is_shifted_to_pixel_centres():
+    """CORNER_REFINE_APRILTAG reports pixel-edge coordinates: after the -0.5 shift the mean offset is small."""
+    offsets = []
+    for seed in range(4):
+        img, truth = syn.marker_image(syn.marker_homography(seed))
+        found = detect_markers(img, MarkerOptions(dictionary="DICT_4X4_50", refinement="apriltag"))
+        offsets.append((found.corners[0] - truth).mean(axis=0))
+    assert np.all(np.abs(np.mean(offsets, axis=0)) < 0.15)
+
+
+@pytest.mark.parametrize("dictionary,expected", [("DICT_4X4_50", "DICT_4X4_50"), ("DICT_5X5_100", "DICT_5X5_50"),
+                                                 ("DICT_APRILTAG_36h11", "DICT_APRILTAG_36h11")])
+def test_auto_dictionary_finds_the_family(dictionary, expected):
+    img, truth = syn.marker_image(syn.marker_homography(1), marker_id=7, dictionary=dictionary)
+    found = detect_markers(img)
+    assert found.dictionary == expected
+    assert list(found.ids) == [7]
+    assert np.abs(found.corners[0] - truth).max() < 0.1
+
+
+def test_blank_image_fails_with_reason():
+    result = detect_markers(np.full((120, 160), 200, np.uint8), MarkerOptions(dictionary="DICT_4X4_50"))
+    assert isinstance(result, Failed) and not result
+    assert "no markers of DICT_4X4_50" in result.reason
+
+
+@pytest.mark.parametrize("bad,match", [(dict(dictionary="DICT_3X3_1"), "DICT_4X4_50"),
+                                       (dict(refinement="magic"), "lines"),
+                                       (dict(candidates=("DICT_9X9",)), "candidates")])
+def test_bad_marker_options_raise(bad, match):
+    with pytest.raises(ValueError, match=match):
+        MarkerOptions(**bad)
+
+
+def test_srgb_linearisation_matches_the_standard():
+    assert srgb_to_linear(np.array([0, 10, 128, 255], np.uint8)) == pytest.approx(
+        [0.0, 10 / 255 / 12.92, ((128 / 255 + 0.055) / 1.055) ** 2.4, 1.0], rel=1e-5)
+
+
+def _bundled_errors(refinement: str) -> np.ndarray:
+    scene = syn.scene_json("box_markers")
+    path = syn.scene_or_skip("box_markers")
+    truth = {m["id"]: np.array(m["corners_3d"]) for m in scene["markers"]}
+    errs = []
+    for view in "ab":
+        found = detect_markers(cv2.imread(str(path / f"{view}.png")), MarkerOptions(refinement=refinement))
+        assert found.dictionary == "DICT_4X4_50"
+        for i, corners in zip(found.ids, found.corners):
+            errs.append(np.linalg.norm(corners - syn.project(*syn.scene_camera(scene, view), truth[i]), axis=1))
+    return np.concatenate(errs)
+
+
+def test_box_markers_corner_bias_before_and_after_line_refinement():
+    """Measured 2026-12-14: subpix 0.57 px mean, lines 0.046 px mean (0.105 max) on 32 corners."""
+    lines = _bundled_errors("lines")
+    subpix = _bundled_errors("subpix")
+    assert len(lines) >= 24
+    assert lines.mean() < 0.1
+    assert lines.max() < 0.25
+    assert subpix.mean() > 0.3
+
+
+def test_box_markers_correspondences_agree_with_the_oracle_points():
+    path = syn.scene_or_skip("box_markers")
+    if not (path / "points.json").is_file():
+        pytest.skip("box_markers/points.json is absent")
+    oracle = {p["id"]: p for p in json.loads((path / "points.json").read_text())["planes"]}["ground"]["points"]
+    ma, mb = (detect_markers(cv2.imread(str(path / f"{v}.png"))) for v in "ab")
+    names, xy_a, xy_b = marker_correspondences(ma, mb)
+    assert len(names) >= 12
+    for name, pa, pb in zip(names, xy_a, xy_b):
+        assert np.linalg.norm(pa - oracle["a"][name]) < 0.25
+        assert np.linalg.norm(pb - oracle["b"][name]) < 0.25
