@@ -173,7 +173,8 @@ def _refine_vertices(boundary: np.ndarray, poly: np.ndarray, trim_px: float = 1.
         ab = b - a
         length = np.linalg.norm(ab)
         t = (boundary - a) @ ab / max(length**2, 1e-12)
-        d = np.abs(np.cross(ab, boundary - a)) / max(length, 1e-12)
+        rel = boundary - a
+        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / max(length, 1e-12)
         run = boundary[(t * length > trim_px) & ((1 - t) * length > trim_px) & (d < 2.0)]
         if len(run) < 3:
             return poly

@@ -129,7 +129,7 @@ def fit_plane_homography(matches: Matches, options: HomographyOptions = Homograp
         return Failed(f"{int(inliers.sum())} inliers of {n} matches, needs {need}")
     for _ in range(2):  # DLT on the inliers, re-decide the inliers once
         refit = fit_homography(matches.xy_a[inliers], matches.xy_b[inliers])
-        if not refit:
+        if isinstance(refit, Failed):
             return Failed(f"inliers are degenerate: {refit.reason}")
         residuals = transfer_error(refit, matches.xy_a, matches.xy_b)
         new = residuals < options.threshold_px

@@ -48,9 +48,9 @@ def rig(size: tuple[int, int] = (320, 240), rectified: bool = False) -> Rig:
     f = 0.9 * size[0]
     target = np.array([0.0, 0.0, 0.0])
     if rectified:
-        a = look_at(np.array([-0.4, -3.0, 2.0]), target, f, size)
+        c_a, c_b = np.array([-0.4, -3.0, 2.0]), np.array([0.4, -3.0, 2.0])
+        a = look_at(c_a, c_a + np.array([0.0, 3.0, -2.0]), f, size)   # optical axis normal to the baseline
         K, R, _ = a
-        c_b = np.array([0.4, -3.0, 2.0])
         return Rig(a, (K, R, -R @ c_b), size)
     return Rig(look_at(np.array([-0.6, -2.8, 2.2]), target, f, size),
                look_at(np.array([0.6, -2.6, 1.9]), target, f, size), size)

@@ -1,0 +1,104 @@
+"""Shi-Tomasi/Harris corners in a mask and the fewest-vertex silhouette polygon."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from detectors.corners import CornerOptions, detect_corners, fit_polygon, hausdorff_to_polygon, mask_boundary
+from shadow.failure import Failed
+
+
+def _inside(poly: np.ndarray, shape=(200, 240)) -> np.ndarray:
+    """(H, W) bool: pixel centres inside the polygon (exact even-odd crossing test)."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    inside = np.zeros(shape, bool)
+    for (x0, y0), (x1, y1) in zip(poly, np.roll(poly, -1, axis=0)):
+        if y0 == y1:
+            continue
+        crosses = (yy >= min(y0, y1)) & (yy < max(y0, y1))
+        x_at = x0 + (yy - y0) * (x1 - x0) / (y1 - y0)
+        inside ^= crosses & (xx < x_at)
+    return inside
+
+
+def _vertex_errors(found: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(found[:, None] - truth[None], axis=2).min(axis=1)
+
+
+# A binary mask quantises an edge that runs along a pixel axis (or the diagonal) to the
+# nearest half pixel: its vertices can be off by up to 0.5 px per axis. Oblique edges
+# cross many pixel rows, so the line fit averages the staircase out.
+@pytest.mark.parametrize("angle,max_error", [(17.0, 0.15), (33.0, 0.15), (71.0, 0.15), (0.0, 0.71), (45.0, 0.71)])
+def test_rotated_rectangle_gives_four_accurate_vertices(angle, max_error):
+    truth = cv2.boxPoints(((120.3, 97.8), (110.0, 60.0), angle)).astype(np.float64)
+    poly = fit_polygon(_inside(truth), tol_px=1.0)
+    assert poly, poly
+    assert len(poly.vertices) == 4
+    assert poly.hausdorff_px <= 1.0
+    assert _vertex_errors(poly.vertices, truth).max() < max_error
+
+
+def test_l_shape_gives_six_vertices():
+    c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
+    L = np.array([[0, 0], [120, 0], [120, 50], [50, 50], [50, 120], [0, 120]], float) - 60
+    truth = L @ np.array([[c, -s], [s, c]]).T + [120.3, 99.6]
+    poly = fit_polygon(_inside(truth))
+    assert len(poly.vertices) == 6
+    assert _vertex_errors(poly.vertices, truth).max() < 0.15
+
+
+def test_disc_needs_many_vertices_and_stays_within_tolerance():
+    yy, xx = np.mgrid[0:200, 0:240]
+    disc = (xx - 120.2) ** 2 + (yy - 99.7) ** 2 < 70.0 ** 2
+    poly = fit_polygon(disc, tol_px=1.0)
+    # a chord of a radius-70 circle stays within 1 px for an arc of 2 acos(69/70) ~ 0.34 rad: >= 19 sides
+    assert 19 <= len(poly.vertices) <= 30
+    assert hausdorff_to_polygon(mask_boundary(disc), poly.vertices) <= 1.0
+
+
+def test_empty_mask_fails_with_reason():
+    result = fit_polygon(np.zeros((50, 60), bool))
+    assert isinstance(result, Failed) and "empty" in result.reason
+
+
+def test_boundary_is_the_area_outline_of_the_pixels():
+    mask = np.zeros((20, 30), bool)
+    mask[5:10, 8:20] = True                        # pixel centres x 8..19, y 5..9
+    b = mask_boundary(mask)
+    assert b[:, 0].min() == pytest.approx(7.5) and b[:, 0].max() == pytest.approx(19.5)
+    assert b[:, 1].min() == pytest.approx(4.5) and b[:, 1].max() == pytest.approx(9.5)
+
+
+def _rendered_box(angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """A dark quadrilateral on a bright background, box-filtered x8 (anti-aliased), and its corners."""
+    truth = cv2.boxPoints(((120.3, 97.8), (100.0, 60.0), angle)).astype(np.float64)
+    S = 8
+    hi = np.full((200 * S, 240 * S), 200, np.uint8)
+    cv2.fillPoly(hi, [np.round((truth + 0.5) * S * 16 - 0.5 * 16).astype(np.int32)], 40, shift=4)
+    return hi.reshape(200, S, 240, S).mean(axis=(1, 3)).astype(np.uint8), truth
+
+
+@pytest.mark.parametrize("harris", [False, True])
+def test_corners_of_a_rendered_box_inside_its_mask(harris):
+    img, truth = _rendered_box(23.0)
+    mask = cv2.dilate(_inside(truth).astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    corners = detect_corners(img, mask, CornerOptions(max_corners=4, harris=harris, min_distance_px=10))
+    assert len(corners) == 4
+    assert _vertex_errors(corners, truth).max() < 0.6
+
+
+def test_no_corners_outside_the_mask():
+    img, truth = _rendered_box(23.0)
+    mask = np.zeros(img.shape, bool)
+    mask[:20, :20] = True
+    assert detect_corners(img, mask).shape == (0, 2)
+
+
+@pytest.mark.parametrize("bad,match", [(dict(block_size=4), "block_size"), (dict(quality_level=0.0), "quality_level"),
+                                       (dict(max_corners=0), "max_corners")])
+def test_bad_corner_options_raise(bad, match):
+    with pytest.raises(ValueError, match=match):
+        CornerOptions(**bad)
