@@ -17,7 +17,6 @@ from typing import Protocol, runtime_checkable
 
 import cv2
 import numpy as np
-import torch
 
 from .types import Keypoints, Matches
 
@@ -172,14 +171,14 @@ def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
     if desc_a.shape[1:] != desc_b.shape[1:] or desc_a.dtype != desc_b.dtype:
         raise ValueError(f"descriptors differ: {desc_a.shape} {desc_a.dtype} vs {desc_b.shape} {desc_b.dtype}")
     if desc_a.dtype == np.uint8:
-        bits_a = torch.from_numpy(np.unpackbits(desc_a, axis=1).astype(np.float32))
-        bits_b = torch.from_numpy(np.unpackbits(desc_b, axis=1).astype(np.float32))
-        # Hamming = |a| + |b| - 2 a.b for 0/1 vectors
-        d = bits_a.sum(1, keepdim=True) + bits_b.sum(1)[None] - 2.0 * bits_a @ bits_b.T
-        return d.numpy()
-    a = torch.from_numpy(np.ascontiguousarray(desc_a, dtype=np.float32))
-    b = torch.from_numpy(np.ascontiguousarray(desc_b, dtype=np.float32))
-    return torch.cdist(a, b).numpy()
+        bits_a = np.unpackbits(desc_a, axis=1).astype(np.float32)
+        bits_b = np.unpackbits(desc_b, axis=1).astype(np.float32)
+        # Hamming = |a| + |b| - 2 a.b for 0/1 vectors (exact in float32 below 2^24 bits)
+        return bits_a.sum(1)[:, None] + bits_b.sum(1)[None] - 2.0 * bits_a @ bits_b.T
+    a = np.asarray(desc_a, dtype=np.float32)
+    b = np.asarray(desc_b, dtype=np.float32)
+    sq = (a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2.0 * a @ b.T
+    return np.sqrt(np.maximum(sq, 0.0))
 
 
 def match_keypoints(kp_a: Keypoints, kp_b: Keypoints, options: MatchOptions = MatchOptions()) -> Matches:

@@ -11,29 +11,42 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import kornia.feature as KF
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from ..features import FeatureOptions, check_mask, keep_in_mask, preprocess, top_k
 from ..types import Keypoints
 
 __all__ = ["KorniaDoG", "KorniaHarris"]
 
+if TYPE_CHECKING:
+    import torch
+
 PATCH_SIZE = 32
 
 
-def _tensor(gray: np.ndarray) -> torch.Tensor:
+def _kornia():
+    """``(torch, kornia.feature)``, imported on first use (torch takes seconds to import)."""
+    import kornia.feature as KF
+    import torch
+
+    return torch, KF
+
+
+def _tensor(gray: np.ndarray) -> "torch.Tensor":
     """(1, 1, H, W) float32 tensor in [0, 1] from an (H, W) uint8 image."""
+    torch, _ = _kornia()
     return torch.from_numpy(gray.astype(np.float32) / 255.0)[None, None]
 
 
-def _to_keypoints(lafs: torch.Tensor, responses: torch.Tensor, descs: torch.Tensor, threshold: float,
+def _to_keypoints(lafs: "torch.Tensor", responses: "torch.Tensor", descs: "torch.Tensor", threshold: float,
                   mask: np.ndarray | None, k: int) -> Keypoints:
     """Keypoints from kornia's (1, N, 2, 3) LAFs, (1, N) responses and (1, N, D) descriptors.
 
     Keeps the ``k`` strongest with non-zero response magnitude at least ``threshold``, inside ``mask``.
     """
+    _, KF = _kornia()
     xy = KF.get_laf_center(lafs)[0].detach().double().numpy()
     scales = KF.get_laf_scale(lafs)[0, :, 0, 0].detach().double().numpy()
     scores = responses[0].detach().double().numpy()
@@ -54,6 +67,7 @@ class KorniaDoG:
     def detect(self, image: np.ndarray, options: FeatureOptions = FeatureOptions(),
                mask: np.ndarray | None = None) -> Keypoints:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
+        torch, KF = _kornia()
         gray = preprocess(image, options)
         mask = check_mask(mask, gray.shape)
         slots = options.max_keypoints if mask is None else 2 * options.max_keypoints
@@ -78,6 +92,7 @@ class KorniaHarris:
     def detect(self, image: np.ndarray, options: FeatureOptions = FeatureOptions(),
                mask: np.ndarray | None = None) -> Keypoints:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
+        torch, KF = _kornia()
         gray = preprocess(image, options)
         mask = check_mask(mask, gray.shape)
         slots = options.max_keypoints if mask is None else 2 * options.max_keypoints
