@@ -708,21 +708,26 @@ class Tracer:
         return out
 
 
-def segment_visibility(tracer, P, n, C_a, C_b, n_light=N_LIGHT, eps=2e-4):
-    """Fraction of the n_light midpoint samples of C_a->C_b visible from P (normals n)."""
+def segment_visibility(tracer, P, n, C_a, C_b, n_light=N_LIGHT, eps=1e-3):
+    """Fraction of the n_light midpoint samples of C_a->C_b visible from P (normals n).
+
+    Shadow rays start `eps` metres ALONG the ray (not along the normal: lifting the
+    origin off the plane would tilt the ray and shift penumbra edges by up to a light
+    sample near an occluder's edge).  A light point on the back side of the plane
+    counts as not visible."""
     mu = (np.arange(n_light) + 0.5) / n_light
     L = C_a[None] + mu[:, None] * (C_b - C_a)[None]
     vis = np.zeros(len(P))
-    O = P + eps * n
     batch = max(1, (1 << 21) // max(1, len(P)))
     for j0 in range(0, n_light, batch):
         Lj = L[j0:j0 + batch]
-        D = Lj[:, None, :] - O[None, :, :]
+        D = Lj[:, None, :] - P[None, :, :]
         dist = np.linalg.norm(D, axis=-1)
-        front = np.einsum("jnk,nk->jn", Lj[:, None, :] - P[None, :, :], n) > 0
+        front = np.einsum("jnk,nk->jn", D, n) > 0
         Du = D / dist[..., None]
-        occ = tracer.occluded(np.broadcast_to(O, D.shape).reshape(-1, 3), Du.reshape(-1, 3),
-                              (dist * (1 - 1e-6)).reshape(-1)).reshape(dist.shape)
+        O = P[None, :, :] + eps * Du
+        occ = tracer.occluded(O.reshape(-1, 3), Du.reshape(-1, 3),
+                              ((dist - eps) * (1 - 1e-6)).reshape(-1)).reshape(dist.shape)
         vis += ((~occ) & front).sum(0)
     return vis / n_light
 
@@ -779,11 +784,14 @@ def project_region(K, R, t, corners3d, width, height, znear=1e-3):
     return [[float(p[0]), float(p[1])] for p in pts]
 
 
-def point_visible(tracer, X, n, C, eps=2e-4):
-    O = X + eps * n
-    D = C[None] - O
+def point_visible(tracer, X, n, C, eps=1e-3):
+    """Is C seen from the plane points X (normals n)?  Same ray set-up as
+    segment_visibility."""
+    D = C[None] - X
     dist = np.linalg.norm(D, axis=1)
-    return ~tracer.occluded(O, D / dist[:, None], dist * (1 - 1e-6))
+    Du = D / dist[:, None]
+    front = np.einsum("nk,nk->n", D, n) > 0
+    return front & ~tracer.occluded(X + eps * Du, Du, (dist - eps) * (1 - 1e-6))
 
 
 def farthest_points(xy, k, rng):

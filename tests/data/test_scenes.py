@@ -167,6 +167,9 @@ def test_points_json(scene):
         # the pair is a correspondence of ONE 3D point of the plane
         Xa = _backproject_to_plane(scene.cameras["a"], xa, plane)
         assert np.abs(scene.cameras["b"].project(Xa) - xb).max() < 1e-6
+        # ... and homography_ab carries the view-A points onto the view-B points
+        q = np.c_[xa, np.ones(len(xa))] @ plane.homography_ab.T
+        assert np.abs(q[:, :2] / q[:, 2:] - xb).max() < 1e-6
         # well spread: hull covers a good part of the plane's visible area in A
         hull = cv2.contourArea(cv2.convexHull(xa.astype(np.float32)))
         vis_area = (t.plane_id_a == k).sum()
