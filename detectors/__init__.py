@@ -1,1 +1,10 @@
-"""detectors."""
+"""detectors: find plane markers, keypoints, object corners and matches in images.
+
+Modules: ``types`` (result dataclasses), ``markers`` (ArUco/AprilTag with line-fit
+corners), ``features`` (backend protocol, options, matching), ``backends/*`` (OpenCV,
+kornia, scikit-image), ``registry`` (names -> backends), ``corners`` (Shi–Tomasi and
+silhouette polygons), ``robust`` (MAGSAC homographies, several planes, the epipole,
+guided matching). Import the module you need; nothing heavy is imported here.
+"""
+
+__all__: list[str] = []

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from shadow.failure import Failed
+from shadow.scene import Plane
 
 from .types import Markers
 
@@ -32,6 +33,7 @@ __all__ = [
     "srgb_to_linear",
     "refine_corners_lines",
     "marker_correspondences",
+    "plane_from_markers",
 ]
 
 ARUCO_DICTIONARIES: tuple[str, ...] = (
@@ -267,3 +269,26 @@ def marker_correspondences(markers_a: Markers, markers_b: Markers) -> tuple[tupl
     ib = np.searchsorted(markers_b.ids, common)
     names = tuple(f"m{i}_{k}" for i in common for k in range(4))
     return names, markers_a.corners[ia].reshape(-1, 2), markers_b.corners[ib].reshape(-1, 2)
+
+
+def plane_from_markers(markers_a: Markers, markers_b: Markers, plane_id: str = "ground",
+                       ids: tuple[int, ...] | None = None) -> Plane | Failed:
+    """A :class:`shadow.scene.Plane` whose reference points are the shared marker corners.
+
+    Args:
+        markers_a, markers_b: markers of views A and B.
+        plane_id: the plane's name.
+        ids: use only these marker ids (the markers lying on this plane); None for all.
+
+    Returns:
+        The plane (point ids ``m{id}_{k}``, no regions), or :class:`Failed` with fewer than
+        4 shared corners.
+    """
+    names, xy_a, xy_b = marker_correspondences(markers_a, markers_b)
+    if ids is not None:
+        keep = np.array([int(n[1:].split("_")[0]) in ids for n in names], dtype=bool)
+        names = tuple(n for n, k in zip(names, keep) if k)
+        xy_a, xy_b = xy_a[keep], xy_b[keep]
+    if len(names) < 4:
+        return Failed(f"{len(names)} marker corners seen in both views, a plane needs 4")
+    return Plane(id=plane_id, point_ids=names, points_a=xy_a, points_b=xy_b)

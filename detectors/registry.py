@@ -5,12 +5,15 @@ from __future__ import annotations
 from types import MappingProxyType
 from typing import Mapping
 
+import numpy as np
+
 from .backends.kornia_backend import KorniaDoG, KorniaHarris
 from .backends.opencv import OpenCVORB, OpenCVSIFT
 from .backends.skimage_backend import SkimageORB, SkimageSIFT
-from .features import FeatureBackend
+from .features import FeatureBackend, FeatureOptions, MatchOptions, match_keypoints
+from .types import Keypoints, Matches
 
-__all__ = ["FEATURE_BACKENDS", "DEFAULT_BACKEND", "get_backend"]
+__all__ = ["FEATURE_BACKENDS", "DEFAULT_BACKEND", "get_backend", "detect_and_match"]
 
 DEFAULT_BACKEND = "opencv_sift"
 
@@ -25,3 +28,20 @@ def get_backend(name: str = DEFAULT_BACKEND) -> FeatureBackend:
         return FEATURE_BACKENDS[name]
     except KeyError:
         raise ValueError(f"unknown feature backend {name!r}; valid: {sorted(FEATURE_BACKENDS)}") from None
+
+
+def detect_and_match(image_a: np.ndarray, image_b: np.ndarray, backend: str = DEFAULT_BACKEND,
+                     features: FeatureOptions = FeatureOptions(), matching: MatchOptions = MatchOptions(),
+                     mask_a: np.ndarray | None = None,
+                     mask_b: np.ndarray | None = None) -> tuple[Keypoints, Keypoints, Matches]:
+    """Keypoints of both images with one backend, and their putative matches.
+
+    Args:
+        image_a, image_b: (H, W) or (H, W, 3) uint8 images (BGR).
+        backend: a name from ``FEATURE_BACKENDS``.
+        features, matching: detection and matching options.
+        mask_a, mask_b: optional (H, W) bool detection masks of each image.
+    """
+    be = get_backend(backend)
+    kp_a, kp_b = be.detect(image_a, features, mask_a), be.detect(image_b, features, mask_b)
+    return kp_a, kp_b, match_keypoints(kp_a, kp_b, matching)

@@ -7,9 +7,12 @@ import json
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import det_synth as syn
-from detectors.markers import MarkerOptions, detect_markers, marker_correspondences, srgb_to_linear
+from detectors.markers import (MarkerOptions, detect_markers, marker_correspondences, plane_from_markers,
+                               refine_corners_lines, srgb_to_linear)
 from shadow.failure import Failed
 
 
@@ -104,3 +107,32 @@ def test_box_markers_correspondences_agree_with_the_oracle_points():
     for name, pa, pb in zip(names, xy_a, xy_b):
         assert np.linalg.norm(pa - oracle["a"][name]) < 0.25
         assert np.linalg.norm(pb - oracle["b"][name]) < 0.25
+
+
+@settings(max_examples=12, deadline=None)
+@given(cx=st.floats(52, 68), cy=st.floats(52, 68), half=st.floats(18, 28), angle=st.floats(0, np.pi / 2),
+       start=st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8)))
+def test_line_refinement_is_exact_on_a_box_filtered_square(cx, cy, half, angle, start):
+    """A dark square, box-filtered in linear light (area coverage by x16 supersampling): the meets of
+    the fitted edge lines sit on the true corners from any start within a pixel. The supersampling
+    itself places an axis-aligned edge only to 1/32 px, hence the 0.04 px bound."""
+    c, s = np.cos(angle), np.sin(angle)
+    truth = np.array([[-half, -half], [half, -half], [half, half], [-half, half]]) @ np.array([[c, -s], [s, c]]).T
+    truth = truth + [cx, cy]
+    S = 16
+    xs = (np.arange(120 * S) + 0.5) / S - 0.5
+    X, Y = np.meshgrid(xs, xs)
+    u, v = (X - cx) * c + (Y - cy) * s, -(X - cx) * s + (Y - cy) * c
+    hi = np.where((np.abs(u) < half) & (np.abs(v) < half), 0.035, 0.8)
+    linear = hi.reshape(120, S, 120, S).mean(axis=(1, 3)).astype(np.float32)
+    refined = refine_corners_lines(linear, truth + np.array(start), bits=4)
+    assert np.abs(refined - truth).max() < 0.04
+
+
+def test_plane_from_markers_uses_the_shared_corners():
+    img, truth = syn.marker_image(syn.marker_homography(2), marker_id=5)
+    found = detect_markers(img, MarkerOptions(dictionary="DICT_4X4_50"))
+    plane = plane_from_markers(found, found, "ground")
+    assert plane.point_ids == ("m5_0", "m5_1", "m5_2", "m5_3")
+    assert np.abs(plane.points_a - truth).max() < 0.05
+    assert isinstance(plane_from_markers(found, found, ids=(9,)), Failed)
