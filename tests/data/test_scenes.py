@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -300,3 +301,14 @@ def test_points_json_accepted_by_cli_reader(scene):
     pf = read_points(scene.points_path)
     assert [p.id for p in pf.correspondences.planes] == scene.plane_ids
     assert not pf.warnings
+
+
+def test_loading_api_imports_are_light():
+    """pipeline.scenes / pipeline.evaluate import no torch, kornia, cv2, skimage or mitsuba."""
+    import subprocess
+    import sys
+    code = ("import sys, pipeline.scenes, pipeline.evaluate; "
+            "print(','.join(m for m in ('torch', 'kornia', 'cv2', 'skimage', 'mitsuba') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=str(Path(__file__).resolve().parents[2]))
+    assert out.stdout.strip() == ""
