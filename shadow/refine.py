@@ -294,7 +294,9 @@ def _select(better: torch.Tensor, new: Model, old: Model) -> Model:
 
 
 def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, tol: float = 1e-8):
-    """Robust LM (IRLS inside each step), batched; returns the model, iterations, converged, condition.
+    """Robust LM (IRLS inside each step), batched.
+
+    Returns the model, and per batch member: iterations, converged, condition, final norms.
 
     Stops when a step lowers the robust cost by less than ``tol`` of itself (1e-8 leaves the
     points within about 1e-3 px of the fully converged ones) or when no step lowers it.
@@ -304,8 +306,9 @@ def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, 
     cost = robust_cost(norms, loss)
     lam = torch.full((B,), 1e-4, dtype=m.H.dtype, device=m.H.device)
     done = torch.zeros(B, dtype=torch.bool, device=m.H.device)
-    iterations = 0
-    for iterations in range(1, max_iter + 1):
+    iterations = torch.zeros(B, dtype=torch.int64, device=m.H.device)
+    for _ in range(max_iter):
+        iterations += (~done).to(torch.int64)
         A_gg, W, U, g_g, g_l = _normal_equations(m, obs, robust_weights(norms, loss), r)
         for _ in range(12):
             d_g, d_l = _schur_solve(A_gg, W, U, g_g, g_l, lam)
@@ -326,7 +329,7 @@ def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, 
         if bool(done.all()):
             break
     A_gg, W, U, _, _ = _normal_equations(m, obs, robust_weights(norms, loss), r)
-    return m, iterations, bool(done.all()), _reduced_condition(A_gg, W, U), norms
+    return m, iterations, done, _reduced_condition(A_gg, W, U), norms
 
 
 # --- from correspondences and back ---------------------------------------------------------
@@ -372,26 +375,35 @@ def _apply(T: np.ndarray, x: np.ndarray) -> np.ndarray:
     return y[:, :2] / y[:, 2:3]
 
 
-def _closed_form(lay: _Layout, corr: Correspondences, Ta: np.ndarray, Tb: np.ndarray):
-    """The closed-form starting point, in normalised coordinates: H (3, 3), e (3,), V (K-1, 3), gamma (N,)."""
-    p0 = corr.planes[0]
-    H_px = fit_homography(p0.points_a, p0.points_b)
-    if isinstance(H_px, Failed):
-        raise GeometryError(f"plane '{p0.id}': {H_px.reason}")
+def _start_epipoles(H_px: np.ndarray, lay: _Layout) -> list[np.ndarray]:
+    """Candidate starting epipoles in B (px, homogeneous), best guess first.
+
+    All parallax lines pass through the object, so with noisy, nearly parallel lines an
+    algebraic fit can land on the object instead of far away; each fit is also tried
+    from the point at infinity along the principal parallax direction, and the
+    refinement keeps whichever start ends with the lowest cost.
+    """
     off = lay.plane != 0
-    e_px = np.array([1.0, 0.0, 0.0])
-    if off.sum() >= 3:
-        # Parallax-weighted lines: a point error moves a line by (error / parallax).
-        est = fit_epipole(H_px, lay.xa[off], lay.xb[off], weights=parallax_px(H_px, lay.xa[off], lay.xb[off]))
+    if off.sum() < 2:
+        return [np.array([1.0, 0.0, 0.0])]
+    if off.sum() == 2:  # fit_epipole needs three lines (its conditioning reads s[2])
+        return [np.cross(*parallax_lines(H_px, lay.xa[off], lay.xb[off]))]
+    par = parallax_px(H_px, lay.xa[off], lay.xb[off])
+    starts = []
+    # Parallax-weighted lines (a point error moves a line by error / parallax), then plain.
+    for weights in (par, None):
+        est = fit_epipole(H_px, lay.xa[off], lay.xb[off], weights=weights)
         if est:
-            e_px = est.e
-    elif off.sum() == 2:  # fit_epipole needs three lines (its conditioning reads s[2])
-        e_px = np.cross(*parallax_lines(H_px, lay.xa[off], lay.xb[off]))
-    H = Tb @ H_px @ np.linalg.inv(Ta)
-    H /= np.linalg.norm(H)
-    e = Tb @ e_px
-    e /= np.linalg.norm(e)
-    xa, xb = _apply(Ta, lay.xa), _apply(Tb, lay.xb)
+            starts.append(est.e)
+    mapped = homogeneous(lay.xa[off]) @ H_px.T
+    d = lay.xb[off] - mapped[:, :2] / mapped[:, 2:3]
+    _, _, vt = np.linalg.svd(d)
+    starts.append(np.append(vt[0], 0.0))
+    return starts
+
+
+def _start_structure(H: np.ndarray, e: np.ndarray, lay: _Layout, corr: Correspondences, xa: np.ndarray, xb: np.ndarray):
+    """``gamma`` of every point and ``v_k`` of planes 1.. for a start (normalised coordinates)."""
     gamma = relative_affine_structure(H, e, xa, xb)
     V = np.zeros((len(corr.planes) - 1, 3))
     for k in range(1, len(corr.planes)):
@@ -399,13 +411,32 @@ def _closed_form(lay: _Layout, corr: Correspondences, Ta: np.ndarray, Tb: np.nda
         if on.sum() < 3:
             raise GeometryError(f"plane '{corr.planes[k].id}': {on.sum()} points seen in both views, refinement needs 3")
         V[k - 1], *_ = np.linalg.lstsq(homogeneous(xa[on]), gamma[on], rcond=None)
-    return H, e / np.linalg.norm(e), V, gamma
+    return V, gamma
+
+
+def _closed_form(lay: _Layout, corr: Correspondences, Ta: np.ndarray, Tb: np.ndarray):
+    """Closed-form starting points in normalised coordinates: H (3, 3) and (S,) starts of
+    e (S, 3), V (S, K-1, 3), gamma (S, N); the first start is the plain closed form."""
+    p0 = corr.planes[0]
+    H_px = fit_homography(p0.points_a, p0.points_b)
+    if isinstance(H_px, Failed):
+        raise GeometryError(f"plane '{p0.id}': {H_px.reason}")
+    H = Tb @ H_px @ np.linalg.inv(Ta)
+    H /= np.linalg.norm(H)
+    xa, xb = _apply(Ta, lay.xa), _apply(Tb, lay.xb)
+    es, Vs, gammas = [], [], []
+    for e_px in _start_epipoles(H_px, lay):
+        e = Tb @ e_px
+        e /= np.linalg.norm(e)
+        V, gamma = _start_structure(H, e, lay, corr, xa, xb)
+        es.append(e), Vs.append(V), gammas.append(gamma)
+    return H, np.array(es), np.array(Vs).reshape(len(es), -1, 3), np.array(gammas)
 
 
 def _transfer_px(H: np.ndarray, e: np.ndarray, V: np.ndarray, lay: _Layout, xa_px: np.ndarray, xb_px: np.ndarray, Ta, Tb):
     """Per-point model residual of measured points: plane points |H_k x_a - x_b|, free ones
     their distance from the epipolar line through H_0 x_a and e (px in B)."""
-    xa, xb = _apply(Ta, xa_px), _apply(Tb, xb_px)
+    xa = _apply(Ta, xa_px)
     xh = homogeneous(xa)
     V_all = np.vstack([np.zeros((1, 3)), V])
     g = np.where(lay.plane >= 0, (V_all[np.maximum(lay.plane, 0)] * xh).sum(1), 0.0)
@@ -531,18 +562,27 @@ def refine_correspondences(corr: Correspondences, sigma_px: float = 1.0, max_ite
     start = time.perf_counter()
     lay = _layout(corr)
     Ta, Tb = _similarity(lay.xa), _similarity(lay.xb)
-    H, e, V, gamma = _closed_form(lay, corr, Ta, Tb)
+    H, es, Vs, gammas = _closed_form(lay, corr, Ta, Tb)
+    S = len(es)
     opts = {"dtype": torch.float64, "device": torch.device(device or "cpu")}
+    xa0 = torch.tensor(_apply(Ta, lay.xa), **opts)
     obs = Observations(
-        xa=torch.tensor(_apply(Ta, lay.xa)[None], **opts),
-        xb=torch.tensor(_apply(Tb, lay.xb)[None], **opts),
+        xa=xa0.expand(S, -1, -1),
+        xb=torch.tensor(_apply(Tb, lay.xb), **opts).expand(S, -1, -1),
         plane=torch.tensor(lay.plane, dtype=torch.int64, device=opts["device"]),
-        unit_px=torch.tensor([[1.0 / Ta[0, 0], 1.0 / Tb[0, 0]]], **opts) / sigma_px,
+        unit_px=(torch.tensor([[1.0 / Ta[0, 0], 1.0 / Tb[0, 0]]], **opts) / sigma_px).expand(S, -1),
     )
-    m0 = Model(*(torch.tensor(v[None], **opts) for v in (H, e, V.reshape(-1, 3), obs.xa[0].cpu().numpy(), gamma)))
+    m0 = Model(torch.tensor(H, **opts).expand(S, -1, -1), torch.tensor(es, **opts), torch.tensor(Vs, **opts), xa0.expand(S, -1, -1).clone(), torch.tensor(gammas, **opts))
     _, norms0 = _residual_norms(m0, obs)
+    # All starts are solved together as one batch; the lowest final cost wins.
     with _single_thread(opts["device"]):
         m, iters, converged, cond, norms = _levenberg_marquardt(m0, obs, loss, max_iter)
+    best = int(torch.argmin(robust_cost(norms, loss)))
+    m = Model(*(getattr(m, f)[best : best + 1] for f in ("H", "e", "V", "xa", "gamma")))
+    obs = Observations(obs.xa[:1], obs.xb[:1], obs.plane, obs.unit_px[:1])
+    norms, cond = norms[best : best + 1], cond[best : best + 1]
+    iters, converged = int(iters[best]), bool(converged[best])
+    e, V = es[0], Vs[0]
     p = predict_b(m.H, m.e, m.V, m.xa, m.gamma, obs.plane)[0].cpu().numpy()
     Ta_inv, Tb_inv = np.linalg.inv(Ta), np.linalg.inv(Tb)
     xa_ref = _apply(Ta_inv, m.xa[0].cpu().numpy())
@@ -571,7 +611,7 @@ def refine_correspondences(corr: Correspondences, sigma_px: float = 1.0, max_ite
         object_corrections_px=corr_o,
         plane_weights=w_p,
         object_weights=w_o,
-        cost_before=float(robust_cost(norms0, loss)[0]),
+        cost_before=float(robust_cost(norms0, loss)[0]),  # the plain closed form
         cost_after=float(robust_cost(norms, loss)[0]),
         iterations=iters,
         converged=converged,

@@ -47,7 +47,8 @@ def small_problem(seed: int = 0):
     corr = noisy(clean("wall", seed, 6), np.random.default_rng(seed), 1.0)
     lay = rf._layout(corr)
     Ta, Tb = rf._similarity(lay.xa), rf._similarity(lay.xb)
-    H, e, V, gamma = rf._closed_form(lay, corr, Ta, Tb)
+    H, es, Vs, gammas = rf._closed_form(lay, corr, Ta, Tb)
+    e, V, gamma = es[0], Vs[0], gammas[0]
     obs = rf.Observations(
         torch.tensor(rf._apply(Ta, lay.xa)[None]),
         torch.tensor(rf._apply(Tb, lay.xb)[None]),
@@ -221,3 +222,30 @@ def test_a_single_parallax_point_leaves_the_epipole_free_and_says_so():
     res = rf.refine_correspondences(Correspondences(corr.planes, (replace(obj, x_b=x_b),)))
     assert res.condition > rf.CONDITION_WARNING
     assert any("ill-conditioned" in w for w in res.warnings)
+
+
+def test_a_start_in_the_wrong_basin_is_not_kept():
+    """Noisy, nearly parallel parallax lines can put the algebraic epipole on the object (this
+    draw of the benchmark does); the refinement also starts from the point at infinity along
+    the parallax and keeps the start with the lower final cost."""
+    sc = syn.make_scene("wall", 2, SIZE)
+    truth = syn.correspondences(sc, np.random.default_rng(2008), 0.0, 8)
+    corr = noisy(truth, np.random.default_rng([2, 8, 20]), 2.0)
+    lay = rf._layout(corr)
+    Ta, Tb = rf._similarity(lay.xa), rf._similarity(lay.xb)
+    H, es, Vs, gammas = rf._closed_form(lay, corr, Ta, Tb)
+    obs = rf.Observations(
+        torch.tensor(rf._apply(Ta, lay.xa)[None]), torch.tensor(rf._apply(Tb, lay.xb)[None]),
+        torch.tensor(lay.plane), torch.tensor([[1.0 / Ta[0, 0], 1.0 / Tb[0, 0]]]) / 2.0,
+    )
+    first = rf.Model(*(torch.tensor(v[None]) for v in (H, es[0], Vs[0], rf._apply(Ta, lay.xa), gammas[0])))
+    m, _, _, _, norms = rf._levenberg_marquardt(first, obs, "huber", 200)
+    e_first = np.linalg.inv(Tb) @ m.e[0].numpy()
+    assert 0 < e_first[0] / e_first[2] < 640  # trapped: an epipole inside the image
+    res = rf.refine_correspondences(corr, sigma_px=2.0)
+    true_e = sc.cameras[1].project(sc.cameras[0].centre[None])[0]
+    e = res.epipole_b
+    # Left of the image like the true one (x = -3900 px; four free vertices at sigma = 2 px
+    # fix its direction far better than its distance).
+    assert true_e[0] < 0 and e[0] / e[2] < 0
+    assert res.cost_after < 0.5 * float(rf.robust_cost(norms, "huber")[0])
