@@ -50,6 +50,7 @@ __all__ = [
     "model_residuals",
     "robust_cost",
     "robust_weights",
+    "robust_curvature",
     "refine_correspondences",
 ]
 
@@ -206,23 +207,50 @@ def _retract(m: Model, d_global: torch.Tensor, d_local: torch.Tensor) -> Model:
     return Model((H / hn).reshape(B, 3, 3), e / en, V, m.xa + d_local[..., :2], gamma)
 
 
-def _normal_equations(m: Model, obs: Observations, weights: torch.Tensor, r: torch.Tensor):
+def robust_curvature(r: torch.Tensor, loss: str) -> torch.Tensor:
+    """Gauss-Newton weight matrices of ``rho(|r|)`` per point and view, (B, N, 2, 2, 2).
+
+    ``w_t (I - u u^T) + max(rho''(s), 0) u u^T`` with ``u = r / s`` and ``w_t = rho'(s) / s``
+    (Triggs et al. 2000, §4.3): plain IRLS (``w_t I``) overstates the radial curvature of
+    Huber's linear part, which makes it creep towards the minimum in tiny steps.
+
+    Args:
+        r: (B, N, 2, 2) residual vectors in sigma units (as :func:`model_residuals`).
+    """
+    s = r.norm(dim=-1)
+    w_t = robust_weights(s, loss)
+    k = ROBUST_SCALE
+    if loss == "huber":
+        w_r = (s <= k).to(r.dtype)
+    elif loss == "cauchy":
+        q = (s / k) ** 2
+        w_r = ((1.0 - q) / (1.0 + q) ** 2).clamp(min=0.0)
+    else:
+        w_r = torch.ones_like(s)
+    u = r / s.clamp(min=1e-300)[..., None]
+    uu = u[..., :, None] * u[..., None, :]
+    eye = torch.eye(2, dtype=r.dtype, device=r.device)
+    return w_t[..., None, None] * (eye - uu) + w_r[..., None, None] * uu
+
+
+def _normal_equations(m: Model, obs: Observations, r: torch.Tensor, loss: str):
     """Gauss-Newton blocks: global (B, G, G), coupling (B, N, G, 3), local (B, N, 3, 3), gradients."""
     J_gb, J_lb = _jacobians(m, obs)
     B, N, _, G = J_gb.shape
-    w_a, w_b = weights[..., 0], weights[..., 1]
-    wJ_g = J_gb * w_b[..., None, None]
-    A_gg = wJ_g.reshape(B, 2 * N, G).transpose(1, 2) @ J_gb.reshape(B, 2 * N, G)
-    W = wJ_g.transpose(-1, -2) @ J_lb
-    U = (J_lb * w_b[..., None, None]).transpose(-1, -2) @ J_lb
-    s_a2 = obs.unit_px[:, None, 0] ** 2 * w_a
-    U[..., 0, 0] += s_a2
-    U[..., 1, 1] += s_a2
+    C = robust_curvature(r, loss)
+    w = robust_weights(r.norm(dim=-1), loss)
+    C_a, C_b = C[..., 0, :, :], C[..., 1, :, :]
+    cJ_g = C_b @ J_gb
+    A_gg = J_gb.reshape(B, 2 * N, G).transpose(1, 2) @ cJ_g.reshape(B, 2 * N, G)
+    W = cJ_g.transpose(-1, -2) @ J_lb
+    U = J_lb.transpose(-1, -2) @ (C_b @ J_lb)
+    U[..., :2, :2] += obs.unit_px[:, None, 0, None, None] ** 2 * C_a
     U[..., 2, 2] += (obs.plane >= 0).to(U.dtype)[None]  # plane points: gamma is not a parameter
-    r_b = r[..., 1, :, None]
-    g_g = -(wJ_g.transpose(-1, -2) @ r_b)[..., 0].sum(1)
-    g_l = -(J_lb.transpose(-1, -2) @ (r_b * w_b[..., None, None]))[..., 0]
-    g_l[..., :2] -= (obs.unit_px[:, None, 0:1] * w_a[..., None]) * r[..., 0, :]
+    # The gradient is J^T rho'(s) u = J^T w_t r.
+    r_b = r[..., 1, :, None] * w[..., 1, None, None]
+    g_g = -(J_gb.transpose(-1, -2) @ r_b)[..., 0].sum(1)
+    g_l = -(J_lb.transpose(-1, -2) @ r_b)[..., 0]
+    g_l[..., :2] -= (obs.unit_px[:, None, 0:1] * w[..., 0, None]) * r[..., 0, :]
     return A_gg, W, U, g_g, g_l
 
 
@@ -304,13 +332,13 @@ def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, 
     B = m.H.shape[0]
     r, norms = _residual_norms(m, obs)
     cost = robust_cost(norms, loss)
-    lam = torch.full((B,), 1e-4, dtype=m.H.dtype, device=m.H.device)
+    lam = torch.full((B,), 1e-2, dtype=m.H.dtype, device=m.H.device)
     done = torch.zeros(B, dtype=torch.bool, device=m.H.device)
     iterations = torch.zeros(B, dtype=torch.int64, device=m.H.device)
     for _ in range(max_iter):
         iterations += (~done).to(torch.int64)
-        A_gg, W, U, g_g, g_l = _normal_equations(m, obs, robust_weights(norms, loss), r)
-        for _ in range(12):
+        A_gg, W, U, g_g, g_l = _normal_equations(m, obs, r, loss)
+        for _ in range(8):
             d_g, d_l = _schur_solve(A_gg, W, U, g_g, g_l, lam)
             cand = _retract(m, d_g, d_l)
             r_c, n_c = _residual_norms(cand, obs)
@@ -328,7 +356,7 @@ def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, 
         done = done | ~better | (decrease < tol) | (cost < 1e-24 * norms[0].numel())
         if bool(done.all()):
             break
-    A_gg, W, U, _, _ = _normal_equations(m, obs, robust_weights(norms, loss), r)
+    A_gg, W, U, _, _ = _normal_equations(m, obs, r, loss)
     return m, iterations, done, _reduced_condition(A_gg, W, U), norms
 
 
@@ -376,12 +404,12 @@ def _apply(T: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def _start_epipoles(H_px: np.ndarray, lay: _Layout) -> list[np.ndarray]:
-    """Candidate starting epipoles in B (px, homogeneous), best guess first.
+    """Candidate starting epipoles in B (px, homogeneous), the parallax-weighted algebraic fit first.
 
-    All parallax lines pass through the object, so with noisy, nearly parallel lines an
-    algebraic fit can land on the object instead of far away; each fit is also tried
-    from the point at infinity along the principal parallax direction, and the
-    refinement keeps whichever start ends with the lowest cost.
+    All parallax lines pass through the object, so with noisy, nearly parallel lines the
+    algebraic fit can land on the object instead of far away; the refinement also starts
+    from the point at infinity along the principal parallax direction and keeps
+    whichever start ends with the lower cost.
     """
     off = lay.plane != 0
     if off.sum() < 2:
@@ -390,11 +418,10 @@ def _start_epipoles(H_px: np.ndarray, lay: _Layout) -> list[np.ndarray]:
         return [np.cross(*parallax_lines(H_px, lay.xa[off], lay.xb[off]))]
     par = parallax_px(H_px, lay.xa[off], lay.xb[off])
     starts = []
-    # Parallax-weighted lines (a point error moves a line by error / parallax), then plain.
-    for weights in (par, None):
-        est = fit_epipole(H_px, lay.xa[off], lay.xb[off], weights=weights)
-        if est:
-            starts.append(est.e)
+    # Parallax-weighted lines: a point error moves a line by error / parallax.
+    est = fit_epipole(H_px, lay.xa[off], lay.xb[off], weights=par)
+    if est:
+        starts.append(est.e)
     mapped = homogeneous(lay.xa[off]) @ H_px.T
     d = lay.xb[off] - mapped[:, :2] / mapped[:, 2:3]
     _, _, vt = np.linalg.svd(d)
