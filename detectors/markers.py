@@ -59,6 +59,16 @@ _CV_REFINE = {
     "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
 }
+# Profile extent across an edge, as fractions of the border width there: inward it must
+# stay on the black border, outward on the white quiet zone (ArUco's minimum is 1 module).
+# The first pass covers the detector's error (~1 px); later passes, centred on the fitted
+# edges, integrate only FINE_HALFWIDTH_PX either side: the box-filtered, bilinearly
+# sampled ramp is 1 px either side, and a shorter window integrates less noise. (Wider
+# windows for blurred images were tried and did not help the `hard` scene.)
+INNER_FRACTION = 0.6
+OUTER_FRACTION = 0.6
+FINE_HALFWIDTH_PX = 1.5
+END_SAMPLES = 2
 # CORNER_REFINE_APRILTAG reports corners with pixel *edges* at integers; shift to centres.
 APRILTAG_OFFSET_PX = -0.5
 
@@ -172,52 +182,90 @@ def detect_markers(image: np.ndarray, options: MarkerOptions = MarkerOptions()) 
 
 
 def _edge_profiles(linear: np.ndarray, p: np.ndarray, q: np.ndarray, outward: np.ndarray,
-                   halfwidth: float, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Intensity profiles across edge ``p -> q``: (T, 2) base points, (S,) offsets, (T, S) values."""
+                   inner: float, outer: float, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intensity profiles across edge ``p -> q`` from ``-inner`` to ``+outer`` px along ``outward``.
+
+    Returns (T, 2) base points every 0.5 px along the edge (``margin`` px clear of both
+    ends), (S,) offsets at most 0.25 px apart, and (T, S) bilinear samples.
+    """
     length = float(np.linalg.norm(q - p))
     u = (q - p) / length
     ts = np.arange(margin, length - margin + 1e-9, 0.5)
-    ss = np.linspace(-halfwidth, halfwidth, 2 * int(np.ceil(halfwidth / 0.25)) + 1)  # symmetric, <= 0.25 px steps
+    ss = np.linspace(-inner, outer, int(np.ceil((inner + outer) / 0.25)) + 1)
     base = p + ts[:, None] * u
-    pts = base[:, None, :] + ss[None, :, None] * outward
-    maps = pts.astype(np.float32)
+    maps = (base[:, None, :] + ss[None, :, None] * outward).astype(np.float32)
     vals = cv2.remap(linear, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return base, ss, vals
 
 
-def _edge_line(linear: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndarray, module_px: float) -> np.ndarray | None:
+def _fit_line(pts: np.ndarray) -> np.ndarray | None:
+    """(3,) unit-normal line through (N, 2) points (total least squares, one MAD rejection pass)."""
+    for _ in range(2):
+        if len(pts) < 3:
+            return None
+        mean = pts.mean(axis=0)
+        normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
+        dist = (pts - mean) @ normal
+        mad = np.median(np.abs(dist - np.median(dist)))
+        pts = pts[np.abs(dist) <= max(4.0 * 1.4826 * mad, 0.05)]
+    if len(pts) < 3:
+        return None
+    mean = pts.mean(axis=0)
+    normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
+    return np.array([normal[0], normal[1], -normal @ mean])
+
+
+def _edge_line(linear: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndarray, inner: float,
+               outer: float) -> np.ndarray | None:
     """(3,) line ``(a, b, c)``, ``a x + b y + c = 0`` with unit normal, of the dark-to-bright edge near ``p -> q``.
 
-    The edge offset on each profile is ``halfwidth - integral(f)`` for the profile
-    ``f`` normalised to 0 inside (dark) and 1 outside (bright): exact for a step
-    blurred by any symmetric kernel and for box-filtered pixels.
+    The edge offset on each profile over ``[-inner, outer]`` is ``outer - integral(f)``
+    for the profile ``f`` normalised to 0 inside (dark) and 1 outside (bright): exact for
+    a step blurred by any symmetric kernel and for box-filtered pixels. ``module_px`` is
+    the border's width across this edge: the inner end stays inside the black border,
+    and profiles whose ends are not dark / bright (inner bits, occluders) are dropped.
     """
     u = (q - p) / np.linalg.norm(q - p)
     outward = np.array([u[1], -u[0]])
     if np.dot(outward, (p + q) / 2 - centre) < 0:
         outward = -outward
-    halfwidth = float(np.clip(0.45 * module_px, 1.5, 4.0))
-    base, ss, vals = _edge_profiles(linear, p, q, outward, halfwidth, margin=halfwidth + 1.5)
+    base, ss, vals = _edge_profiles(linear, p, q, outward, inner, outer, margin=max(inner, outer) + 1.0)
     if len(base) < 3:
         return None
-    lo, hi = np.median(vals[:, :2]), np.median(vals[:, -2:])
-    if hi - lo < 0.05:
-        return None
+    inner_end, outer_end = vals[:, :END_SAMPLES].mean(axis=1), vals[:, -END_SAMPLES:].mean(axis=1)
+    # Dark and bright levels: first from percentiles (some inner ends may reach the
+    # marker's white bits, some outer ends an occluder), then the medians of the ends
+    # that are clearly dark / bright.
+    lo, hi = np.percentile(inner_end, 10), np.percentile(outer_end, 90)
+    for _ in range(2):
+        if hi - lo < 0.05:
+            return None
+        clean = (inner_end < lo + 0.25 * (hi - lo)) & (outer_end > hi - 0.25 * (hi - lo))
+        if clean.sum() < 3:
+            return None
+        lo, hi = np.median(inner_end[clean]), np.median(outer_end[clean])
     f = (vals - lo) / (hi - lo)  # no clipping: it would bias noisy profiles
-    offsets = halfwidth - np.trapezoid(f, ss, axis=1)
-    pts = base + offsets[:, None] * outward
-    for _ in range(2):  # total least squares, then drop outlying profiles once
-        mean = pts.mean(axis=0)
-        normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
-        dist = (pts - mean) @ normal
-        mad = np.median(np.abs(dist - np.median(dist))) + 1e-6
-        keep = np.abs(dist) < max(4.0 * 1.4826 * mad, 0.05)
-        if keep.sum() < 3:
-            break
-        pts = pts[keep]
-    mean = pts.mean(axis=0)
-    normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
-    return np.array([normal[0], normal[1], -normal @ mean])
+    clean = (f[:, 0] < 0.25) & (f[:, -1] > 0.75)
+    if clean.sum() < 3:
+        return None
+    offsets = outer - np.trapezoid(f[clean], ss, axis=1)
+    return _fit_line(base[clean] + offsets[:, None] * outward)
+
+
+def _border_widths(corners: np.ndarray, bits: int) -> np.ndarray:
+    """(4,) width in px of the black border across each edge ``k -> k+1`` of a (4, 2) quad.
+
+    The border is one module of a (bits + 2)-module square; across an edge its width is
+    the distance to the opposite edge over (bits + 2), which foreshortening can make
+    much smaller than the mean side over (bits + 2).
+    """
+    widths = np.empty(4)
+    for k in range(4):
+        p, q = corners[k], corners[(k + 1) % 4]
+        u = (q - p) / np.linalg.norm(q - p)
+        opposite = 0.5 * (corners[(k + 2) % 4] + corners[(k + 3) % 4])
+        widths[k] = abs(u[0] * (opposite - p)[1] - u[1] * (opposite - p)[0]) / (bits + 2)
+    return widths
 
 
 def refine_corners_lines(linear: np.ndarray, corners: np.ndarray, bits: int = 4, iterations: int = 2) -> np.ndarray:
@@ -230,24 +278,29 @@ def refine_corners_lines(linear: np.ndarray, corners: np.ndarray, bits: int = 4,
         iterations: re-centre the edge profiles on the refined corners this often.
 
     Returns:
-        (4, 2) refined corners; an edge that cannot be fitted keeps its input corners.
+        (4, 2) refined corners; if an edge cannot be fitted (occluded, too small) or the
+        fit moves a corner by more than half a module, the input corners are returned.
     """
     corners = np.asarray(corners, dtype=np.float64)
-    # The black border is one module of a (bits + 2)-module square.
-    module_px = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1))) / (bits + 2)
+    start = corners
     for _ in range(iterations):
+        widths = _border_widths(corners, bits)
         centre = corners.mean(axis=0)
-        lines = [_edge_line(linear, corners[k], corners[(k + 1) % 4], centre, module_px) for k in range(4)]
+        inner = np.clip(INNER_FRACTION * widths, 1.0, 4.0)
+        outer = np.clip(OUTER_FRACTION * widths, 1.5, 4.0)
+        if corners is not start:  # re-centred: a short window covers the edge ramp with less noise
+            inner, outer = np.minimum(inner, FINE_HALFWIDTH_PX), np.minimum(outer, FINE_HALFWIDTH_PX)
+        lines = [_edge_line(linear, corners[k], corners[(k + 1) % 4], centre, inner[k], outer[k]) for k in range(4)]
         if any(line is None for line in lines):
-            return corners
+            return start
         new = np.empty_like(corners)
         for k in range(4):
             x = np.cross(lines[k - 1], lines[k])
             if abs(x[2]) < 1e-12:
-                return corners
+                return start
             new[k] = x[:2] / x[2]
-        if np.max(np.linalg.norm(new - corners, axis=1)) > 3.0:
-            return corners  # a wild fit (occluded edge): keep the detector's corners
+        if np.max(np.linalg.norm(new - start, axis=1)) > max(1.5, 0.5 * widths.min()):
+            return start  # a wild fit: keep the detector's corners
         corners = new
     return corners
 

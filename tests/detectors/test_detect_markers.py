@@ -73,13 +73,15 @@ def test_srgb_linearisation_matches_the_standard():
         [0.0, 10 / 255 / 12.92, ((128 / 255 + 0.055) / 1.055) ** 2.4, 1.0], rel=1e-5)
 
 
-def _bundled_errors(refinement: str) -> np.ndarray:
-    scene = syn.scene_json("box_markers")
-    path = syn.scene_or_skip("box_markers")
+def _bundled_errors(name: str, refinement: str) -> np.ndarray:
+    """Corner errors (px) of every detected marker in both views against the projected 3D corners."""
+    scene = syn.scene_json(name)
+    path = syn.scene_or_skip(name)
     truth = {m["id"]: np.array(m["corners_3d"]) for m in scene["markers"]}
     errs = []
     for view in "ab":
         found = detect_markers(cv2.imread(str(path / f"{view}.png")), MarkerOptions(refinement=refinement))
+        assert found, found
         assert found.dictionary == "DICT_4X4_50"
         for i, corners in zip(found.ids, found.corners):
             errs.append(np.linalg.norm(corners - syn.project(*syn.scene_camera(scene, view), truth[i]), axis=1))
@@ -87,13 +89,23 @@ def _bundled_errors(refinement: str) -> np.ndarray:
 
 
 def test_box_markers_corner_bias_before_and_after_line_refinement():
-    """Measured 2026-12-14: subpix 0.57 px mean, lines 0.046 px mean (0.105 max) on 32 corners."""
-    lines = _bundled_errors("lines")
-    subpix = _bundled_errors("subpix")
+    """Measured 2026-12-14 on 32 corners: subpix 0.57 px mean (1.24 max), apriltag 0.36, lines 0.028 (0.07 max)."""
+    lines = _bundled_errors("box_markers", "lines")
+    subpix = _bundled_errors("box_markers", "subpix")
     assert len(lines) >= 24
-    assert lines.mean() < 0.1
-    assert lines.max() < 0.25
+    assert lines.mean() < 0.05
+    assert lines.max() < 0.15
     assert subpix.mean() > 0.3
+
+
+# Undegraded renders; measured mean/max (px): curved 0.027/0.10, multi_objects 0.026/0.10,
+# room_corner 0.064/0.24, slab 0.046/0.15, unequal_heights 0.035/0.11. (`hard` is blurred and
+# JPEG-compressed after sRGB encoding, so the linear-light edge model does not hold: 0.66/2.55.)
+@pytest.mark.parametrize("name", ["curved", "multi_objects", "room_corner", "slab", "unequal_heights"])
+def test_line_refinement_on_the_other_marker_scenes(name):
+    lines = _bundled_errors(name, "lines")
+    assert lines.mean() < 0.1
+    assert lines.max() < 0.35
 
 
 def test_box_markers_correspondences_agree_with_the_oracle_points():
