@@ -21,7 +21,7 @@ import numpy as np
 from . import cross_ratio
 from .frame import ViewFrame
 from .projective import cofactor4, cross2, homogeneous, line_through
-from .raster import bbox_pixels, convex_polygon_contains, pixel_grid, polygon_mask
+from .raster import bbox_pixels, polygon_mask
 from .scene import Correspondences, LiftedObject, ViewGeometry
 from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
 from .visibility import exact_visibility, object_intervals, point_light_shadowed, triangle_set
@@ -385,15 +385,27 @@ def _sampled_plane(frame, k, objects, lm, reaches, mus, out) -> None:
     reach = list(_objects_on_plane(frame, k, objects, lm, reaches, out.shape[1]))
     buffer = _IntensityBuffer(out)
     for mu in mus:
-        for tris, _, pix, flat in reach:
-            hit = np.zeros(len(pix), dtype=bool)
+        for tris, _, _, _ in reach:
             for tri in tris:
                 poly = shadow_polygon(frame, k, tri, mu)
                 if len(poly) >= 3:
-                    hit |= convex_polygon_contains(poly, pix)
-            buffer.shade(flat[hit])
+                    buffer.shade(_polygon_plane_pixels(lm, k, out.shape[1], poly))
         buffer.next_light()
     buffer.write(len(mus))
+
+
+def _polygon_plane_pixels(lm: LabelMap, k: int, width: int, poly: np.ndarray) -> np.ndarray:
+    """Flat image indices of the plane-k pixels whose centres lie in a convex polygon (M, 2)."""
+    origin = np.array([lm.cols.start, lm.rows.start], dtype=np.float64)
+    local = poly - origin
+    window = bbox_pixels(local.min(0), local.max(0), lm.labels.shape)
+    if window is None:
+        return np.empty(0, dtype=np.int64)
+    rows, cols = window
+    inside = polygon_mask(local - [cols.start, rows.start], (rows.stop - rows.start, cols.stop - cols.start))
+    inside &= lm.labels[rows, cols] == k
+    r, c = np.nonzero(inside)
+    return (r + rows.start + lm.rows.start) * width + (c + cols.start + lm.cols.start)
 
 
 class _IntensityBuffer:
@@ -547,14 +559,12 @@ def _paper_plane(geom, corr, k, objects, lm, reaches, mus, out) -> list[str]:
         for x_own, far, fixed, edges, seed, c_seed, e_own, tris, pix, flat in jobs:
             s = homogeneous(x_own[seed]) + tau * c_seed * e_own
             shadows = propagate_edges(x_own, far, fixed, edges, seed, s[:2] / s[2])
-            hit = np.zeros(len(pix), dtype=bool)
             for t in tris:
                 poly = shadows[t]
                 if np.isfinite(poly).all():
-                    hit |= convex_polygon_contains(poly, pix)
+                    buffer.shade(_polygon_plane_pixels(lm, k, out.shape[1], poly))
                 else:
                     unreached += 1
-            buffer.shade(flat[hit])
         buffer.next_light()
     buffer.write(len(mus))
     if unreached:

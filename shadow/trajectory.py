@@ -15,6 +15,9 @@ Two constructions:
 
 from __future__ import annotations
 
+import heapq
+import math
+
 import numpy as np
 
 from .frame import ViewFrame
@@ -123,6 +126,10 @@ def propagate_edges(
 ) -> np.ndarray:
     """The paper's edge propagation (§3.2) of one light's shadow over an object graph.
 
+    From the known vertices, each step takes the edge to an unknown vertex whose
+    shadow line meets that vertex's trajectory at the widest angle (a best-first
+    search with a heap, so a mesh of E edges costs O(E log E) per light).
+
     Args:
         x: (V, 2) object vertices in this view.
         x_far: (V, 2) their shadows under the light at the other camera (``X'``).
@@ -139,27 +146,56 @@ def propagate_edges(
     out = np.full((len(x), 2), np.nan)
     out[base] = x[base]
     out[seed] = seed_shadow
-    known = set(np.flatnonzero(base)) | {seed}
     trajectories = line_through(xh, farh)
-    edges = np.asarray(edges)
-    while True:
-        best = None
-        for i, j in edges:
-            for src, dst in ((i, j), (j, i)):
-                if src not in known or dst in known or base[src]:
-                    continue
-                # Property ii: the shadows of edge line x_src x_dst all pass through
-                # the point where that line meets its shadow under the far light.
-                pencil = intersect_lines(line_through(xh[src], xh[dst]), line_through(farh[src], farh[dst]))
-                shadow_line = line_through(homogeneous(out[src]), pencil)
-                meet = intersect_lines(shadow_line, trajectories[dst])
-                # Condition: sine of the angle between the shadow line and the trajectory.
-                n1, n2 = shadow_line[:2], trajectories[dst][:2]
-                score = abs(cross2(n1, n2)) / (np.linalg.norm(n1) * np.linalg.norm(n2) + 1e-300)
-                if abs(meet[2]) > 1e-300 and (best is None or score > best[0]):
-                    best = (score, dst, meet[:2] / meet[2])
-        if best is None:
-            return out
-        _, dst, point = best
-        out[dst] = point
+    neighbours: dict[int, list[int]] = {}
+    for i, j in np.asarray(edges):
+        neighbours.setdefault(int(i), []).append(int(j))
+        neighbours.setdefault(int(j), []).append(int(i))
+    known = set(np.flatnonzero(base).tolist()) | {seed}
+    heap: list[tuple[float, int, int, int]] = []
+    counter = 0
+
+    def push_from(src: int) -> None:
+        nonlocal counter
+        if base[src]:
+            return  # a base vertex is its own pencil point: it fixes no other vertex
+        for dst in neighbours.get(src, ()):
+            if dst in known:
+                continue
+            step = _propagation_step(xh, farh, trajectories, out[src], src, dst)
+            if step is not None:
+                counter += 1
+                heapq.heappush(heap, (-step[0], counter, dst, src))
+                candidates[(src, dst)] = step[1]
+
+    candidates: dict[tuple[int, int], np.ndarray] = {}
+    push_from(seed)
+    while heap:
+        _, _, dst, src = heapq.heappop(heap)
+        if dst in known:
+            continue
+        out[dst] = candidates[(src, dst)]
         known.add(dst)
+        push_from(dst)
+    return out
+
+
+def _cross3(a, b) -> tuple[float, float, float]:
+    """3-vector cross product on plain floats: this loop runs per light and edge, where
+    numpy's ``cross`` costs more in overhead than the arithmetic."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _propagation_step(xh, farh, trajectories, src_shadow, src: int, dst: int):
+    """(score, shadow of dst) from edge src -> dst (property ii), or None when ill-posed."""
+    # The shadows of edge line x_src x_dst all pass through the point where that line
+    # meets its shadow under the far light.
+    pencil = _cross3(_cross3(xh[src], xh[dst]), _cross3(farh[src], farh[dst]))
+    shadow_line = _cross3((src_shadow[0], src_shadow[1], 1.0), pencil)
+    traj = trajectories[dst]
+    meet = _cross3(shadow_line, traj)
+    if abs(meet[2]) <= 1e-300:
+        return None
+    n1, n2 = math.hypot(shadow_line[0], shadow_line[1]), math.hypot(traj[0], traj[1])
+    score = abs(shadow_line[0] * traj[1] - shadow_line[1] * traj[0]) / (n1 * n2 + 1e-300)
+    return score, np.array([meet[0] / meet[2], meet[1] / meet[2]])
