@@ -73,6 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(batch)
     _add_shadow_options(batch)
 
+    bench = sub.add_parser("bench", help="chart speed against accuracy of the shadow methods on the bundled scenes")
+    bench.add_argument("--out", default="bench/out", metavar="DIR", help="where bench.csv and the charts go")
+    bench.add_argument("--scenes", default=None, help="comma-separated scene names (default: all but 'curved')")
+    bench.add_argument("--repeats", type=int, default=3, help="timing repeats per point (median)")
+    bench.add_argument("--quick", action="store_true", help="a tiny configuration: N in {2, 8}, paper N=8, one repeat")
+
     cfg = sub.add_parser("config", help="configuration tools")
     cfg_sub = cfg.add_subparsers(dest="config_command", parser_class=_Parser)
     show = cfg_sub.add_parser("show", help="print a resolved config as TOML")
@@ -162,6 +168,23 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench, variants
+    from .scenes import list_scenes
+
+    available = list_scenes()
+    names = args.scenes.split(",") if args.scenes else [s for s in available if s != "curved"]
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise CliError(f"unknown scene {unknown[0]!r}: expected one of {', '.join(available)}")
+    if args.repeats < 1:
+        raise CliError(f"--repeats must be at least 1, got {args.repeats}")
+    chosen = variants(sampled=(2, 8), paper=(8,)) if args.quick else variants()
+    path = run_bench(args.out, names, chosen, 1 if args.quick else args.repeats)
+    print(f"wrote {path} and charts to {path.parent}")
+    return 0
+
+
 def _cmd_config(args: argparse.Namespace) -> int:
     if args.config_command != "show":
         raise CliError("expected a subcommand: shadowpair config show [--preset P]")
@@ -190,7 +213,7 @@ def _load_scene(name: str):
         raise CliError(str(exc)) from None
 
 
-COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "config": _cmd_config, "evaluate": _cmd_evaluate}
+COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "bench": _cmd_bench, "config": _cmd_config, "evaluate": _cmd_evaluate}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -198,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command is None:
-            raise CliError("expected a command: run, demo, batch, config or evaluate (see shadowpair --help)")
+            raise CliError("expected a command: run, demo, batch, bench, config or evaluate (see shadowpair --help)")
         return COMMANDS[args.command](args)
     except (CliError, ConfigError, InputError, GeometryError) as exc:
         print(f"shadowpair: error: {exc}", file=sys.stderr)
