@@ -34,6 +34,7 @@ __all__ = [
     "GuidedOptions",
     "fit_plane_homography",
     "fit_planes",
+    "homology_invariant",
     "fit_epipole_robust",
     "epipolar_distance",
     "guided_corner_matches",
@@ -85,6 +86,15 @@ class MultiPlaneOptions:
             hull of all matches in A, in [0, 1) (rejects clustered chance fits).
         min_separation_px: its inliers' median transfer error under every plane already
             found must exceed this (else it is the same plane), > 0.
+        min_homology: without a known epipole, ``|mu - 1|`` of its relation to each plane
+            already found must exceed this (:func:`homology_invariant`), in [0, 1): rejects
+            a plane matched to a shifted copy of its repeated texture, but also a plane
+            parallel to one found when the cameras are at equal heights (pass ``e_a``).
+        max_vertex_angle_deg: with a known epipole ``e_a``, the homology's vertex must lie
+            within this angle of it, seen from the matches' centroid in A, > 0.
+        max_pair_split: ``H_1^-1 H_k`` must be a homology: its two closest eigenvalues may
+            differ by at most this fraction, in (0, 1). (Measured on SIFT + MAGSAC planes of
+            the rendered room corner: 0.2 % for the two walls, 7 % for a tiled-texture copy.)
     """
 
     homography: HomographyOptions = HomographyOptions()
@@ -92,6 +102,9 @@ class MultiPlaneOptions:
     min_support: float = 0.1
     min_extent: float = 0.02
     min_separation_px: float = 4.0
+    min_homology: float = 0.02
+    max_vertex_angle_deg: float = 2.0
+    max_pair_split: float = 0.03
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_planes, int) or self.max_planes < 1:
@@ -102,6 +115,12 @@ class MultiPlaneOptions:
             raise ValueError(f"min_extent {self.min_extent!r} must be in [0, 1)")
         if not self.min_separation_px > 0:
             raise ValueError(f"min_separation_px {self.min_separation_px!r} must be > 0")
+        if not 0.0 <= self.min_homology < 1.0:
+            raise ValueError(f"min_homology {self.min_homology!r} must be in [0, 1)")
+        if not 0.0 < self.max_pair_split < 1.0:
+            raise ValueError(f"max_pair_split {self.max_pair_split!r} must be in (0, 1)")
+        if not self.max_vertex_angle_deg > 0:
+            raise ValueError(f"max_vertex_angle_deg {self.max_vertex_angle_deg!r} must be > 0")
 
 
 def fit_plane_homography(matches: Matches, options: HomographyOptions = HomographyOptions()) -> PlaneFit | Failed:
@@ -141,6 +160,44 @@ def fit_plane_homography(matches: Matches, options: HomographyOptions = Homograp
     return PlaneFit(H_ab=refit, inliers=inliers, residuals_px=residuals)
 
 
+def homology_invariant(H_1: np.ndarray, H_k: np.ndarray) -> tuple[float, np.ndarray, float]:
+    """The characteristic ratio ``mu``, the vertex and the pair split of ``H_1^-1 H_k`` (A -> B homographies).
+
+    Two planes of one rigid scene induce ``H_k ~ H_1 + e_b v^T``, so ``H_1^-1 H_k ~ I + e_a w^T``
+    is a planar homology with vertex the epipole ``e_a`` and eigenvalues ``(1, 1, mu)`` up to
+    scale (Hartley & Zisserman §13.4, §A7.2; ``mu`` is the ratio ``rho_k / rho_1`` of DESIGN
+    §5, positive for oriented homographies). ``mu = 1`` is an elation: parallel planes seen
+    from cameras at equal heights, or one plane matched to a shifted copy of its repeated
+    texture, whose vertex is then the vanishing point of the shift rather than the epipole.
+
+    Returns:
+        ``(mu, vertex, split)``: the distinct eigenvalue over the double one (signed, real
+        part), the (3,) unit homogeneous vertex in A (the column space of
+        ``M / lambda - I``), and ``|lambda_a - lambda_b| / |lambda|`` of the closest pair
+        (0 for an exact homology).
+    """
+    M = np.linalg.solve(np.asarray(H_1, float), np.asarray(H_k, float))
+    lam = np.linalg.eigvals(M)
+    pairs = [(abs(lam[i] - lam[j]), i, j) for i, j in ((0, 1), (0, 2), (1, 2))]
+    gap, i, j = min(pairs)
+    double = 0.5 * (lam[i] + lam[j])
+    single = lam[3 - i - j]
+    split = float(gap / max(abs(double), 1e-300))
+    # Noise can split the double eigenvalue into a complex-conjugate pair; the split says
+    # how far from a homology M is, and mu is taken from the real parts.
+    mu = float((single / double).real)
+    N = M / double.real - np.eye(3) if abs(double.real) > 0 else M
+    vertex = np.linalg.svd(N)[0][:, 0]
+    return mu, vertex / np.linalg.norm(vertex), split
+
+
+def _vertex_angle_deg(v: np.ndarray, e: np.ndarray, centre: np.ndarray) -> float:
+    """Angle (deg) between the directions from image point ``centre`` towards homogeneous v and e."""
+    dv, de = v[:2] - centre * v[2], e[:2] - centre * e[2]
+    cos = abs(dv @ de) / max(np.linalg.norm(dv) * np.linalg.norm(de), 1e-300)
+    return float(np.degrees(np.arccos(min(1.0, cos))))
+
+
 def _hull_area(xy: np.ndarray) -> float:
     """Area of the convex hull of (N, 2) points, px^2 (0 for fewer than 3)."""
     if len(xy) < 3:
@@ -148,13 +205,37 @@ def _hull_area(xy: np.ndarray) -> float:
     return float(cv2.contourArea(cv2.convexHull(xy.astype(np.float32))))
 
 
-def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions()) -> list[PlaneFit] | Failed:
+def _is_rigid_plane(H_1: np.ndarray, H_k: np.ndarray, e_a: np.ndarray | None, centre: np.ndarray,
+                    options: MultiPlaneOptions) -> bool:
+    """Whether H_k relates to H_1 as a second plane of the same rigid scene (see :func:`fit_planes`)."""
+    mu, vertex, split = homology_invariant(H_1, H_k)
+    if not (split <= options.max_pair_split and mu > 0):
+        return False
+    if e_a is None:
+        return abs(mu - 1.0) > options.min_homology
+    return _vertex_angle_deg(vertex, np.asarray(e_a, float), centre) <= options.max_vertex_angle_deg
+
+
+def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(),
+               e_a: np.ndarray | None = None) -> list[PlaneFit] | Failed:
     """Planes found one after another, each on the matches the previous ones left.
 
     A plane after the first is kept only if it is significant: at least
     ``min_support`` of all matches and ``homography.min_inliers``, inliers spread over
-    ``min_extent`` of the matched area, and not explained (within ``min_separation_px``)
-    by a plane already found. Each :class:`PlaneFit`'s masks index the full ``matches``;
+    ``min_extent`` of the matched area, not explained (within ``min_separation_px``)
+    by a plane already found, and related to each plane found as a plane of the same
+    rigid scene (:func:`homology_invariant`): ``H_1^-1 H_k`` must be a homology with
+    ``mu > 0``; with the epipole ``e_a`` (A's image of C_B, homogeneous) its vertex must be
+    ``e_a``; without it, it must not be an elation (``|mu - 1| > min_homology``). A set failing only this test is a
+    repeated texture matched to a shifted copy; its matches are discarded. Two views
+    alone cannot tell such a copy from a parallel plane when the cameras are at equal
+    heights above it, so pass ``e_a`` (e.g. from :func:`fit_epipole_robust` on object
+    matches) to keep parallel planes.
+
+    Args:
+        matches: N putative matches.
+        options: see :class:`MultiPlaneOptions`.
+        e_a: optional (3,) homogeneous epipole in A. Each :class:`PlaneFit`'s masks index the full ``matches``;
     a match belongs to the first plane that claims it.
 
     Returns:
@@ -166,6 +247,7 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
     planes = [first]
     claimed = first.inliers.copy()
     total_area = _hull_area(matches.xy_a)
+    centre = matches.xy_a.mean(axis=0)
     while len(planes) < options.max_planes:
         rest = np.flatnonzero(~claimed)
         need = max(options.homography.min_inliers, int(np.ceil(options.min_support * len(matches))))
@@ -180,6 +262,9 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
         if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < options.min_separation_px
                for p in planes):
             break
+        if not all(_is_rigid_plane(p.H_ab, fit.H_ab, e_a, centre, options) for p in planes):
+            claimed[idx] = True  # a repeated-texture copy of a plane found: not a plane, drop its matches
+            continue
         inliers = np.zeros(len(matches), dtype=bool)
         inliers[idx] = True
         residuals = transfer_error(fit.H_ab, matches.xy_a, matches.xy_b)

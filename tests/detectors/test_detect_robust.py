@@ -7,7 +7,8 @@ import pytest
 
 import det_synth as syn
 from detectors.robust import (EpipoleOptions, GuidedOptions, HomographyOptions, MultiPlaneOptions,
-                              fit_epipole_robust, fit_plane_homography, fit_planes, guided_corner_matches)
+                              fit_epipole_robust, fit_plane_homography, fit_planes, guided_corner_matches,
+                              homology_invariant)
 from detectors.types import Matches
 from shadow.failure import Failed
 from shadow.homography import transfer_error
@@ -112,6 +113,82 @@ def test_two_plane_scene_gets_both_planes(rng):
         assert np.mean(members == major) > 0.97
         assert np.mean(plane.inliers[(label == major) & ~out]) > 0.9
     assert {np.bincount(label[p.inliers & ~out]).argmax() for p in planes} == {0, 1}
+
+
+def _true_epipole_a(r: syn.Rig) -> np.ndarray:
+    K, R, t = r.cam_a
+    e = K @ (R @ r.centre("b") + t)
+    return e / np.linalg.norm(e)
+
+
+def _equal_heights_rig() -> syn.Rig:
+    f = 0.9 * SIZE[0]
+    return syn.Rig(syn.look_at(np.array([-0.6, -2.8, 2.0]), np.zeros(3), f, SIZE),
+                   syn.look_at(np.array([0.6, -2.6, 2.0]), np.zeros(3), f, SIZE), SIZE)
+
+
+def _slab_scene(rng, r: syn.Rig, height: float):
+    """Matches on the ground and on a parallel slab top z = height: (matches, labels 0/1)."""
+    top = np.c_[rng.uniform(-0.6, 0.6, (300, 2)), np.full(300, height)]
+    X = np.concatenate([_ground(rng, 400), top])
+    xa, xb, kept = _visible(r, X)
+    label = np.r_[np.zeros(400, int), np.ones(300, int)][kept]
+    return _matches(xa, xb + 0.2 * rng.standard_normal(xb.shape)), label
+
+
+def test_repeated_texture_copy_is_not_a_second_plane(rng):
+    """Ground matches plus 150 matches of ground points to the view of a copy 0.6 m away (a tiled
+    texture): the copy's homography is an elation with respect to the ground's, so one plane."""
+    r = syn.rig(SIZE)
+    X = _ground(rng, 400)
+    copy = _ground(rng, 150)
+    xa, xb, _ = _visible(r, X)
+    ca, _, kept = _visible(r, copy)
+    cb = syn.project(*r.cam_b, copy[kept] + [0.6, 0.3, 0.0])
+    m = _matches(np.concatenate([xa, ca]), np.concatenate([xb, cb]) + 0.2 * rng.standard_normal((len(xa) + len(ca), 2)))
+    assert len(ca) > 60
+    options = MultiPlaneOptions(homography=HomographyOptions(threshold_px=1.5))
+    assert len(fit_planes(m, options)) == 1
+    assert len(fit_planes(m, options, e_a=_true_epipole_a(r))) == 1
+
+
+def test_parallel_plane_needs_the_epipole_when_cameras_are_at_equal_heights(rng):
+    r = _equal_heights_rig()
+    m, label = _slab_scene(rng, r, 0.4)
+    options = MultiPlaneOptions(homography=HomographyOptions(threshold_px=1.5))
+    # Without the epipole the slab is indistinguishable from a shifted texture copy (mu = 1) ...
+    assert len(fit_planes(m, options)) == 1
+    # ... with it, the homology's vertex is the epipole and the slab is kept.
+    planes = fit_planes(m, options, e_a=_true_epipole_a(r))
+    assert len(planes) == 2
+    assert {np.bincount(label[p.inliers]).argmax() for p in planes} == {0, 1}
+
+
+def test_parallel_plane_from_cameras_at_different_heights(rng):
+    r = syn.rig(SIZE)      # cameras 2.2 m and 1.9 m above the ground
+    m, label = _slab_scene(rng, r, 0.5)
+    planes = fit_planes(m, MultiPlaneOptions(homography=HomographyOptions(threshold_px=1.5)))
+    assert len(planes) == 2
+
+
+def test_homology_invariant_of_two_physical_planes():
+    """mu = rho_k / rho_1 (DESIGN §5) and the vertex is the epipole, for the ground and a slab z = 0.5."""
+    r = syn.rig(SIZE)
+    H_1 = syn.ground_homography(r)
+    lift = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 0.0]])   # (x, y, 1) -> (x, y, z=0.5, 1)
+    lift[2, 2], lift[3, 2] = 0.5, 1.0
+
+    def G(cam):
+        K, R, t = cam
+        return K @ np.c_[R, t] @ lift
+    H_k = G(r.cam_b) @ np.linalg.inv(G(r.cam_a))
+    mu, vertex, split = homology_invariant(H_1, H_k)
+    assert split < 1e-9
+    h_a, h_b = r.centre("a")[2], r.centre("b")[2]
+    rho_1, rho_k = h_b / h_a, (h_b - 0.5) / (h_a - 0.5)
+    assert mu == pytest.approx(rho_k / rho_1, rel=1e-9)
+    e_a = _true_epipole_a(r)
+    assert abs(abs(vertex @ e_a) - 1.0) < 1e-9
 
 
 def test_fit_planes_fails_without_any_plane(rng):

@@ -31,6 +31,21 @@ def test_sift_magsac_recovers_the_ground_homography(name):
     assert len(planes) == 1
 
 
+def test_single_plane_scene_with_a_tiled_texture_gets_one_plane():
+    """unequal_heights: besides the ground, ~100 SIFT matches pair gravel with a copy of the same
+    texture tile ~1 m away (the generator tiles one photo); they form a homography, but an
+    elation of the ground's, so fit_planes discards them."""
+    path = syn.scene_or_skip("unequal_heights")
+    H_true = np.array(syn.scene_json("unequal_heights")["planes"][0]["homography_ab"])
+    a, b = cv2.imread(str(path / "a.png")), cv2.imread(str(path / "b.png"))
+    sift = get_backend("opencv_sift")
+    matches = match_keypoints(sift.detect(a), sift.detect(b))
+    planes = fit_planes(matches)
+    assert len(planes) == 1
+    err = transfer_error(H_true, matches.xy_a[planes[0].inliers], matches.xy_b[planes[0].inliers])
+    assert np.mean(err < 2.0) > 0.98
+
+
 def test_low_texture_floor_of_the_motorcycle_pair():
     """Middlebury motorcycle (rectified, skimage.data): the concrete floor (bottom 100 rows) gives
     ~50 SIFT matches at defaults and ~290 with contrast 0.01 + CLAHE inside a floor mask."""
@@ -53,3 +68,23 @@ def test_low_texture_floor_of_the_motorcycle_pair():
     floor_settings = rectified_matches(FeatureOptions(contrast_threshold=0.01, clahe=True))
     assert floor_settings >= 4 * default
     assert floor_settings >= 150
+
+
+def test_room_corner_planes_are_true_planes():
+    """room_corner: fit_planes finds both walls (each > 98 % consistent with its true homography).
+    The floor is not found: most floor matches pair gravel with a copy of its texture tile ~1 m
+    away (the generator tiles one photo); that set is rejected as not a homology of the walls'."""
+    path = syn.scene_or_skip("room_corner")
+    truth = {p["id"]: np.array(p["homography_ab"]) for p in syn.scene_json("room_corner")["planes"]}
+    a, b = cv2.imread(str(path / "a.png")), cv2.imread(str(path / "b.png"))
+    sift = get_backend("opencv_sift")
+    matches = match_keypoints(sift.detect(a), sift.detect(b))
+    planes = fit_planes(matches)
+    found = set()
+    for plane in planes:
+        xa, xb = matches.xy_a[plane.inliers], matches.xy_b[plane.inliers]
+        consistent = {k: np.mean(transfer_error(H, xa, xb) < 2.0) for k, H in truth.items()}
+        best = max(consistent, key=consistent.get)
+        assert consistent[best] > 0.98
+        found.add(best)
+    assert found == {"wall_back", "wall_left"}
