@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 import pytest
 
 import det_synth as syn
+from detectors.corners import fit_polygon
 from detectors.features import FeatureOptions, match_keypoints
 from detectors.registry import get_backend
-from detectors.robust import HomographyOptions, fit_plane_homography, fit_planes
+from detectors.robust import HomographyOptions, fit_plane_homography, fit_planes, guided_corner_matches
 from shadow.homography import transfer_error
 
 
@@ -88,3 +91,54 @@ def test_room_corner_planes_are_true_planes():
         assert consistent[best] > 0.98
         found.add(best)
     assert found == {"wall_back", "wall_left"}
+
+
+def _objects_with_truth(name: str):
+    """(scene, points, truth masks, per object: (id, index, (V, 3) vertices)) of a bundled scene."""
+    path = syn.scene_or_skip(name)
+    for f in ("points.json", "truth.npz"):
+        if not (path / f).is_file():
+            pytest.skip(f"{name}/{f} is absent")
+    scene = syn.scene_json(name)
+    points = json.loads((path / "points.json").read_text())
+    masks = np.load(path / "truth.npz")
+    objects = [(o["id"], i, np.array(o["model"]["vertices_3d"])) for i, o in enumerate(points["objects"]) if "model" in o]
+    return scene, masks, objects
+
+
+@pytest.mark.parametrize("name", ["box_markers", "multi_objects"])
+def test_silhouette_polygons_land_on_projected_vertices(name):
+    """Measured: 5-8 vertices per silhouette, median 0.05 px from a projected 3D vertex; in
+    multi_objects 1 of 50 is 2 px off (a silhouette cut by another object is not a 3D vertex)."""
+    scene, masks, objects = _objects_with_truth(name)
+    errors = []
+    for _, index, vertices in objects:
+        for view in "ab":
+            poly = fit_polygon(masks[f"object_id_{view}"] == index, tol_px=1.0)
+            assert poly, poly
+            assert 4 <= len(poly.vertices) <= 8
+            proj = syn.project(*syn.scene_camera(scene, view), vertices)
+            errors.append(np.linalg.norm(poly.vertices[:, None] - proj[None], axis=2).min(axis=1))
+    errors = np.concatenate(errors)
+    assert np.median(errors) < 0.15
+    assert np.mean(errors < 1.0) > 0.9
+
+
+@pytest.mark.parametrize("name", ["box_markers", "multi_objects"])
+def test_guided_matching_pairs_silhouette_vertices_of_the_same_3d_vertex(name):
+    """Silhouette polygon vertices of each view, matched along the true epipolar lines by NCC."""
+    scene, masks, objects = _objects_with_truth(name)
+    path = syn.scene_or_skip(name)
+    gray = {v: cv2.imread(str(path / f"{v}.png"), cv2.IMREAD_GRAYSCALE) for v in "ab"}
+    K, R, t = syn.scene_camera(scene, "b")
+    e_b = K @ (R @ np.array(scene["cameras"]["a"]["centre"]) + t)
+    H_ab = np.array(scene["planes"][0]["homography_ab"])
+    total = 0
+    for _, index, vertices in objects:
+        polys = {v: fit_polygon(masks[f"object_id_{v}"] == index).vertices for v in "ab"}
+        m = guided_corner_matches(gray["a"], gray["b"], polys["a"], polys["b"], H_ab, e_b)
+        va = np.linalg.norm(m.xy_a[:, None] - syn.project(*syn.scene_camera(scene, "a"), vertices)[None], axis=2).argmin(1)
+        vb = np.linalg.norm(m.xy_b[:, None] - syn.project(*syn.scene_camera(scene, "b"), vertices)[None], axis=2).argmin(1)
+        assert np.array_equal(va, vb)
+        total += len(m)
+    assert total >= 2 * len(objects) - 1
