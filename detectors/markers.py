@@ -5,8 +5,9 @@ the marker's black border is encoded with the sRGB transfer curve, so the 50 %
 crossing of the *encoded* intensity lies inside the true edge, and the corner
 refiners (``SUBPIX``, ``CONTOUR``) pull corners a further fraction of a pixel into
 the dark square. Measured on ``data/scenes/box_markers`` against the projected 3D
-corners: ~0.5 px mean error, nearly all of it inward. The ``"lines"`` refinement
-here undoes the sRGB curve, locates each edge at sub-pixel precision along many
+corners: ~0.5 px mean error, nearly all of it inward (0.57 px SUBPIX, 0.36 px
+APRILTAG, 1.05 px CONTOUR). The ``"lines"`` refinement (0.03 px there) undoes the
+sRGB curve (on the grey image: exact for the neutral black and white of markers), locates each edge at sub-pixel precision along many
 normal profiles (area-preserving: the integral of the normalised profile), fits a
 line to each of the four edges, and intersects adjacent lines (the corners of a
 projected square are the meets of its projected edges, H&Z §2.2).
@@ -22,6 +23,7 @@ import numpy as np
 from shadow.failure import Failed
 from shadow.scene import Plane
 
+from .features import to_gray
 from .types import Markers
 
 __all__ = [
@@ -107,18 +109,6 @@ class MarkerOptions:
             raise ValueError(f"edge_iterations {self.edge_iterations} must be in [1, 10]")
 
 
-def _gray(image: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 grey image from (H, W) or (H, W, 3) uint8 BGR/RGB (luma only)."""
-    image = np.asarray(image)
-    if image.dtype != np.uint8:
-        raise ValueError(f"expected a uint8 image, got dtype {image.dtype}")
-    if image.ndim == 3 and image.shape[2] == 3:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    if image.ndim != 2:
-        raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {image.shape}")
-    return image
-
-
 def srgb_to_linear(gray: np.ndarray) -> np.ndarray:
     """Linear intensity in [0, 1] from an sRGB-encoded uint8 image (IEC 61966-2-1), float32."""
     c = np.asarray(gray, dtype=np.float32) / 255.0
@@ -162,7 +152,7 @@ def detect_markers(image: np.ndarray, options: MarkerOptions = MarkerOptions()) 
     Returns:
         :class:`Markers` sorted by id, or :class:`Failed` when no marker is found.
     """
-    gray = _gray(image)
+    gray = to_gray(image)
     names = options.candidates if options.dictionary == "auto" else (options.dictionary,)
     base = "subpix" if options.refinement == "lines" else options.refinement
     best_name, best_ids, best_corners = names[0], np.zeros(0, np.int64), np.zeros((0, 4, 2))

@@ -24,7 +24,7 @@ from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
 from shadow.projective import homogeneous
 
-from .types import EpipoleFit, Matches, PlaneFit
+from .types import EpipoleFit, Matches, PlaneFit, PlaneSet
 
 __all__ = [
     "HOMOGRAPHY_METHODS",
@@ -217,7 +217,7 @@ def _is_rigid_plane(H_1: np.ndarray, H_k: np.ndarray, e_a: np.ndarray | None, ce
 
 
 def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(),
-               e_a: np.ndarray | None = None) -> list[PlaneFit] | Failed:
+               e_a: np.ndarray | None = None) -> PlaneSet | Failed:
     """Planes found one after another, each on the matches the previous ones left.
 
     A plane after the first is kept only if it is significant: at least
@@ -239,13 +239,15 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
     a match belongs to the first plane that claims it.
 
     Returns:
-        The planes, largest support first, or :class:`Failed` if not even one is found.
+        :class:`PlaneSet` (planes largest support first, and the matches of rejected
+        repeated-texture sets), or :class:`Failed` if not even one plane is found.
     """
     first = fit_plane_homography(matches, options.homography)
     if not first:
         return first
     planes = [first]
     claimed = first.inliers.copy()
+    repeated = np.zeros(len(matches), dtype=bool)
     total_area = _hull_area(matches.xy_a)
     centre = matches.xy_a.mean(axis=0)
     while len(planes) < options.max_planes:
@@ -264,13 +266,14 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
             break
         if not all(_is_rigid_plane(p.H_ab, fit.H_ab, e_a, centre, options) for p in planes):
             claimed[idx] = True  # a repeated-texture copy of a plane found: not a plane, drop its matches
+            repeated[idx] = True
             continue
         inliers = np.zeros(len(matches), dtype=bool)
         inliers[idx] = True
         residuals = transfer_error(fit.H_ab, matches.xy_a, matches.xy_b)
         planes.append(PlaneFit(fit.H_ab, inliers, residuals))
         claimed |= inliers
-    return planes
+    return PlaneSet(tuple(planes), repeated)
 
 
 @dataclass(frozen=True)

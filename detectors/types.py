@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Keypoints", "Matches", "Markers", "PlaneFit", "EpipoleFit", "Polygon"]
+__all__ = ["Keypoints", "Matches", "Markers", "PlaneFit", "PlaneSet", "EpipoleFit", "Polygon"]
 
 
 def _check_rows(name: str, array: np.ndarray, n: int, tail: tuple[int, ...]) -> None:
@@ -132,6 +132,37 @@ class PlaneFit:
     @property
     def n_inliers(self) -> int:
         return int(np.count_nonzero(self.inliers))
+
+
+@dataclass(frozen=True)
+class PlaneSet:
+    """Planes found one after another in the same matches (a sequence of :class:`PlaneFit`).
+
+    Attributes:
+        planes: the planes, in the order found (largest support first).
+        repeated: (N,) bool, matches of sets rejected as a plane matched to a shifted copy
+            of its repeated texture (an elation of a plane found, not a second plane).
+    """
+
+    planes: tuple[PlaneFit, ...]
+    repeated: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.planes)
+
+    def __getitem__(self, k: int) -> PlaneFit:
+        return self.planes[k]
+
+    def __iter__(self):
+        return iter(self.planes)
+
+    @property
+    def off_plane(self) -> np.ndarray:
+        """(N,) bool: matches claimed by no plane and not a repeated-texture copy."""
+        claimed = self.repeated.copy()
+        for p in self.planes:
+            claimed |= p.inliers
+        return ~claimed
 
 
 @dataclass(frozen=True)

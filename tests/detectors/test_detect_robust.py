@@ -148,7 +148,11 @@ def test_repeated_texture_copy_is_not_a_second_plane(rng):
     m = _matches(np.concatenate([xa, ca]), np.concatenate([xb, cb]) + 0.2 * rng.standard_normal((len(xa) + len(ca), 2)))
     assert len(ca) > 60
     options = MultiPlaneOptions(homography=HomographyOptions(threshold_px=1.5))
-    assert len(fit_planes(m, options)) == 1
+    planes = fit_planes(m, options)
+    assert len(planes) == 1
+    is_copy = np.r_[np.zeros(len(xa), bool), np.ones(len(ca), bool)]
+    assert np.mean(planes.repeated[is_copy]) > 0.95 and not planes.repeated[~is_copy].any()
+    assert not planes.off_plane[~is_copy].sum() > 0.05 * len(xa)
     assert len(fit_planes(m, options, e_a=_true_epipole_a(r))) == 1
 
 
