@@ -14,9 +14,12 @@ It is the two-view "gold standard" (maximum likelihood) estimate of Hartley &
 Zisserman §4.5 / §12.1 for this model: the free parameters are ``H_0`` (8 dof),
 ``e_b`` (2 dof), ``v_k`` (3 per extra plane), and per point its position ``x_a`` (2)
 and, for object vertices, ``gamma`` (1); the refined ``x_b`` is the model's
-prediction. It is solved by Levenberg-Marquardt with iteratively reweighted robust
-weights, eliminating the per-point unknowns by the Schur complement (each point is a
-3x3 block), in torch float64, batch-first, on the device of its tensors.
+prediction. It is solved by Levenberg-Marquardt on the robust cost, with
+Triggs-corrected Gauss-Newton weights, eliminating the per-point unknowns by the
+Schur complement (each point is a 3x3 block), in torch float64, batch-first, on the
+device of its tensors. It starts from the closed forms (DLT homography, parallax
+epipole, ``gamma`` and ``v_k`` by least squares) and, as a second start solved in the
+same batch, from the epipole at infinity along the parallax; the lower cost wins.
 
 Expected accuracy (H&Z result 5.2): with ``M`` measured coordinates and ``d`` free
 parameters the refined points are off the noise-free ones by
