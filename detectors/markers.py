@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from shadow.failure import Failed
+from shadow.homography import fit_homography, transfer_error
 from shadow.scene import Plane
 
 from .features import to_gray
@@ -36,6 +37,7 @@ __all__ = [
     "refine_corners_lines",
     "marker_correspondences",
     "plane_from_markers",
+    "group_markers_by_plane",
 ]
 
 ARUCO_DICTIONARIES: tuple[str, ...] = (
@@ -335,3 +337,39 @@ def plane_from_markers(markers_a: Markers, markers_b: Markers, plane_id: str = "
     if len(names) < 4:
         return Failed(f"{len(names)} marker corners seen in both views, a plane needs 4")
     return Plane(id=plane_id, point_ids=names, points_a=xy_a, points_b=xy_b)
+
+
+def group_markers_by_plane(markers_a: Markers, markers_b: Markers, tol_px: float = 0.5) -> list[tuple[int, ...]]:
+    """Marker ids seen in both views, grouped by the plane they lie on (largest group first).
+
+    Agglomerative: start from one group per marker and repeatedly merge the two groups
+    whose joint homography (normalised DLT on all their corners) has the smallest largest
+    corner transfer error, while it is at most ``tol_px``. One marker's homography
+    extrapolates poorly to distant markers; a joint fit does not, and markers on two
+    different planes cannot share one.
+
+    Args:
+        markers_a, markers_b: markers of views A and B (same dictionary).
+        tol_px: largest corner transfer error in B pixels for one plane (> 0). With the
+            ``"lines"`` corners (~0.05 px) 0.5 px is generous.
+    """
+    if not tol_px > 0:
+        raise ValueError(f"tol_px {tol_px!r} must be > 0")
+    names, xy_a, xy_b = marker_correspondences(markers_a, markers_b)
+    ids = [int(n[1:].split("_")[0]) for n in names[::4]]
+    qa, qb = xy_a.reshape(-1, 4, 2), xy_b.reshape(-1, 4, 2)
+
+    def residual(group: list[int]) -> float:
+        H = fit_homography(qa[group].reshape(-1, 2), qb[group].reshape(-1, 2))
+        if isinstance(H, Failed):
+            return np.inf
+        return float(transfer_error(H, qa[group].reshape(-1, 2), qb[group].reshape(-1, 2)).max())
+
+    groups = [[k] for k in range(len(ids))]
+    while len(groups) > 1:
+        cost, i, j = min((residual(groups[i] + groups[j]), i, j)
+                         for i in range(len(groups)) for j in range(i + 1, len(groups)))
+        if cost > tol_px:
+            break
+        groups[i] = groups[i] + groups.pop(j)
+    return sorted((tuple(sorted(ids[k] for k in g)) for g in groups), key=lambda g: (-len(g), g))

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import det_synth as syn
-from detectors.markers import (MarkerOptions, detect_markers, marker_correspondences, plane_from_markers,
-                               refine_corners_lines, srgb_to_linear)
+from detectors.markers import (MarkerOptions, detect_markers, group_markers_by_plane, marker_correspondences,
+                               plane_from_markers, refine_corners_lines, srgb_to_linear)
+from detectors.types import Markers
 from shadow.failure import Failed
 
 
@@ -148,3 +149,37 @@ def test_plane_from_markers_uses_the_shared_corners():
     assert plane.point_ids == ("m5_0", "m5_1", "m5_2", "m5_3")
     assert np.abs(plane.points_a - truth).max() < 0.05
     assert isinstance(plane_from_markers(found, found, ids=(9,)), Failed)
+
+
+def _square_markers(r, centres_3d, axes, size=0.2, noise=0.0, rng=None):
+    """Markers of ids 0.. whose corners are projected 3D squares (centre, two in-plane unit axes)."""
+    corners = {v: [] for v in "ab"}
+    for c, (u, w) in zip(centres_3d, axes):
+        X = np.array([c + size / 2 * (su * u + sw * w) for su, sw in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        for v, cam in (("a", r.cam_a), ("b", r.cam_b)):
+            xy = syn.project(*cam, X)
+            corners[v].append(xy + (noise * rng.standard_normal(xy.shape) if noise else 0.0))
+    ids = np.arange(len(centres_3d))
+    return (Markers(ids, np.array(corners["a"]), "DICT_4X4_50"), Markers(ids, np.array(corners["b"]), "DICT_4X4_50"))
+
+
+def test_markers_group_by_plane_on_a_physical_two_plane_rig(rng):
+    """Four markers on the ground z = 0, three on a wall y = 1.2 (noise 0.05 px, like the line fits)."""
+    r = syn.rig((640, 480))
+    ex, ey, ez = np.eye(3)
+    ground = [np.array([x, y, 0.0]) for x, y in ((-0.8, -0.6), (0.7, -0.5), (-0.5, 0.4), (0.6, 0.5))]
+    wall = [np.array([x, 1.2, z]) for x, z in ((-0.7, 0.5), (0.0, 0.9), (0.7, 0.4))]
+    ma, mb = _square_markers(r, ground + wall, [(ex, ey)] * 4 + [(ex, ez)] * 3, noise=0.05, rng=rng)
+    assert group_markers_by_plane(ma, mb) == [(0, 1, 2, 3), (4, 5, 6)]
+
+
+@pytest.mark.parametrize("name", ["room_corner", "slab", "box_markers"])
+def test_markers_group_by_plane_on_bundled_scenes(name):
+    path = syn.scene_or_skip(name)
+    plane_of = {m["id"]: m["plane"] for m in syn.scene_json(name)["markers"]}
+    ma, mb = (detect_markers(cv2.imread(str(path / f"{v}.png"))) for v in "ab")
+    groups = group_markers_by_plane(ma, mb)
+    truth: dict[str, list[int]] = {}
+    for i in sorted(set(ma.ids) & set(mb.ids)):
+        truth.setdefault(plane_of[int(i)], []).append(int(i))
+    assert sorted(groups) == sorted(tuple(v) for v in truth.values())
