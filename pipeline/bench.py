@@ -151,18 +151,26 @@ def write_charts(rows: list[dict], out_dir: Path) -> list[Path]:
         pts = [(summary[v][column], summary[v][2]) for v in chosen]
         fig, ax = plt.subplots(figsize=(7.5, 5))
         styles = {"paper": ("s", "tab:red"), "sampled": ("o", "tab:blue"), "exact": ("*", "tab:green")}
+        names = {"paper": "paper (5-point cross ratio, edge propagation)", "sampled": "closed form, N sampled lights", "exact": "exact visibility"}
         for v, (t, e) in zip(chosen, pts):
             marker, colour = styles[v.method]
-            ax.scatter(t, max(e, 1e-5), marker=marker, color=colour, alpha=1.0 if v.refine else 0.45, s=80 if v.method == "exact" else 40)
-            ax.annotate(v.label, (t, max(e, 1e-5)), fontsize=6, xytext=(3, 3), textcoords="offset points")
+            label = f"{names[v.method]}{'' if v.refine else ', no refinement'}"
+            ax.scatter(t, max(e, 1e-5), marker=marker, color=colour, alpha=1.0 if v.refine else 0.35,
+                       s=120 if v.method == "exact" else 40, label=label)
+            if v.refine and v.method != "exact":
+                ax.annotate(f"N={v.lights}", (t, max(e, 1e-5)), fontsize=7, xytext=(4, 4), textcoords="offset points")
         front = pareto_front(pts)
-        ax.plot([pts[i][0] for i in front], [max(pts[i][1], 1e-5) for i in front], "k--", lw=1, label="Pareto front")
+        ax.plot([pts[i][0] for i in front], [max(pts[i][1], 1e-5) for i in front], "k--", lw=1)
+        ax.scatter([pts[i][0] for i in front], [max(pts[i][1], 1e-5) for i in front], s=260, facecolors="none",
+                   edgecolors="k", label="Pareto front")
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles))
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("seconds (median over scenes of the median of repeats)")
         ax.set_ylabel("visibility MAE over the shadow region")
         ax.set_title(f"Speed against accuracy: {title}")
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(unique.values(), unique.keys(), loc="upper right", fontsize=7)
         fig.tight_layout()
         path = out_dir / name
         fig.savefig(path, dpi=110)
