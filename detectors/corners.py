@@ -232,7 +232,7 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
     for start in np.linspace(0, len(boundary), starts, endpoint=False).astype(int):
         lo, hi = 0.0, max(2.0 * tol_px, 0.25 * span)
         found = attempt(0.5 * tol_px, start)
-        for _ in range(16):
+        for _ in range(12):  # eps to 1/4096 of its range
             mid = 0.5 * (lo + hi)
             fit = attempt(mid, start)
             if fit is not None:

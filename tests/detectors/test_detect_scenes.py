@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import cv2
@@ -93,6 +94,12 @@ def test_room_corner_planes_are_true_planes():
     assert found == {"wall_back", "wall_left"}
 
 
+@functools.lru_cache(maxsize=None)
+def _silhouette_polygon(name: str, index: int, view: str):
+    masks = np.load(syn.SCENES / name / "truth.npz")
+    return fit_polygon(masks[f"object_id_{view}"] == index, tol_px=1.0)
+
+
 def _objects_with_truth(name: str):
     """(scene, points, truth masks, per object: (id, index, (V, 3) vertices)) of a bundled scene."""
     path = syn.scene_or_skip(name)
@@ -114,7 +121,7 @@ def test_silhouette_polygons_land_on_projected_vertices(name):
     errors = []
     for _, index, vertices in objects:
         for view in "ab":
-            poly = fit_polygon(masks[f"object_id_{view}"] == index, tol_px=1.0)
+            poly = _silhouette_polygon(name, index, view)
             assert poly, poly
             assert 4 <= len(poly.vertices) <= 8
             proj = syn.project(*syn.scene_camera(scene, view), vertices)
@@ -135,7 +142,7 @@ def test_guided_matching_pairs_silhouette_vertices_of_the_same_3d_vertex(name):
     H_ab = np.array(scene["planes"][0]["homography_ab"])
     total = 0
     for _, index, vertices in objects:
-        polys = {v: fit_polygon(masks[f"object_id_{v}"] == index).vertices for v in "ab"}
+        polys = {v: _silhouette_polygon(name, index, v).vertices for v in "ab"}
         m = guided_corner_matches(gray["a"], gray["b"], polys["a"], polys["b"], H_ab, e_b)
         va = np.linalg.norm(m.xy_a[:, None] - syn.project(*syn.scene_camera(scene, "a"), vertices)[None], axis=2).argmin(1)
         vb = np.linalg.norm(m.xy_b[:, None] - syn.project(*syn.scene_camera(scene, "b"), vertices)[None], axis=2).argmin(1)
