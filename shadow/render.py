@@ -154,23 +154,24 @@ def _cover_convex(frame, obj: LiftedObject, labels, object_depth, origin, scale)
     rows, cols = window
     r, c = np.nonzero(polygon_mask(hull - [cols.start, rows.start], (rows.stop - rows.start, cols.stop - cols.start)))
     r, c = r + rows.start, c + cols.start
-    pix_h = homogeneous(np.stack([c, r], axis=1) + origin)
+    x, y = c + origin[0], r + origin[1]
     corners = obj.points[tris]
     normals = cofactor4(corners[:, 0], corners[:, 1], corners[:, 2], 3)
     usable = np.abs(normals[:, 3]) > 1e-300
-    face_gamma = -(pix_h @ normals[usable, :3].T) / normals[usable, 3]  # (P, F)
-    entry = np.argmin(face_gamma, axis=1)
-    gamma = face_gamma[np.arange(len(r)), entry]
+    n = normals[usable] / normals[usable, 3:4]
+    # Broadcast multiply-adds laid out (F, P), so the reductions below run over
+    # contiguous rows (and no thin threaded GEMM is woken up).
+    face_gamma = -(n[:, 0:1] * x + n[:, 1:2] * y + n[:, 2:3])
     lab = labels[r, c]
-    on_plane = lab >= 0
-    current = object_depth[r, c]
-    current[on_plane] = np.einsum("pk,pk->p", pix_h[on_plane], frame.plane_v[lab[on_plane]])
+    v = frame.plane_v[np.maximum(lab, 0)]
+    current = np.where(lab >= 0, v[:, 0] * x + v[:, 1] * y + v[:, 2], object_depth[r, c])
+    coplanar = [(f, k) for f, tri in enumerate(corners[usable]) for k in range(len(frame.plane_v)) if _coplanar(frame, k, tri, scale)]
+    entry = np.argmin(face_gamma, axis=0) if coplanar else None
+    gamma = face_gamma.min(axis=0)
     hides = gamma > current
     # A face lying in a receiving plane (a slab's top) never hides that plane.
-    for f, tri in enumerate(corners[usable]):
-        for k in range(len(frame.plane_v)):
-            if _coplanar(frame, k, tri, scale):
-                hides &= ~((entry == f) & (lab == k))
+    for f, k in coplanar:
+        hides &= ~((entry == f) & (lab == k))
     labels[r[hides], c[hides]] = OBJECT
     object_depth[r[hides], c[hides]] = gamma[hides]
 
