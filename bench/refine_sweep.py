@@ -11,10 +11,12 @@ it scores three methods against the exact 3D truth (``truth_visibility``) over a
 receiving-plane pixels of both views and over the shadow region (pixels where the
 truth or the prediction is below 0.98):
 
-- ``closed-form``: ``solve_pair`` with the default config (exact visibility);
+- ``closed-form``: ``solve_pair`` with the default shadow config (exact visibility)
+  and ``refine.enabled = false`` (the pipeline now refines by default);
 - ``refined``: the same after ``shadow.refine.refine_correspondences`` (sigma_px =
   the true sigma; 1 px for sigma = 0);
-- ``paper``: ``shadow.method = paper``, 30 lights, unrefined.
+- ``paper``: ``shadow.method = paper``, 30 lights, unrefined;
+- ``paper-refined`` (extra): the paper's method on the refined correspondences.
 
 The same reference points are used at every sigma of a (kind, seed, n_points) draw:
 the noise-free correspondences are drawn once and the noise is added on top, so the
@@ -61,7 +63,7 @@ SIZE = (640, 480)
 SIGMAS = (0.0, 0.5, 1.0, 2.0, 4.0)
 N_POINTS = (5, 8, 20, 100)
 KINDS = ("box", "wall")
-METHODS = ("closed-form", "refined", "paper")
+METHODS = ("closed-form", "refined", "paper", "paper-refined")
 SHADOW_LEVEL = 0.98
 CHARTS = ROOT / "bench" / "charts"
 
@@ -108,25 +110,30 @@ def run_method(method: str, corr: Correspondences, sigma: float, configs, truth)
     start = time.perf_counter()
     row = {"status": "ok", "reason": "", "refine_ms": "", "refine_iters": ""}
     try:
-        if method == "refined":
+        if method in ("refined", "paper-refined"):
             res = refine_correspondences(corr, sigma_px=sigma if sigma > 0 else 1.0)
             row["refine_ms"], row["refine_iters"] = round(res.seconds * 1e3, 2), res.iterations
             corr = res.correspondences
-        sol = solve_pair(corr, shapes, configs["paper" if method == "paper" else "exact"])
+        sol = solve_pair(corr, shapes, configs["paper" if method.startswith("paper") else "exact"])
+        if sol.refinement is not None:
+            raise RuntimeError("the pipeline refined again: check the refine.enabled override")
     except GeometryError as exc:
         row.update(status="failed", reason=str(exc), mae=np.nan, mae_shadow=np.nan)
         return row | {"seconds": time.perf_counter() - start}
     row["mae"], row["mae_shadow"] = score([v.visibility for v in sol.views], truth)
-    if method == "paper" and any("paper's method skipped" in w for w in sol.warnings):
+    if method.startswith("paper") and any("paper's method skipped" in w for w in sol.warnings):
         row.update(status="skipped", reason="; ".join(w for w in sol.warnings if "skipped" in w))
     return row | {"seconds": time.perf_counter() - start}
 
 
 def scene_job(args: tuple[str, int, str]) -> list[dict]:
     kind, seed, cache = args
+    # The pipeline refines by default now; every method here gets refinement off, and the
+    # refined ones are refined here, with the true sigma.
+    raw = {"refine": {"enabled": False}}
     configs = {
-        "exact": resolve(),
-        "paper": apply_overrides(resolve(), {"shadow": {"method": "paper", "exact": False, "lights": 30}}),
+        "exact": apply_overrides(resolve(), raw),
+        "paper": apply_overrides(resolve(), raw | {"shadow": {"method": "paper", "exact": False, "lights": 30}}),
     }
     scene = syn.make_scene(kind, seed, SIZE)
     truth = cached_truth(scene, kind, seed, Path(cache))
@@ -176,15 +183,18 @@ def aggregate(rows: list[dict]) -> list[dict]:
             "skipped": sum(r["status"] == "skipped" for r in rs),
             "mae": float(np.mean([r["mae"] for r in ok])) if ok else np.nan,
             "mae_shadow": float(np.mean([r["mae_shadow"] for r in ok])) if ok else np.nan,
+            "mae_median": float(np.median([r["mae"] for r in ok])) if ok else np.nan,
+            "mae_shadow_median": float(np.median([r["mae_shadow"] for r in ok])) if ok else np.nan,
             "median_s": float(np.median([r["seconds"] for r in rs])),
         })
     return out
 
 
-def markdown_tables(agg: list[dict], kind: str) -> str:
+def markdown_tables(agg: list[dict], kind: str, stat: str = "mean") -> str:
     lines = []
-    for metric, title in (("mae", "MAE over all plane pixels"), ("mae_shadow", "MAE over the shadow region")):
-        lines += [f"**{kind}: {title}** (x 1e-3; failure rate in brackets where > 0; `s` = paper skipped a plane in that many draws)", ""]
+    suffix = "" if stat == "mean" else "_median"
+    for metric, title in ((f"mae{suffix}", "MAE over all plane pixels"), (f"mae_shadow{suffix}", "MAE over the shadow region")):
+        lines += [f"**{kind}: {title}, {stat} over draws** (x 1e-3; failure rate in brackets where > 0; `sN` = the paper skipped a plane in N draws)", ""]
         head = "| n_points | method | " + " | ".join(f"sigma {s:g}" for s in SIGMAS) + " |"
         lines += [head, "|" + "---|" * (2 + len(SIGMAS))]
         for n in N_POINTS:
@@ -238,13 +248,15 @@ def charts(agg: list[dict], kinds) -> list[Path]:
 
     paths = []
     for kind in (*kinds, "all"):
-        fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharey="row")
+        fig, axes = plt.subplots(2, len(METHODS), figsize=(4.3 * len(METHODS), 7), sharey="row")
         for col, method in enumerate(METHODS):
             for row, (metric, label) in enumerate((("mae", "MAE, all plane pixels"), ("mae_shadow", "MAE, shadow region"))):
                 ax = axes[row, col]
-                for n in N_POINTS:
-                    cs = [a for a in agg if (a["kind"], a["n_points"], a["method"]) == (kind, n, method)]
-                    ax.plot([c["sigma"] for c in cs], [c[metric] for c in cs], marker="o", label=f"n_points={n}")
+                for i, n in enumerate(N_POINTS):
+                    cs = [a for a in agg if (a["kind"], a["n_points"], a["method"]) == (kind, n, method) and a["sigma"] > 0]
+                    x = [c["sigma"] for c in cs]
+                    ax.plot(x, [c[metric] for c in cs], marker="o", color=f"C{i}", label=f"n_points={n} (mean)")
+                    ax.plot(x, [c[metric + "_median"] for c in cs], ls="--", color=f"C{i}", alpha=0.7, label=f"n_points={n} (median)")
                 ax.set_yscale("log")
                 ax.grid(True, which="both", alpha=0.3)
                 if row == 0:
@@ -254,7 +266,7 @@ def charts(agg: list[dict], kinds) -> list[Path]:
                 if col == 0:
                     ax.set_ylabel(label)
         axes[0, 0].legend(fontsize=8)
-        fig.suptitle(f"visibility error vs noise, scenes: {kind} (640x480, mean over seeds; failures excluded)")
+        fig.suptitle(f"visibility error vs noise sigma > 0, scenes: {kind} (640x480; solid mean, dashed median over draws; failures excluded)")
         fig.tight_layout()
         path = CHARTS / f"refine_sweep_{kind}.png"
         fig.savefig(path, dpi=90)
@@ -289,7 +301,8 @@ def main() -> None:
             writer.writerows(rows)
     sweep_s = time.perf_counter() - start
     agg = aggregate(rows)
-    tables = "\n".join(markdown_tables(agg, k) for k in (*args.kinds, "all")) + "\n" + comparison_table(agg, args.kinds)
+    tables = "\n".join(markdown_tables(agg, k) for k in (*args.kinds, "all"))
+    tables += "\n" + markdown_tables(agg, "all", "median") + "\n" + comparison_table(agg, args.kinds)
     (CHARTS / "refine_sweep_tables.md").write_text(tables)
     charts(agg, args.kinds)
     print(tables)
