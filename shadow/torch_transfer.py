@@ -148,11 +148,13 @@ def _known_points(points: torch.Tensor) -> torch.Tensor:
     return torch.cat([ends, _euclid(meets)], dim=2)
 
 
-def make_pentagon(src: torch.Tensor, dst: torch.Tensor) -> Pentagon | Failed:
+def make_pentagon(src: torch.Tensor, dst: torch.Tensor, order: torch.Tensor | None = None) -> Pentagon | Failed:
     """Differentiable pentagon of five corresponding reference points (paper §2).
 
     Args:
         src, dst: (B, 5, 2) pixels in the source and destination views.
+        order: (B, 5) int64 pentagon order to hold fixed (from an earlier pentagon's
+            ``order``); made from the values (angle about the source centroid) when omitted.
 
     Returns:
         :class:`Pentagon`, or :class:`Failed` when a batch member has three collinear
@@ -165,8 +167,9 @@ def make_pentagon(src: torch.Tensor, dst: torch.Tensor) -> Pentagon | Failed:
         for name, pts in (("source", s_np[b]), ("destination", d_np[b])):
             if triples := collinear_triples(pts):
                 return Failed(f"batch {b}: {name} reference points {triples[0]} are collinear")
-    order = np.stack([np.argsort(np.arctan2(*(p - p.mean(0)).T[::-1])) for p in s_np])
-    order_t = torch.as_tensor(order, device=src.device)
+    if order is None:
+        order = torch.as_tensor(np.stack([np.argsort(np.arctan2(*(p - p.mean(0)).T[::-1])) for p in s_np]), device=src.device)
+    order_t = order
     idx = order_t[..., None].expand(-1, -1, 2)
     src_o, dst_o = src.gather(1, idx), dst.gather(1, idx)
     return Pentagon(src_o, dst_o, order_t, _known_points(src_o), _known_points(dst_o))

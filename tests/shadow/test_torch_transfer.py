@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shadow import cross_ratio as np_cr
 from shadow import torch_transfer as tt
@@ -23,6 +25,26 @@ def plane_pairs(kind: str = "box", n: int = 12, noise: float = 0.0, seed: int = 
 
 def t(x) -> torch.Tensor:
     return torch.as_tensor(np.asarray(x), dtype=T64)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_torch_cross_ratio_is_invariant_under_homographies(seed):
+    rng = np.random.default_rng(seed)
+    p, q = rng.uniform(0, 500, 2), rng.uniform(0, 500, 2)
+    ts = np.sort(rng.uniform(-0.5, 1.5, 4))
+    if np.min(np.diff(ts)) < 0.05 or np.linalg.norm(q - p) < 50:
+        return
+    pts = p + ts[:, None] * (q - p)
+    H = np.eye(3) + rng.normal(0, 0.5, (3, 3))
+    H[2, :2] = rng.normal(0, 2e-3, 2)
+    w = (np.c_[pts, np.ones(4)] @ H.T)[:, 2]
+    if np.any(np.abs(w) < 0.2) or np.any(np.sign(w) != np.sign(w[0])):
+        return
+    mapped = tt.apply_homography(t(H)[None], t(pts)[None])[0]
+    before = tt.cross_ratio(*t(pts))
+    after = tt.cross_ratio(*mapped)
+    assert float(after) == pytest.approx(float(before), rel=1e-7, abs=1e-9)
 
 
 @pytest.mark.parametrize("direction", [(1.0, 0.0), (0.0, 1.0), (1.0, 1e-9), (0.3, 0.7)])
@@ -81,20 +103,15 @@ def test_transfer_gradcheck_in_references_and_points():
     order = pent0.order
 
     def f(s, d, p):
-        # Hold the pentagon order fixed as well, then rebuild it differentiably.
-        idx = order[..., None].expand(-1, -1, 2)
-        so, do = s.gather(1, idx), d.gather(1, idx)
-        pent = tt.Pentagon(so, do, order, tt._known_points(so), tt._known_points(do))
-        return tt.transfer_points(pent, p, plan)
+        # The pentagon order is held fixed as well; the pentagon is rebuilt differentiably.
+        return tt.transfer_points(tt.make_pentagon(s, d, order), p, plan)
 
     assert torch.autograd.gradcheck(f, (src5, dst5, pts), eps=1e-6, atol=1e-5, rtol=1e-4)
     lines = t(np.cross(np.c_[xb[:3], np.ones(3)], np.c_[xb[3:6], np.ones(3)]))[None].requires_grad_()
     lplan = tt.plan_lines(pent0, lines)
 
     def g(s, d, l):
-        idx = order[..., None].expand(-1, -1, 2)
-        so, do = s.gather(1, idx), d.gather(1, idx)
-        out = tt.transfer_lines(tt.Pentagon(so, do, order, tt._known_points(so), tt._known_points(do)), l, lplan)
+        out = tt.transfer_lines(tt.make_pentagon(s, d, order), l, lplan)
         return out / out[..., 2:3]
 
     assert torch.autograd.gradcheck(g, (src5, dst5, lines), eps=1e-6, atol=1e-5, rtol=1e-4)
