@@ -15,35 +15,18 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from skimage.morphology import dilation, disk
-
 from pipeline import synthetic as syn
 from shadow.render import view_visibility
-from shadow.scene import lift_objects, solve_view
-
-
-def edge_band(reference: np.ndarray) -> np.ndarray:
-    """Pixels within 1 px of a shadow edge or surface boundary (a jump > 0.1 between neighbours)."""
-    filled = np.where(np.isfinite(reference), reference, -1.0)
-    jump = np.zeros(reference.shape, bool)
-    jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > 0.1
-    jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > 0.1
-    return dilation(jump, disk(1))
 
 
 def evaluate(kind: str, seed: int, size: tuple[int, int], view: int) -> dict:
     sc = syn.make_scene(kind, seed=seed, size=size)
-    corr = syn.correspondences(sc, np.random.default_rng(seed))
-    rho = sc.height_ratio()
-    if view == 1:
-        corr, rho = corr.swapped(), 1 / rho
-    geom = solve_view(corr, rho)
-    lifted, _ = lift_objects(geom, corr)
+    geom, corr, lifted = syn.view_inputs(sc, view, np.random.default_rng(seed))
     vis = view_visibility(geom, corr, lifted, (size[1], size[0]), (0.0, 1.0), "exact").visibility
     truth = syn.truth_visibility(sc, view)
     valid = np.isfinite(truth)
     err = np.abs(vis - np.where(valid, truth, 1.0))
-    band = edge_band(truth)
+    band = syn.shadow_edge_band(truth)
     labels, pts = syn.ray_cast(sc, view)
     rows, cols = np.nonzero(valid & (truth > 0.001) & (truth < 0.999))
     pick = np.random.default_rng(0).choice(len(rows), min(100, len(rows)), replace=False)

@@ -30,7 +30,6 @@ import numpy as np
 from pipeline import synthetic as syn
 from shadow import cross_ratio
 from shadow import render
-from shadow.scene import lift_objects, solve_view
 from shadow.raster import bbox_pixels, convex_polygon_contains, pixel_grid
 from shadow.trajectory import propagate_edges, shadow_polygon, tau_from_mu
 
@@ -49,13 +48,7 @@ def median_ms(fn, repeats: int) -> tuple[float, object]:
 
 
 def view_setup(sc, view):
-    corr = syn.correspondences(sc, np.random.default_rng(0))
-    rho = sc.height_ratio()
-    if view == 1:
-        corr, rho = corr.swapped(), 1 / rho
-    geom = solve_view(corr, rho)
-    lifted, _ = lift_objects(geom, corr)
-    return geom, corr, lifted
+    return syn.view_inputs(sc, view, np.random.default_rng(0))
 
 
 def closed_form_regions(geom, lifted, mus):

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shadow.scene import Correspondences, Plane, SceneObject
+from shadow.scene import Correspondences, LiftedObject, Plane, SceneObject, ViewGeometry, lift_objects, solve_view
 
 __all__ = [
     "Camera",
@@ -33,6 +33,8 @@ __all__ = [
     "SCENE_KINDS",
     "points_document",
     "render_flat",
+    "view_inputs",
+    "shadow_edge_band",
 ]
 
 
@@ -504,3 +506,36 @@ def render_flat(scene: Scene3D, view: int) -> np.ndarray:
         img[m] = np.clip(shade[m], 0, 255)[:, None]
     img[labels == -2] = (90, 110, 200)
     return img
+
+
+# --- shared by tests and benchmarks ---------------------------------------------------------
+
+
+def view_inputs(
+    scene: Scene3D, view: int, rng=None, noise_px: float = 0.0
+) -> tuple[ViewGeometry, Correspondences, list[LiftedObject]]:
+    """One view's geometry, correspondences (that view as A) and lifted objects, solved from 2D data.
+
+    The height ratio is the scene's true one (``1 / rho`` for view B).
+    """
+    corr = correspondences(scene, rng, noise_px)
+    rho = scene.height_ratio()
+    if view == 1:
+        corr, rho = corr.swapped(), 1.0 / rho
+    geom = solve_view(corr, rho)
+    lifted, _ = lift_objects(geom, corr)
+    return geom, corr, lifted
+
+
+def shadow_edge_band(reference: np.ndarray) -> np.ndarray:
+    """(H, W) pixels within 1 px of a shadow edge or surface boundary of a visibility map.
+
+    An edge is a jump of more than 0.1 between 4-neighbours (NaN counts as -1).
+    """
+    from skimage.morphology import dilation, disk
+
+    filled = np.where(np.isfinite(reference), reference, -1.0)
+    jump = np.zeros(reference.shape, bool)
+    jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > 0.1
+    jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > 0.1
+    return dilation(jump, disk(1))

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from pipeline import synthetic as syn
-from shadow.scene import lift_objects, solve_view
 
 SIZE = (200, 150)
 
@@ -25,14 +24,7 @@ def truth(kind: str, view: int, seed: int = 1, mu_range=(0.0, 1.0)) -> np.ndarra
 
 def view_inputs(kind: str, view: int, seed: int = 1, noise_px: float = 0.0):
     """(geometry, correspondences, lifted objects) of one view, from exact (or noisy) 2D data."""
-    sc = scene(kind, seed)
-    corr = syn.correspondences(sc, np.random.default_rng(seed), noise_px)
-    rho = sc.height_ratio()
-    if view == 1:
-        corr, rho = corr.swapped(), 1.0 / rho
-    geom = solve_view(corr, rho)
-    lifted, _ = lift_objects(geom, corr)
-    return geom, corr, lifted
+    return syn.view_inputs(scene(kind, seed), view, np.random.default_rng(seed), noise_px)
 
 
 @pytest.fixture

@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-from skimage.morphology import dilation, disk
 
 from pipeline import synthetic as syn
 from shadow.render import surface_labels, view_visibility
@@ -9,15 +8,6 @@ from tests.conftest import SIZE, scene, truth, view_inputs
 
 SHAPE = (SIZE[1], SIZE[0])
 KINDS = ["box", "rectified", "unequal", "two_boxes", "wall", "slab"]
-
-
-def edge_pixels(reference: np.ndarray) -> np.ndarray:
-    """Pixels within 1 px of a shadow edge or of a surface boundary."""
-    filled = np.where(np.isfinite(reference), reference, -1.0)
-    jump = np.zeros(reference.shape, bool)
-    jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > 0.1
-    jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > 0.1
-    return dilation(jump, disk(1))
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -35,7 +25,7 @@ def test_exact_visibility_matches_3d_truth(kind, view):
     assert np.array_equal(lm.labels, labels[lm.rows, lm.cols])
     assert np.all(result.visibility[~valid] == 1.0)
     err = np.abs(result.visibility - np.where(valid, ref, 1.0))
-    edges = edge_pixels(ref)
+    edges = syn.shadow_edge_band(ref)
     assert (ref[valid] < 0.98).sum() > 50  # the scene really has a penumbra
     assert err[valid & ~edges].max() <= 1e-3
     assert err[valid & edges].max() <= 1e-3  # reported separately; exact here too
