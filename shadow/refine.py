@@ -448,7 +448,9 @@ def _closed_form(lay: _Layout, corr: Correspondences, Ta: np.ndarray, Tb: np.nda
     """Closed-form starting points in normalised coordinates: H (3, 3) and (S,) starts of
     e (S, 3), V (S, K-1, 3), gamma (S, N); the first start is the plain closed form."""
     p0 = corr.planes[0]
-    H_px = fit_homography(p0.points_a, p0.points_b)
+    # All of plane 0's matches: reference points and base vertices (often better spread).
+    on0 = lay.plane == 0
+    H_px = fit_homography(lay.xa[on0], lay.xb[on0])
     if isinstance(H_px, Failed):
         raise GeometryError(f"plane '{p0.id}': {H_px.reason}")
     H = Tb @ H_px @ np.linalg.inv(Ta)

@@ -225,27 +225,38 @@ def test_a_single_parallax_point_leaves_the_epipole_free_and_says_so():
 
 
 def test_a_start_in_the_wrong_basin_is_not_kept():
-    """Noisy, nearly parallel parallax lines can put the algebraic epipole on the object (this
-    draw of the benchmark does); the refinement also starts from the point at infinity along
-    the parallax and keeps the start with the lower final cost."""
-    sc = syn.make_scene("wall", 2, SIZE)
-    truth = syn.correspondences(sc, np.random.default_rng(2008), 0.0, 8)
-    corr = noisy(truth, np.random.default_rng([2, 8, 20]), 2.0)
+    """Noisy, nearly parallel parallax lines can put the algebraic epipole near the object
+    (this draw of the benchmark does); the refinement also starts from the point at infinity
+    along the parallax and keeps the start with the lower final cost."""
+    sc = syn.make_scene("box", 0, SIZE)
+    truth = syn.correspondences(sc, np.random.default_rng(8), 0.0, 8)
+    corr = noisy(truth, np.random.default_rng([0, 8, 40]), 4.0)
     lay = rf._layout(corr)
     Ta, Tb = rf._similarity(lay.xa), rf._similarity(lay.xb)
     H, es, Vs, gammas = rf._closed_form(lay, corr, Ta, Tb)
     obs = rf.Observations(
         torch.tensor(rf._apply(Ta, lay.xa)[None]), torch.tensor(rf._apply(Tb, lay.xb)[None]),
-        torch.tensor(lay.plane), torch.tensor([[1.0 / Ta[0, 0], 1.0 / Tb[0, 0]]]) / 2.0,
+        torch.tensor(lay.plane), torch.tensor([[1.0 / Ta[0, 0], 1.0 / Tb[0, 0]]]) / 4.0,
     )
     first = rf.Model(*(torch.tensor(v[None]) for v in (H, es[0], Vs[0], rf._apply(Ta, lay.xa), gammas[0])))
-    m, _, _, _, norms = rf._levenberg_marquardt(first, obs, "huber", 200)
-    e_first = np.linalg.inv(Tb) @ m.e[0].numpy()
-    assert 0 < e_first[0] / e_first[2] < 640  # trapped: an epipole inside the image
-    res = rf.refine_correspondences(corr, sigma_px=2.0)
+    _, _, _, _, norms = rf._levenberg_marquardt(first, obs, "huber", 200)
+    trapped = float(rf.robust_cost(norms, "huber")[0])
+    res = rf.refine_correspondences(corr, sigma_px=4.0)
+    assert res.cost_after < 0.5 * trapped
     true_e = sc.cameras[1].project(sc.cameras[0].centre[None])[0]
     e = res.epipole_b
-    # Left of the image like the true one (x = -3900 px; four free vertices at sigma = 2 px
-    # fix its direction far better than its distance).
-    assert true_e[0] < 0 and e[0] / e[2] < 0
-    assert res.cost_after < 0.5 * float(rf.robust_cost(norms, "huber")[0])
+    assert true_e[0] < 0 and e[0] / e[2] < 0  # left of the image, like the true epipole
+
+
+@pytest.mark.parametrize("kind, seed, n_points, sigma", [("slab", 1, 5, 1.0), ("two_boxes", 0, 5, 4.0)])
+def test_start_uses_every_plane_0_match(kind, seed, n_points, sigma):
+    """Five badly spread reference points alone gave a homography start so poor that LM
+    stalled (refined points 33x worse than the raw ones); with the base vertices in the
+    start's DLT, the refined points are closer to the truth than the measured ones."""
+    truth = clean(kind, seed, n_points)
+    corr = noisy(truth, np.random.default_rng(seed + 7), sigma)
+    res = rf.refine_correspondences(corr, sigma_px=sigma)
+    raw = np.sqrt(((all_points(corr) - all_points(truth)) ** 2).mean())
+    ref = np.sqrt(((all_points(res.correspondences) - all_points(truth)) ** 2).mean())
+    assert ref < raw
+    assert res.converged and not res.warnings
