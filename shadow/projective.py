@@ -88,12 +88,23 @@ def det4_rows(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.
     return np.linalg.det(np.stack(np.broadcast_arrays(a, b, c, d), axis=-2))
 
 
+def _det3(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Determinant of the 3x3 matrix with rows a, b, c (each (..., 3)), written out."""
+    return (
+        a[..., 0] * (b[..., 1] * c[..., 2] - b[..., 2] * c[..., 1])
+        - a[..., 1] * (b[..., 0] * c[..., 2] - b[..., 2] * c[..., 0])
+        + a[..., 2] * (b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0])
+    )
+
+
 def cofactor4(a: np.ndarray, b: np.ndarray, c: np.ndarray, slot: int) -> np.ndarray:
     """The 4-vector ``g`` with ``det`` of the rows (a, b, c with ``y`` inserted at ``slot``) ``= g . y``.
 
     This is the generalised cross product of three points of P^3: for ``slot = 3``
-    it is the plane through a, b, c. Computed by expanding the determinant along
-    the inserted row.
+    it is the plane through a, b, c. Laplace expansion along the inserted row:
+    ``g_j = (-1)^(slot + j) det(minor of a, b, c without column j)``, with the 3x3
+    minors written out (``np.linalg.det`` on stacks of tiny matrices is slower than
+    the arithmetic).
 
     Args:
         a, b, c: (..., 4) homogeneous points of P^3.
@@ -105,13 +116,10 @@ def cofactor4(a: np.ndarray, b: np.ndarray, c: np.ndarray, slot: int) -> np.ndar
     a, b, c = np.broadcast_arrays(
         np.asarray(a, np.float64), np.asarray(b, np.float64), np.asarray(c, np.float64)
     )
-    rows = [a, b, c]
     out = np.empty(a.shape, dtype=np.float64)
     for col in range(4):
-        basis = np.zeros(4)
-        basis[col] = 1.0
-        stacked = rows[:slot] + [np.broadcast_to(basis, a.shape)] + rows[slot:]
-        out[..., col] = np.linalg.det(np.stack(stacked, axis=-2))
+        keep = [k for k in range(4) if k != col]
+        out[..., col] = (-1.0) ** (slot + col) * _det3(a[..., keep], b[..., keep], c[..., keep])
     return out
 
 
