@@ -126,12 +126,40 @@ def surface_labels(
     object_depth = np.full(size, -np.inf)
     scale = _gamma_scale(objects)
     for obj in objects:
-        if obj.convex and len(obj.triangles):
+        if obj.convex and len(obj.triangles) and len(objects) == 1 and _in_front_of_all_planes(frame, obj, scale):
+            _cover_convex_in_front(obj, labels, origin)
+        elif obj.convex and len(obj.triangles):
             _cover_convex(frame, obj, labels, object_depth, origin, scale)
         else:
             for tri in obj.points[obj.triangles]:
                 _cover_triangle(frame, tri, labels, object_depth, origin, scale)
     return LabelMap(labels, rows, cols)
+
+
+def _in_front_of_all_planes(frame: ViewFrame, obj: LiftedObject, scale: float) -> bool:
+    """Every vertex is on the cameras' side of every plane, none lying in one but its base."""
+    g = obj.points[np.unique(obj.triangles)] @ np.stack([frame.plane_vector(k) for k in range(len(frame.plane_v))]).T
+    return bool((g >= -COPLANAR_TOLERANCE * scale).all())
+
+
+def _object_hull(obj: LiftedObject, origin: np.ndarray) -> np.ndarray:
+    pts = obj.points[np.unique(obj.triangles)]
+    return _convex_hull_2d(pts[:, :2] / pts[:, 2:3] - origin)
+
+
+def _cover_convex_in_front(obj: LiftedObject, labels: np.ndarray, origin: np.ndarray) -> None:
+    """A lone convex object in front of every plane hides them all wherever it projects.
+
+    Its front surface's ``gamma`` minus a plane's is concave over its image, so it is
+    non-negative everywhere when it is at the vertices: no per-pixel depth test.
+    """
+    hull = _object_hull(obj, origin)
+    window = bbox_pixels(hull.min(0), hull.max(0), labels.shape) if len(hull) >= 3 else None
+    if window is None:
+        return
+    rows, cols = window
+    inside = polygon_mask(hull - [cols.start, rows.start], (rows.stop - rows.start, cols.stop - cols.start))
+    labels[rows, cols][inside] = OBJECT
 
 
 def _cover_convex(frame, obj: LiftedObject, labels, object_depth, origin, scale) -> None:
@@ -144,8 +172,7 @@ def _cover_convex(frame, obj: LiftedObject, labels, object_depth, origin, scale)
     tris = _front_faces(obj)
     if not len(tris):
         return
-    pts = obj.points[np.unique(tris)]
-    hull = _convex_hull_2d(pts[:, :2] / pts[:, 2:3] - origin)
+    hull = _object_hull(obj, origin)
     if len(hull) < 3:
         return
     window = bbox_pixels(hull.min(0), hull.max(0), labels.shape)
