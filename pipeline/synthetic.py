@@ -260,9 +260,13 @@ def correspondences(scene: Scene3D, rng=None, noise_px: float = 0.0, n_points: i
     """
     rng = np.random.default_rng(0) if rng is None else rng
     cam_a, cam_b = scene.cameras
+    # The noise has its own generator, drawn first and always, so that the reference
+    # points placed next are the same whatever noise_px is (a noise sweep then varies
+    # only the noise).
+    noise_rng = np.random.default_rng(rng.integers(2**63))
 
     def noisy(x):
-        return x + rng.normal(0.0, noise_px, x.shape) if noise_px > 0 else x
+        return x + noise_rng.normal(0.0, noise_px, x.shape) if noise_px > 0 else x
 
     planes = []
     for k, plane in enumerate(scene.planes):

@@ -33,8 +33,9 @@ class Epipole:
         residuals_px: (N,) distance of each line's point to the epipole's line through it,
             in pixels (the perpendicular distance of the measured point from the
             epipolar line through ``H x_a`` and ``e``).
-        conditioning: ratio of the two smallest singular values of the line stack;
-            near 1 means the lines do not pin the epipole down.
+        conditioning: ratio of the two smallest singular values of the (weighted) line
+            stack: 0 when the lines meet in one point, near 1 when they do not pin the
+            epipole down (0 for two lines, which always meet).
     """
 
     e: np.ndarray
@@ -66,7 +67,7 @@ def fit_epipole(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, weights: np.
     Args:
         H_ab: (3, 3) plane homography A -> B.
         x_a, x_b: (N, 2) matched points off the plane, N >= 2.
-        weights: optional (N,) non-negative weights (e.g. parallax length).
+        weights: optional (N,) non-negative weights; default: each point's parallax in px.
 
     Returns:
         :class:`Epipole` in view B, or :class:`Failed`.
@@ -79,12 +80,15 @@ def fit_epipole(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, weights: np.
     if np.count_nonzero(par > 0.5) < 2:
         return Failed(f"only {np.count_nonzero(par > 0.5)} points have plane parallax above 0.5 px; the epipole needs 2")
     lines = parallax_lines(H_ab, x_a, x_b)
-    w = np.ones(len(lines)) if weights is None else np.asarray(weights, dtype=np.float64)
-    # Lines from points with almost no parallax have arbitrary direction: drop them.
+    # A line through two points px apart errs in angle by about sigma / parallax, so
+    # its distance to the epipole errs in proportion to 1 / parallax: weight by the
+    # parallax (and drop lines from points with almost none: their direction is noise).
+    w = par if weights is None else np.asarray(weights, dtype=np.float64)
     w = np.where(par > 0.5, w, 0.0)
     _, s, vt = np.linalg.svd(lines * w[:, None])
     e = vt[-1]
-    conditioning = s[2] / s[1] if s[1] > 0 else 1.0
+    # How far the lines are from meeting in one point: 0 when they do; two lines always do.
+    conditioning = s[2] / s[1] if len(s) == 3 and s[1] > 0 else 0.0
     return Epipole(e=e, residuals_px=_epipolar_residuals(H_ab, x_a, x_b, e), conditioning=float(conditioning))
 
 

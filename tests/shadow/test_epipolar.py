@@ -64,3 +64,32 @@ def test_epipole_needs_parallax():
     H = fit_homography(xa, xb)
     result = fit_epipole(H, xa, xb)
     assert not result and "parallax" in result.reason
+
+
+def test_two_parallax_lines_give_their_meeting_point():
+    sc = scene("box")
+    geom, _, _ = view_inputs("box", 0)
+    X = np.array([[0.1, 0.2, 0.5], [-0.2, 0.1, 0.4]])
+    xa, xb = sc.cameras[0].project(X), sc.cameras[1].project(X)
+    result = fit_epipole(geom.frame.H, xa, xb)
+    assert result and parallel(result.e, true_epipole_b(sc), tol=1e-6)
+
+
+def test_parallax_weighting_resists_a_short_noisy_line():
+    """A point with 1 px of parallax and 1 px of error must not pull the epipole far."""
+    sc = scene("box")
+    geom, _, _ = view_inputs("box", 0)
+    rng = np.random.default_rng(2)
+    X = rng.uniform([-0.3, -0.3, 0.3], [0.3, 0.3, 0.8], (8, 3))
+    xa, xb = sc.cameras[0].project(X), sc.cameras[1].project(X)
+    near = np.array([[0.05, 0.05, 0.004]])  # 4 mm above the plane: about a pixel of parallax
+    xa = np.vstack([xa, sc.cameras[0].project(near)])
+    xb = np.vstack([xb, sc.cameras[1].project(near) + [0.0, 1.0]])
+    true_e = true_epipole_b(sc)
+
+    def angle(e):
+        return np.degrees(np.arccos(abs(e @ true_e) / (np.linalg.norm(e) * np.linalg.norm(true_e))))
+
+    weighted = angle(fit_epipole(geom.frame.H, xa, xb).e)
+    equal = angle(fit_epipole(geom.frame.H, xa, xb, weights=np.ones(len(xa))).e)
+    assert weighted < 5.0 and weighted < equal / 5  # measured: 2.8 against 24.6 degrees

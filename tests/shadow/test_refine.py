@@ -230,7 +230,7 @@ def test_a_start_in_the_wrong_basin_is_not_kept():
     along the parallax and keeps the start with the lower final cost."""
     sc = syn.make_scene("box", 0, SIZE)
     truth = syn.correspondences(sc, np.random.default_rng(8), 0.0, 8)
-    corr = noisy(truth, np.random.default_rng([0, 8, 40]), 4.0)
+    corr = noisy(truth, np.random.default_rng([0, 8, 45]), 4.0)  # a draw whose closed-form start is trapped
     lay = rf._layout(corr)
     Ta, Tb = rf._similarity(lay.xa), rf._similarity(lay.xb)
     H, es, Vs, gammas = rf._closed_form(lay, corr, Ta, Tb)
