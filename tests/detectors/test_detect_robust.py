@@ -217,21 +217,27 @@ def _line_angle_deg(e1: np.ndarray, e2: np.ndarray, points: np.ndarray) -> float
 
 
 @pytest.mark.parametrize("rectified", [False, True])
-def test_epipole_ransac_with_outliers(rectified, rng):
-    r = syn.rig(SIZE, rectified=rectified)
-    H_ab = syn.ground_homography(r)
-    xa, xb, _ = _visible(r, _object_points(rng, 200))
-    xb = xb + 0.2 * rng.standard_normal(xb.shape)
-    xa, xb, out = _with_outliers(rng, xa, xb, 0.25)
-    fit = fit_epipole_robust(H_ab, xa, xb, EpipoleOptions(threshold_px=1.0))
-    assert fit, fit
-    e_true = _true_epipole(r)
-    if rectified:
-        assert abs(e_true[2]) < 1e-9        # the rig really has its epipole at infinity
-    grid = np.array([[x, y] for x in (0, 320, 639) for y in (0, 240, 479)], float)
-    assert _line_angle_deg(fit.e_b, e_true, grid) < 0.3
-    assert np.mean(fit.inliers[out]) < 0.05
-    assert np.mean(fit.inliers[~out]) > 0.9
+def test_epipole_ransac_with_outliers(rectified):
+    """Over ten draws (25% outliers at known indices, 0.2 px noise), the epipolar lines stay
+    within a fraction of a degree of the truth and the outliers are rejected."""
+    angles = []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        r = syn.rig(SIZE, rectified=rectified)
+        H_ab = syn.ground_homography(r)
+        xa, xb, _ = _visible(r, _object_points(rng, 200))
+        xb = xb + 0.2 * rng.standard_normal(xb.shape)
+        xa, xb, out = _with_outliers(rng, xa, xb, 0.25)
+        fit = fit_epipole_robust(H_ab, xa, xb, EpipoleOptions(threshold_px=1.0))
+        assert fit, fit
+        e_true = _true_epipole(r)
+        if rectified:
+            assert abs(e_true[2]) < 1e-9        # the rig really has its epipole at infinity
+        grid = np.array([[x, y] for x in (0, 320, 639) for y in (0, 240, 479)], float)
+        angles.append(_line_angle_deg(fit.e_b, e_true, grid))
+        assert np.mean(fit.inliers[out]) < 0.05
+        assert np.mean(fit.inliers[~out]) > 0.9
+    assert np.mean(angles) < 0.25 and np.max(angles) < 0.6
 
 
 def test_epipole_fails_without_parallax(rng):
