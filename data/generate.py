@@ -63,14 +63,19 @@ def _find_libllvm() -> str | None:
 def init_mitsuba(variant: str | None = None) -> str:
     """Import mitsuba and select ``llvm_ad_rgb`` (fallback ``scalar_rgb``)."""
     global _MI, _DR
+    candidates = [variant] if variant else ["scalar_rgb"]
     if variant is None:
         lib = _find_libllvm()
         if lib and "DRJIT_LIBLLVM_PATH" not in os.environ:
             os.environ["DRJIT_LIBLLVM_PATH"] = lib
+        # Only try the vectorised variant with an LLVM >= 16: drjit rejects 14, and
+        # LLVM 15 aborts the whole process instead of raising.
+        if lib:
+            candidates.insert(0, "llvm_ad_rgb")
     import mitsuba as mi
     import drjit as dr
     chosen = None
-    for v in ([variant] if variant else ["llvm_ad_rgb", "scalar_rgb"]):
+    for v in candidates:
         try:
             mi.set_variant(v)
             if v.startswith("llvm"):
