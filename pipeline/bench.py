@@ -143,6 +143,7 @@ def write_charts(rows: list[dict], out_dir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     summary = _summarise(rows)
     chosen = list(summary)
@@ -167,6 +168,7 @@ def write_charts(rows: list[dict], out_dir: Path) -> list[Path]:
         unique = dict(zip(labels, handles))
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("seconds (median over scenes of the median of repeats)")
         ax.set_ylabel("visibility MAE over the shadow region")
         ax.set_title(f"Speed against accuracy: {title}")
