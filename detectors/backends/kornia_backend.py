@@ -56,6 +56,16 @@ def _to_keypoints(lafs: "torch.Tensor", responses: "torch.Tensor", descs: "torch
     return top_k(kp, k)
 
 
+def _prepare(image: np.ndarray, options: FeatureOptions, mask: np.ndarray | None):
+    """kornia modules, the preprocessed grey image, the checked mask, and how many
+    frames to ask for (twice as many when a mask will drop some)."""
+    torch, KF = _kornia()
+    gray = preprocess(image, options)
+    mask = check_mask(mask, gray.shape)
+    slots = options.max_keypoints if mask is None else 2 * options.max_keypoints
+    return torch, KF, gray, mask, slots
+
+
 @dataclass(frozen=True)
 class KorniaDoG:
     """kornia ``SIFTFeatureScaleSpace`` (DoG scale-space extrema with sub-pixel refinement, RootSIFT
@@ -67,10 +77,7 @@ class KorniaDoG:
     def detect(self, image: np.ndarray, options: FeatureOptions = FeatureOptions(),
                mask: np.ndarray | None = None) -> Keypoints:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
-        torch, KF = _kornia()
-        gray = preprocess(image, options)
-        mask = check_mask(mask, gray.shape)
-        slots = options.max_keypoints if mask is None else 2 * options.max_keypoints
+        torch, KF, gray, mask, slots = _prepare(image, options, mask)
         feature = KF.SIFTFeatureScaleSpace(num_features=slots, upright=False, rootsift=True,
                                            descriptor_backend="pyramid")
         with torch.no_grad():
@@ -92,10 +99,7 @@ class KorniaHarris:
     def detect(self, image: np.ndarray, options: FeatureOptions = FeatureOptions(),
                mask: np.ndarray | None = None) -> Keypoints:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
-        torch, KF = _kornia()
-        gray = preprocess(image, options)
-        mask = check_mask(mask, gray.shape)
-        slots = options.max_keypoints if mask is None else 2 * options.max_keypoints
+        torch, KF, gray, mask, slots = _prepare(image, options, mask)
         detector = KF.ScaleSpaceDetector(num_features=slots, resp_module=KF.CornerHarris(0.04),
                                          ori_module=KF.LAFOrienter(PATCH_SIZE), mr_size=6.0)
         descriptor = KF.LAFDescriptor(KF.SIFTDescriptor(PATCH_SIZE, rootsift=True), patch_size=PATCH_SIZE)

@@ -6,29 +6,16 @@ from hypothesis import strategies as st
 from shadow import cross_ratio as cr
 from shadow.homography import fit_homography
 from shadow.projective import apply_homography
-from tests.conftest import scene
-
-
-def random_homography(rng: np.random.Generator) -> np.ndarray:
-    """A strongly projective homography (not near identity)."""
-    H = np.eye(3) + rng.normal(0, 0.5, (3, 3))
-    H[2, :2] = rng.normal(0, 2e-3, 2)
-    return H
+from tests.conftest import collinear_points_and_homography, scene
 
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10_000))
 def test_cross_ratio_is_invariant_under_homographies(seed):
-    rng = np.random.default_rng(seed)
-    p, d = rng.uniform(0, 500, 2), rng.uniform(0, 500, 2)
-    ts = np.sort(rng.uniform(-0.5, 1.5, 4))
-    if np.min(np.diff(ts)) < 0.05 or np.linalg.norm(d - p) < 50:
+    draw = collinear_points_and_homography(seed)
+    if draw is None:
         return
-    pts = p + ts[:, None] * (d - p)
-    H = random_homography(rng)
-    w = (np.c_[pts, np.ones(4)] @ H.T)[:, 2]
-    if np.any(np.abs(w) < 0.2) or np.any(np.sign(w) != np.sign(w[0])):
-        return
+    pts, H = draw
     mapped = apply_homography(H, pts)
     before = cr.cross_ratio(*pts)
     after = cr.cross_ratio(*mapped)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from shadow import cross_ratio as np_cr
 from shadow import torch_transfer as tt
 from shadow.homography import fit_homography as np_fit_homography
-from tests.conftest import scene
+from tests.conftest import collinear_points_and_homography, scene
 
 T64 = torch.float64
 
@@ -30,17 +30,10 @@ def t(x) -> torch.Tensor:
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000))
 def test_torch_cross_ratio_is_invariant_under_homographies(seed):
-    rng = np.random.default_rng(seed)
-    p, q = rng.uniform(0, 500, 2), rng.uniform(0, 500, 2)
-    ts = np.sort(rng.uniform(-0.5, 1.5, 4))
-    if np.min(np.diff(ts)) < 0.05 or np.linalg.norm(q - p) < 50:
+    draw = collinear_points_and_homography(seed)
+    if draw is None:
         return
-    pts = p + ts[:, None] * (q - p)
-    H = np.eye(3) + rng.normal(0, 0.5, (3, 3))
-    H[2, :2] = rng.normal(0, 2e-3, 2)
-    w = (np.c_[pts, np.ones(4)] @ H.T)[:, 2]
-    if np.any(np.abs(w) < 0.2) or np.any(np.sign(w) != np.sign(w[0])):
-        return
+    pts, H = draw
     mapped = tt.apply_homography(t(H)[None], t(pts)[None])[0]
     before = tt.cross_ratio(*t(pts))
     after = tt.cross_ratio(*mapped)
