@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from .frame import ViewFrame
-from .projective import cross2, homogeneous, intersect_lines, line_through
+from .projective import homogeneous, line_through
 
 __all__ = [
     "tau_from_mu",

@@ -33,7 +33,6 @@ def test_locate_fourth_inverts_the_cross_ratio_on_any_axis(direction):
 
 def plane_points(kind="box", n=12):
     sc = scene(kind)
-    pts3 = sc.planes[0].polygon[:, :2]
     rng = np.random.default_rng(4)
     xy = rng.uniform(-1.0, 1.0, (n, 2))
     world = np.c_[xy, np.zeros(n)]

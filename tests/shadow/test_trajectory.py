@@ -1,8 +1,6 @@
 import numpy as np
 import pytest
 
-from pipeline import synthetic as syn
-from shadow.frame import lift_points
 from shadow.epipolar import relative_affine_structure
 from shadow.trajectory import (
     closed_form_shadow,
@@ -68,7 +66,6 @@ def test_shadow_polygon_on_other_planes_matches_ray_tracing(kind, k):
 
 
 def test_edge_propagation_reproduces_the_closed_form():
-    sc = scene("box")
     geom, corr, lifted = view_inputs("box", 0)
     obj, src = lifted[0], corr.objects[0]
     x = src.x_a
