@@ -4,7 +4,8 @@ Times, per view and for both views, in one run on the same data:
 
 - region generation: the 30 lights' shadow polygons (closed form; and the paper's
   five-point transfer with edge propagation);
-- sampled accumulation: rasterising them into the intensity buffer;
+- sampled accumulation: the run's sampled method end to end (regions, exact
+  pixel-centre rasterisation into the intensity buffer);
 - exact visibility: the analytic interval stage, with and without labelling the
   surfaces of the window the shadow can reach (the whole image's labelling is
   timed too, for reference);
@@ -30,7 +31,6 @@ import numpy as np
 from pipeline import synthetic as syn
 from shadow import cross_ratio
 from shadow import render
-from shadow.raster import bbox_pixels, convex_polygon_contains, pixel_grid
 from shadow.trajectory import propagate_edges, shadow_polygon, tau_from_mu
 
 SIZE = (800, 600)
@@ -78,23 +78,6 @@ def paper_regions(geom, corr, lifted, mus):
     return out
 
 
-def accumulate(polygons_per_light, labels, shape):
-    """The intensity buffer with exact pixel-centre rasterisation of each light's polygons."""
-    count = np.zeros(shape, np.int32)
-    plane = labels == 0
-    for polys in polygons_per_light:
-        lit = np.zeros(shape, bool)
-        for poly in polys:
-            window = bbox_pixels(poly.min(0), poly.max(0), shape)
-            if window is None:
-                continue
-            rows, cols = window
-            pix = pixel_grid(rows, cols)
-            lit[rows, cols] |= convex_polygon_contains(poly, pix).reshape(rows.stop - rows.start, cols.stop - cols.start)
-        count += lit & plane
-    return 1.0 - count / len(polygons_per_light)
-
-
 def naive_fillpoly(polygons_per_light, shape):
     """Baseline: one cv2.fillPoly per light of the shadow's outline (the convex hull of the
     face shadows: the box is convex), summed. fillPoly's even-odd rule would cancel
@@ -136,7 +119,10 @@ def main() -> None:
         labels = full.labels
         r["regions_closed_form"], regions = median_ms(lambda: closed_form_regions(geom, lifted, view_mus), args.repeats)
         r["regions_paper"], paper = median_ms(lambda: paper_regions(geom, corr, lifted, view_mus), args.repeats)
-        r["accumulate_exact_raster"], sampled = median_ms(lambda: accumulate(regions, labels, shape), args.repeats)
+        r["sampled_30_view_total"], sampled_result = median_ms(
+            lambda: render.view_visibility(geom, corr, lifted, shape, (0.0, 1.0), "sampled", LIGHTS), args.repeats
+        )
+        sampled = sampled_result.visibility
         r["naive_fillpoly_30"], naive = median_ms(lambda: naive_fillpoly(regions, shape), args.repeats)
 
         def exact_only():

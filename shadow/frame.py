@@ -34,7 +34,7 @@ import numpy as np
 
 from .projective import homogeneous
 
-__all__ = ["ViewFrame", "lift_points", "lift_plane_points"]
+__all__ = ["ViewFrame", "lift_plane_points"]
 
 
 @dataclass(frozen=True)
@@ -80,11 +80,6 @@ class ViewFrame:
     def plane_height_ratio(self, k: int) -> float:
         """``h_other / h_own`` measured from plane k: ``rho (1 - v_k . e_own)`` (DESIGN §5)."""
         return float(self.rho * (self.plane_vector(k) @ self.camera_other))
-
-
-def lift_points(x_own: np.ndarray, gamma: np.ndarray) -> np.ndarray:
-    """Scene points ``(x, y, 1, gamma)``, (N, 4), from own-view pixels (N, 2) and (N,) gamma."""
-    return np.concatenate([homogeneous(x_own), np.asarray(gamma, dtype=np.float64)[:, None]], axis=1)
 
 
 def lift_plane_points(frame: ViewFrame, k: int, x_own: np.ndarray) -> np.ndarray:

@@ -18,7 +18,6 @@ __all__ = [
     "normalize_line",
     "apply_homography",
     "cofactor4",
-    "det4_rows",
     "hartley_normalization",
     "cross_matrix",
     "cross2",
@@ -81,11 +80,6 @@ def normalize_line(l: np.ndarray) -> np.ndarray:
 def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Map (N, 2) pixels through a 3x3 homography; returns (N, 2) pixels."""
     return euclidean(homogeneous(points) @ np.asarray(H, dtype=np.float64).T)
-
-
-def det4_rows(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """``det[a; b; c; d]`` of four (..., 4) row vectors, broadcast."""
-    return np.linalg.det(np.stack(np.broadcast_arrays(a, b, c, d), axis=-2))
 
 
 def _det3(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

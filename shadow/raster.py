@@ -4,18 +4,17 @@ Pixel centres sit at integer ``(x, y)``. Simple polygons (plane regions, possibl
 non-convex) are filled by an even-odd scanline through the pixel-centre rows. It
 gives the same pixels as scikit-image's ``polygon2mask`` (tested) at a twentieth
 of the time on an 800x600 image (190 ms there), which alone would exceed the whole
-shadow stage's budget. Convex polygons and triangles are rasterised here with half-plane tests over their
-bounding box, because the shadow code needs the same edge functions evaluated on
-arbitrary pixel sets (not only full images) and must agree with the analytic
-interval test to the last pixel; ``cv2.fillPoly`` also fills pixels whose centre
-is outside but whose square touches the boundary.
+shadow stage's budget. ``cv2.fillPoly`` is not used: it also fills pixels whose
+centre is outside but whose square touches the boundary (+1.6% area on
+40-vertex polygons), so it cannot agree with the analytic visibility test to the
+last pixel.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["polygon_mask", "convex_polygon_contains", "bbox_pixels", "pixel_grid"]
+__all__ = ["polygon_mask", "bbox_pixels"]
 
 
 def polygon_mask(polygon: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
@@ -51,26 +50,6 @@ def polygon_mask(polygon: np.ndarray | None, shape: tuple[int, int]) -> np.ndarr
     return mask
 
 
-def convex_polygon_contains(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Which points lie inside (or on) a convex polygon of either winding.
-
-    Args:
-        polygon: (M, 2) vertices in order, M >= 3.
-        points: (P, 2) query pixels.
-
-    Returns:
-        (P,) booleans.
-    """
-    polygon = np.asarray(polygon, dtype=np.float64)
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    area2 = np.sum(polygon[:, 0] * np.roll(polygon[:, 1], -1) - np.roll(polygon[:, 0], -1) * polygon[:, 1])
-    if area2 == 0:
-        return np.zeros(len(points), dtype=bool)
-    rel = points[:, None, :] - polygon[None, :, :]
-    side = edges[None, :, 0] * rel[:, :, 1] - edges[None, :, 1] * rel[:, :, 0]
-    return np.all(side * np.sign(area2) >= 0, axis=1)
-
-
 def bbox_pixels(lo: np.ndarray, hi: np.ndarray, shape: tuple[int, int]) -> tuple[slice, slice] | None:
     """Row and column slices of the pixel centres within ``[lo, hi]`` (x, y), clipped to the image."""
     h, w = shape
@@ -79,9 +58,3 @@ def bbox_pixels(lo: np.ndarray, hi: np.ndarray, shape: tuple[int, int]) -> tuple
     if x0 > x1 or y0 > y1:
         return None
     return slice(y0, y1 + 1), slice(x0, x1 + 1)
-
-
-def pixel_grid(rows: slice, cols: slice) -> np.ndarray:
-    """(N, 2) pixel centres ``(x, y)`` of a window, row-major."""
-    ys, xs = np.mgrid[rows, cols]
-    return np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
