@@ -36,6 +36,8 @@ __all__ = [
     "choose_five",
     "transfer_lines",
     "transfer_points",
+    "best_triple",
+    "meetings_by_angle",
 ]
 
 
@@ -165,8 +167,9 @@ def make_pentagon(src: np.ndarray, dst: np.ndarray) -> Pentagon | Failed:
     return Pentagon(src, dst, diagonals, _diagonal_points(src, diagonals), _diagonal_points(dst, diagonals))
 
 
-def _best_triple(known: np.ndarray, c: np.ndarray) -> tuple[int, int, int]:
-    """Roles (a, b, d) among the 4 known points keeping ``BC`` and ``AD`` of eq. (1) large."""
+def best_triple(known: np.ndarray, c: np.ndarray) -> tuple[int, int, int]:
+    """The paper's triple rule: roles (a, b, d) among a diagonal's 4 known points (4, 2) that
+    keep ``BC`` and ``AD``, the denominator of eq. (1), large for the point ``c`` (2,)."""
     best, best_score = (0, 1, 2), -1.0
     for a, b, d in itertools.permutations(range(4), 3):
         score = min(np.linalg.norm(known[b] - c), np.linalg.norm(known[d] - known[a]))
@@ -178,7 +181,7 @@ def _best_triple(known: np.ndarray, c: np.ndarray) -> tuple[int, int, int]:
 def _transfer_on_diagonal(pent: Pentagon, diag: int, point_src: np.ndarray) -> np.ndarray:
     """Carry one point of diagonal ``diag`` to the destination by its cross ratio."""
     ks, kd = pent.known_src[diag], pent.known_dst[diag]
-    a, b, d = _best_triple(ks, point_src)
+    a, b, d = best_triple(ks, point_src)
     ratio = cross_ratio(ks[a], ks[b], point_src, ks[d])
     return locate_fourth(ratio, kd[a], kd[b], kd[d])
 
@@ -188,8 +191,9 @@ def _diagonal_lines(points: np.ndarray, diagonals: np.ndarray) -> np.ndarray:
     return line_through(ph[diagonals[:, 0]], ph[diagonals[:, 1]])
 
 
-def _meetings_by_angle(pent: Pentagon, line: np.ndarray, exclude: int | None = None) -> list[tuple[int, np.ndarray]]:
-    """Diagonals and their meeting points with ``line``, best-conditioned (closest to 90°) first."""
+def meetings_by_angle(pent: Pentagon, line: np.ndarray, exclude: int | None = None) -> list[tuple[int, np.ndarray]]:
+    """The paper's angle rule: the diagonals and their meeting points (index, (2,) pixels) with a
+    (3,) line, those cutting it closest to 90 degrees first (parallel ones left out)."""
     lines = _diagonal_lines(pent.src, pent.diagonals)
     normal = line[:2] / np.linalg.norm(line[:2])
     ranked = []
@@ -220,7 +224,7 @@ def transfer_lines(pent: Pentagon, lines: np.ndarray) -> np.ndarray:
     """
     out = np.empty((len(lines), 3))
     for n, line in enumerate(np.asarray(lines, dtype=np.float64)):
-        meets = _meetings_by_angle(pent, line)
+        meets = meetings_by_angle(pent, line)
         first_diag, k1 = meets[0]
         # The second meeting must be a different point (a line through a diagonal
         # crossing meets two diagonals there).
@@ -236,7 +240,7 @@ def transfer_lines(pent: Pentagon, lines: np.ndarray) -> np.ndarray:
 def _line_via_reference(pent: Pentagon, point: np.ndarray, ref: int) -> np.ndarray:
     """Carry the line through ``point`` and reference vertex ``ref``: it keeps ``ref`` and one diagonal meeting."""
     line = line_through(homogeneous(point), homogeneous(pent.src[ref]))
-    for diag, meet in _meetings_by_angle(pent, line):
+    for diag, meet in meetings_by_angle(pent, line):
         if ref in pent.diagonals[diag]:
             continue
         return line_through(homogeneous(pent.dst[ref]), homogeneous(_transfer_on_diagonal(pent, diag, meet)))

@@ -183,7 +183,7 @@ def _numpy_pentagon(pent: Pentagon, b: int) -> np_cr.Pentagon:
 def _diagonal_choice(pent_np: np_cr.Pentagon, diag: int, point: np.ndarray) -> tuple[tuple[int, int, int], int]:
     """The numpy rules for carrying ``point`` along ``diag``: the triple (a, b, d) and the axis."""
     ks, kd = pent_np.known_src[diag], pent_np.known_dst[diag]
-    a, b, d = np_cr._best_triple(ks, point)
+    a, b, d = np_cr.best_triple(ks, point)
     ratio = np_cr.cross_ratio(ks[a], ks[b], point, ks[d])
     den = ratio * (kd[a] - kd[d]) - (kd[b] - kd[d])
     return (a, b, d), int(np.argmax(np.abs(den)))
@@ -253,7 +253,7 @@ def plan_points(pent: Pentagon, points: torch.Tensor) -> PointPlan:
             refs[b, n] = _reference_pair(pn.src, p)
             for slot, ref in enumerate(refs[b, n]):
                 line = np.cross(np.append(p, 1.0), np.append(pn.src[ref], 1.0))
-                diag, meet = next(((d, m) for d, m in np_cr._meetings_by_angle(pn, line) if ref not in pn.diagonals[d]), (None, None))
+                diag, meet = next(((d, m) for d, m in np_cr.meetings_by_angle(pn, line) if ref not in pn.diagonals[d]), (None, None))
                 if diag is None:
                     raise ValueError(f"point {n} of batch {b}: no diagonal crosses its line to reference {ref}")
                 diags[b, n, slot] = diag
@@ -273,7 +273,7 @@ def plan_lines(pent: Pentagon, lines: torch.Tensor) -> LinePlan:
     for b in range(B):
         pn = _numpy_pentagon(pent, b)
         for n, line in enumerate(ls[b]):
-            meets = np_cr._meetings_by_angle(pn, line)
+            meets = np_cr.meetings_by_angle(pn, line)
             first = meets[0]
             second = next((m for m in meets[1:] if np.linalg.norm(m[1] - first[1]) > 1e-6), None)
             if second is None:
