@@ -119,11 +119,14 @@ def _in_range(key: str, value: float, lo: float, hi: float) -> None:
 
 
 PRESETS: dict[str, Config] = {
-    # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md), so
-    # all presets use it; they differ in the detector settings of automatic runs.
-    "fast": Config(preset="fast"),
+    # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md §4), so
+    # every preset uses it. Until automatic detection lands (whose detector settings
+    # the presets will set), they differ only in the refinement: "fast" skips it
+    # (about 17 ms per pair on the bundled scenes, at the cost of the accuracy it buys
+    # on noisy points, §6); "balanced" and "accurate" refine.
+    "fast": Config(preset="fast", refine=RefineConfig(enabled=False)),
     "balanced": Config(preset="balanced"),
-    "accurate": Config(preset="accurate"),
+    "accurate": Config(preset="accurate", refine=RefineConfig(max_iter=200)),
 }
 
 

@@ -44,3 +44,9 @@ def test_bad_toml_is_one_line(tmp_path):
     with pytest.raises(ConfigError, match="not valid TOML") as info:
         resolve(None, path)
     assert "\n" not in str(info.value)
+
+
+def test_presets_differ_where_documented():
+    assert not resolve("fast").refine.enabled
+    assert resolve("balanced").refine.enabled and resolve("balanced").shadow.exact
+    assert resolve("accurate").refine.max_iter > resolve("balanced").refine.max_iter
