@@ -142,6 +142,19 @@ def _field_types(cls: type) -> dict[str, Any]:
     return {f.name: hints[f.name] for f in fields(cls)}
 
 
+def _number(key: str, value: Any, kind: type, noun: str) -> int | float:
+    """An int (or, for ``kind=float``, an int or float) from a TOML value or a string."""
+    if isinstance(value, str):
+        try:
+            value = kind(value)
+        except ValueError:
+            raise ConfigError(f"{key} expects {noun}, got {value!r}") from None
+    allowed = (int,) if kind is int else (int, float)
+    if isinstance(value, bool) or not isinstance(value, allowed):
+        raise ConfigError(f"{key} expects {noun}, got {value!r}")
+    return value
+
+
 def _coerce(key: str, value: Any, typ: Any) -> Any:
     """Check (and gently convert) a TOML or command-line value against a field type."""
     origin = typing.get_origin(typ)
@@ -152,22 +165,9 @@ def _coerce(key: str, value: Any, typ: Any) -> Any:
             raise ConfigError(f"{key} expects true or false, got {value!r}")
         return value
     if typ is int:
-        if isinstance(value, str):
-            try:
-                value = int(value)
-            except ValueError:
-                raise ConfigError(f"{key} expects an integer, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} expects an integer, got {value!r}")
-        return value
+        return _number(key, value, int, "an integer")
     if typ is float:
-        if isinstance(value, str):
-            try:
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{key} expects a number, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} expects a number, got {value!r}")
+        value = _number(key, value, float, "a number")
         if value != value or value in (float("inf"), float("-inf")):
             raise ConfigError(f"{key} expects a finite number, got {value!r}")
         return float(value)
