@@ -99,15 +99,20 @@ def _polygon(value: Any, where: str) -> np.ndarray:
     return np.array([_point(p, f"{where}[{i}]") for i, p in enumerate(value)])
 
 
+def _record(data: Any, where: str, points_key: str) -> tuple[str, dict[str, dict[str, tuple[float, float]]]]:
+    """The id and the per-view point dicts of a plane or object record."""
+    _expect(isinstance(data, dict), where, "an object", data)
+    for key in ("id", points_key):
+        _expect(key in data, where, f'a "{key}" key', sorted(data))
+    ident = data["id"]
+    _expect(isinstance(ident, str) and ident, f"{where}.id", "a non-empty string", ident)
+    views = _per_view(data[points_key], f"{where}.{points_key}")
+    return ident, {v: _point_dict(views.get(v, {}), f"{where}.{points_key}.{v}") for v in VIEWS}
+
+
 def _parse_plane(data: Any, n: int) -> Plane:
     where = f"planes[{n}]"
-    _expect(isinstance(data, dict), where, "an object", data)
-    for key in ("id", "points"):
-        _expect(key in data, where, f'a "{key}" key', sorted(data))
-    pid = data["id"]
-    _expect(isinstance(pid, str) and pid, f"{where}.id", "a non-empty string", pid)
-    views = _per_view(data["points"], f"{where}.points")
-    pts = {v: _point_dict(views.get(v, {}), f"{where}.points.{v}") for v in VIEWS}
+    pid, pts = _record(data, where, "points")
     shared = [k for k in pts["a"] if k in pts["b"]]
     if len(shared) < 4:
         raise InputError(
@@ -130,15 +135,9 @@ def _parse_plane(data: Any, n: int) -> Plane:
 
 def _parse_object(data: Any, n: int, plane_ids: list[str]) -> SceneObject:
     where = f"objects[{n}]"
-    _expect(isinstance(data, dict), where, "an object", data)
-    for key in ("id", "vertices"):
-        _expect(key in data, where, f'a "{key}" key', sorted(data))
-    oid = data["id"]
-    _expect(isinstance(oid, str) and oid, f"{where}.id", "a non-empty string", oid)
+    oid, verts = _record(data, where, "vertices")
     plane_name = data.get("plane", plane_ids[0])
     _expect(plane_name in plane_ids, f"{where}.plane", f"one of the plane ids {plane_ids}", plane_name)
-    views = _per_view(data["vertices"], f"{where}.vertices")
-    verts = {v: _point_dict(views.get(v, {}), f"{where}.vertices.{v}") for v in VIEWS}
     ids = list(dict.fromkeys([*verts["a"], *verts["b"]]))
     _expect(len(ids) >= 3, f"{where}.vertices", "at least 3 vertices", ids)
     base = data.get("base", [])
