@@ -20,6 +20,7 @@ __all__ = ["main", "build_parser"]
 
 EXIT_USER_ERROR = 2
 EXIT_INTERNAL = 3
+EXIT_DETECTION_FAILED = 4
 
 
 class CliError(ValueError):
@@ -54,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="synthesize the shadow for a photo pair")
     run.add_argument("image_a")
     run.add_argument("image_b")
-    run.add_argument("--points", metavar="JSON", help="known correspondences (schema in the README)")
+    run.add_argument("--points", metavar="JSON",
+                     help="known correspondences (schema in the README); without it everything is detected")
     run.add_argument("--out", required=True, metavar="DIR", help="output folder")
     _add_config_options(run)
     _add_shadow_options(run)
@@ -133,7 +135,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     config = _config(args)
     if args.points is None:
-        raise CliError("automatic detection is not built yet: pass --points JSON with the correspondences (see README)")
+        from .auto import AutoFailure, run_auto
+
+        try:
+            result = run_auto(args.image_a, args.image_b, args.out, config)
+        except AutoFailure as exc:
+            print(f"shadowpair: error: {exc} (diagnostics in {args.out}/report.json and overlay_a/b.png)", file=sys.stderr)
+            return EXIT_DETECTION_FAILED
+        _print_result(result)
+        return 0
     _print_result(run_with_points(args.image_a, args.image_b, args.points, args.out, config))
     return 0
 

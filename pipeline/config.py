@@ -19,6 +19,7 @@ __all__ = [
     "ConfigError",
     "ShadowConfig",
     "RefineConfig",
+    "DetectConfig",
     "Config",
     "PRESETS",
     "preset",
@@ -99,6 +100,51 @@ class RefineConfig:
         _choice("refine.loss", self.loss, LOSSES)
 
 
+FEATURES = ("opencv_sift", "opencv_orb", "kornia_dog", "kornia_harris", "skimage_orb", "skimage_sift")
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """Automatic detection (``shadowpair run`` without ``--points``).
+
+    Attributes:
+        features: keypoint backend (``detectors.registry.FEATURE_BACKENDS``).
+        max_keypoints: keypoints per image at most.
+        contrast_threshold: SIFT-style contrast threshold (lower finds more on plain floors).
+        max_side: images whose longer side exceeds this are downscaled for detection
+            (the shadow is still computed at full size); 0 never downscales.
+        markers: use ArUco/AprilTag markers when present.
+        min_plane_inliers: a plane needs at least this many matches.
+        max_planes: planes at most.
+        epipole_min_inliers: off-plane matches that must agree on the epipole.
+        polygon_tol_px: silhouette polygons fit the mask boundary to this (detection pixels).
+        base_px: a matched vertex with less plane parallax than this is a base point.
+    """
+
+    features: str = "opencv_sift"
+    max_keypoints: int = 4000
+    contrast_threshold: float = 0.04
+    max_side: int = 1600
+    markers: bool = True
+    min_plane_inliers: int = 30
+    max_planes: int = 3
+    epipole_min_inliers: int = 8
+    polygon_tol_px: float = 1.5
+    base_px: float = 2.0
+
+    def __post_init__(self) -> None:
+        _choice("detect.features", self.features, FEATURES)
+        _in_range("detect.max_keypoints", self.max_keypoints, 50, 100_000)
+        _in_range("detect.contrast_threshold", self.contrast_threshold, 1e-4, 0.5)
+        if self.max_side != 0:
+            _in_range("detect.max_side", self.max_side, 64, 100_000)
+        _in_range("detect.min_plane_inliers", self.min_plane_inliers, 4, 100_000)
+        _in_range("detect.max_planes", self.max_planes, 1, 8)
+        _in_range("detect.epipole_min_inliers", self.epipole_min_inliers, 2, 10_000)
+        _in_range("detect.polygon_tol_px", self.polygon_tol_px, 0.1, 20.0)
+        _in_range("detect.base_px", self.base_px, 0.1, 50.0)
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole run configuration."""
@@ -106,6 +152,7 @@ class Config:
     preset: str = "balanced"
     shadow: ShadowConfig = field(default_factory=ShadowConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
+    detect: DetectConfig = field(default_factory=DetectConfig)
 
 
 def _choice(key: str, value: Any, choices: tuple[str, ...]) -> None:
@@ -120,13 +167,15 @@ def _in_range(key: str, value: float, lo: float, hi: float) -> None:
 
 PRESETS: dict[str, Config] = {
     # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md §4), so
-    # every preset uses it. Until automatic detection lands (whose detector settings
-    # the presets will set), they differ only in the refinement: "fast" skips it
-    # (about 17 ms per pair on the bundled scenes, at the cost of the accuracy it buys
-    # on noisy points, §6); "balanced" and "accurate" refine.
-    "fast": Config(preset="fast", refine=RefineConfig(enabled=False)),
+    # every preset uses it. "fast" skips the refinement (about 17 ms per pair on the
+    # bundled scenes, at the cost of the accuracy it buys on noisy points, §6) and
+    # detects on images of at most 1000 px and 2000 keypoints; "accurate" allows 200
+    # refinement iterations and detects at up to 2400 px with 8000 keypoints.
+    "fast": Config(preset="fast", refine=RefineConfig(enabled=False),
+                   detect=DetectConfig(max_side=1000, max_keypoints=2000)),
     "balanced": Config(preset="balanced"),
-    "accurate": Config(preset="accurate", refine=RefineConfig(max_iter=200)),
+    "accurate": Config(preset="accurate", refine=RefineConfig(max_iter=200),
+                       detect=DetectConfig(max_side=2400, max_keypoints=8000)),
 }
 
 

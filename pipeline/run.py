@@ -30,7 +30,8 @@ from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype, write_image
 from .points_io import InputError, PointsFile, read_points
 
-__all__ = ["RunResult", "run_with_points", "solve_pair", "OUTPUT_FILES", "Timer"]
+__all__ = ["RunResult", "run_with_points", "solve_pair", "OUTPUT_FILES", "Timer", "composite", "report_dict",
+           "write_shadow_outputs", "staged_output"]
 
 OUTPUT_FILES = ("visibility_a.npy", "visibility_b.npy", "shadowed_a.png", "shadowed_b.png", "report.json", "config.toml")
 
@@ -139,11 +140,11 @@ def solve_pair(
     return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)), refinement, corr)
 
 
-def _composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:
+def composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:
     return to_dtype(darken(image, visibility, strength), image.dtype)
 
 
-def _report(solution: PairSolution, corr: Correspondences, inputs: dict, config: Config, timings: dict) -> dict:
+def report_dict(solution: PairSolution, corr: Correspondences, inputs: dict, config: Config, timings: dict) -> dict:
     geom_a, geom_b = solution.geometry
     planes = []
     for k, plane in enumerate(corr.planes):
@@ -249,6 +250,14 @@ def staged_output(out_dir: Path) -> Iterator[Path]:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def write_shadow_outputs(folder: Path, solution: PairSolution, shadowed: list[np.ndarray], config: Config) -> None:
+    """Visibility arrays, shadowed photos and the resolved config, into ``folder``."""
+    for name, result, image in zip("ab", solution.views, shadowed):
+        np.save(folder / f"visibility_{name}.npy", result.visibility.astype(np.float32))
+        write_image(folder / f"shadowed_{name}.png", image)
+    (folder / "config.toml").write_text(to_toml(config))
+
+
 def run_with_points(
     image_a: str | Path,
     image_b: str | Path,
@@ -269,16 +278,13 @@ def run_with_points(
     shapes = (img_a.shape[:2], img_b.shape[:2])
     solution = solve_pair(pf.correspondences, shapes, config, intrinsics or pf.intrinsics, timer)
     with timer.stage("composite"):
-        shadowed = [_composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
+        shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
     inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
     warnings = (*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings)
     solution = replace(solution, warnings=tuple(warnings))
     out_dir = Path(out_dir)
     with staged_output(out_dir) as scratch, timer.stage("write"):
-        for name, result, image in zip("ab", solution.views, shadowed):
-            np.save(scratch / f"visibility_{name}.npy", result.visibility.astype(np.float32))
-            write_image(scratch / f"shadowed_{name}.png", image)
-        (scratch / "config.toml").write_text(to_toml(config))
-        report = _report(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
+        write_shadow_outputs(scratch, solution, shadowed, config)
+        report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
     return RunResult(out_dir, report, tuple(warnings))

@@ -1,0 +1,245 @@
+"""Plane regions and object silhouettes from the photometric consistency of plane warps.
+
+A pixel ``x`` of A on plane k shows the same scene point as ``H_k x`` in B, so A and B
+warped by ``H_k`` agree there (:func:`plane_evidence`). Where no plane explains A,
+the pixel is either
+
+* on an object in A (its parallax moves it off ``H_k x`` in B), or
+* plane in A that an object hides in B (an occlusion region).
+
+The two cases come in pairs: ``x`` is an occlusion region of A exactly when ``H x``
+is object in B, and ``x`` is object in A with ``H x`` plane in B otherwise. So each
+unexplained pixel is decided by asking which of the two pixels, ``x`` in A or ``H x``
+in B, looks more like the plane (:func:`plane_likeness`: a colour-and-texture
+histogram of the confirmed plane pixels against the unexplained ones). The decided
+object pixels then seed ``cv2.grabCut`` (Rother et al. 2004), which fills object
+parts whose colour agrees in both views, so the warps cannot see them, and the
+confirmed, textured plane pixels are its certain background.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.ndimage import binary_fill_holes
+
+__all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "object_masks"]
+
+
+@dataclass(frozen=True)
+class RegionOptions:
+    """Plane-consistency and segmentation options.
+
+    Attributes:
+        blur_sigma: Gaussian blur before the colour difference, px (> 0).
+        diff_threshold: a pixel no plane explains differs by more than this in some
+            channel (8-bit levels, > 0).
+        plane_diff: a confirmed plane pixel differs by less than this (> 0, <= diff_threshold).
+        ncc_radius: half-size of the NCC window of the plane test (>= 1).
+        min_ncc: a confirmed plane pixel's window correlates at least this well, in (0, 1).
+        min_texture: ... and its grey window has at least this standard deviation
+            (levels, >= 0): untextured pixels agree under any warp and prove nothing.
+        min_object_fraction: objects smaller than this fraction of the image are dropped, in (0, 1).
+        grabcut_iterations: ``cv2.grabCut`` iterations (>= 1).
+        grow_px: undecided pixels up to this far from the decided object pixels may
+            join an object (>= 1): parts whose colour agrees in both views.
+    """
+
+    blur_sigma: float = 1.5
+    diff_threshold: float = 25.0
+    plane_diff: float = 15.0
+    ncc_radius: int = 3
+    min_ncc: float = 0.7
+    min_texture: float = 4.0
+    min_object_fraction: float = 0.002
+    grabcut_iterations: int = 5
+    grow_px: int = 40
+
+    def __post_init__(self) -> None:
+        if not self.blur_sigma > 0 or not self.diff_threshold > 0:
+            raise ValueError("blur_sigma and diff_threshold must be > 0")
+        if not 0 < self.plane_diff <= self.diff_threshold:
+            raise ValueError(f"plane_diff {self.plane_diff!r} must be in (0, diff_threshold]")
+        if not isinstance(self.ncc_radius, int) or self.ncc_radius < 1:
+            raise ValueError(f"ncc_radius {self.ncc_radius!r} must be an int >= 1")
+        if not 0 < self.min_ncc < 1 or not self.min_texture >= 0:
+            raise ValueError("min_ncc must be in (0, 1) and min_texture >= 0")
+        if not 0 < self.min_object_fraction < 1:
+            raise ValueError(f"min_object_fraction {self.min_object_fraction!r} must be in (0, 1)")
+        if not isinstance(self.grabcut_iterations, int) or self.grabcut_iterations < 1:
+            raise ValueError(f"grabcut_iterations {self.grabcut_iterations!r} must be an int >= 1")
+
+
+@dataclass(frozen=True)
+class PlaneEvidence:
+    """How well the planes explain each pixel of A.
+
+    Attributes:
+        diff: (H, W) float32, the smallest blurred colour difference over the planes
+            (max over channels, levels); inf where no plane maps the pixel into B.
+        label: (H, W) int8, the plane with that smallest difference (-1: none maps it).
+        confirmed: (H, W) bool, textured pixels that a plane explains (diff, NCC).
+        unexplained: (H, W) bool, pixels no plane explains.
+    """
+
+    diff: np.ndarray
+    label: np.ndarray
+    confirmed: np.ndarray
+    unexplained: np.ndarray
+
+
+def warp_into(image_b: np.ndarray, H_ab: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """B resampled at ``H_ab x`` for every pixel x of A, and where that lies inside B.
+
+    Returns:
+        ``(warped, valid)``: like ``image_b`` but of A's ``shape``; (H, W) bool.
+    """
+    h, w = shape
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    warped = cv2.warpPerspective(image_b, H_ab, (w, h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    ones = np.full(image_b.shape[:2], 255, np.uint8)
+    valid = cv2.warpPerspective(ones, H_ab, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) == 255
+    return warped, valid
+
+
+def _box(x: np.ndarray, r: int) -> np.ndarray:
+    return cv2.boxFilter(x, -1, (2 * r + 1, 2 * r + 1), borderType=cv2.BORDER_REFLECT)
+
+
+def _window_stats(gray: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray]:
+    mean = _box(gray, r)
+    return mean, np.maximum(_box(gray * gray, r) - mean * mean, 0.0)
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    return (cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image).astype(np.float32)
+
+
+def plane_evidence(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np.ndarray],
+                   options: RegionOptions = RegionOptions()) -> PlaneEvidence:
+    """Which plane, if any, explains each pixel of A (module docstring).
+
+    Args:
+        image_a, image_b: (H, W, 3) or (H, W) uint8 images (any sizes).
+        homographies: per plane, (3, 3) A -> B.
+        options: see :class:`RegionOptions`.
+    """
+    shape = image_a.shape[:2]
+    r = options.ncc_radius
+    gray_a = _gray(image_a)
+    mean_a, var_a = _window_stats(gray_a, r)
+    blur_a = cv2.GaussianBlur(image_a.astype(np.float32), (0, 0), options.blur_sigma)
+    diff = np.full(shape, np.inf, np.float32)
+    ncc = np.full(shape, -1.0, np.float32)
+    label = np.full(shape, -1, np.int8)
+    for k, H in enumerate(homographies):
+        warped, valid = warp_into(image_b, H, shape)
+        d = np.abs(blur_a - cv2.GaussianBlur(warped.astype(np.float32), (0, 0), options.blur_sigma))
+        d = d.max(axis=2) if d.ndim == 3 else d
+        d[~valid] = np.inf
+        gray_b = _gray(warped)
+        mean_b, var_b = _window_stats(gray_b, r)
+        c = (_box(gray_a * gray_b, r) - mean_a * mean_b) / np.sqrt(np.maximum(var_a * var_b, 1e-6))
+        c[~valid] = -1.0
+        better = d < diff
+        diff[better], label[better] = d[better], k
+        ncc = np.maximum(ncc, c)
+    texture = np.sqrt(var_a)
+    confirmed = (ncc > options.min_ncc) & (texture > options.min_texture) & (diff < options.plane_diff)
+    unexplained = np.isfinite(diff) & (diff > options.diff_threshold)
+    return PlaneEvidence(diff, label, confirmed, unexplained)
+
+
+def _appearance_index(image: np.ndarray, bins: int = 12) -> np.ndarray:
+    """(H, W) int histogram cell of each pixel: quantised Lab colour and local texture."""
+    colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    lab = cv2.cvtColor(cv2.GaussianBlur(colour, (0, 0), 1.0), cv2.COLOR_BGR2LAB).astype(np.int64)
+    q = lab * bins // 256
+    _, var = _window_stats(_gray(colour), 2)
+    tex = np.digitize(np.sqrt(var), [2.0, 5.0, 10.0])
+    return ((q[..., 0] * bins + q[..., 1]) * bins + q[..., 2]) * 4 + tex
+
+
+def plane_likeness(image: np.ndarray, plane: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """(H, W) float32 log-ratio of how often each pixel's appearance occurs on the plane vs elsewhere.
+
+    Args:
+        image: the image.
+        plane: (H, W) bool, confirmed plane pixels.
+        other: (H, W) bool, pixels no plane explains (objects and occlusion regions).
+    """
+    idx = _appearance_index(image)
+    n = 12 ** 3 * 4
+    hp = np.bincount(idx[plane], minlength=n) + 1.0
+    ho = np.bincount(idx[other], minlength=n) + 1.0
+    ratio = np.log(hp / hp.sum()) - np.log(ho / ho.sum())
+    return ratio[idx].astype(np.float32)
+
+
+def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterations: int,
+             reach_px: int) -> np.ndarray:
+    """Objects grown from ``sure_fg`` over the undecided pixels within ``reach_px`` of it."""
+    colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    mask = np.full(sure_fg.shape, cv2.GC_PR_BGD, np.uint8)
+    size = 2 * reach_px + 1
+    near = cv2.dilate(sure_fg.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
+    mask[near] = cv2.GC_PR_FGD
+    mask[sure_bg] = cv2.GC_BGD
+    mask[sure_fg] = cv2.GC_FGD
+    if not (mask == cv2.GC_FGD).any() or not (mask == cv2.GC_BGD).any():
+        return sure_fg.copy()
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.grabCut(np.ascontiguousarray(colour), mask, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    return (mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)
+
+
+def _components(mask: np.ndarray, min_area: float) -> np.ndarray:
+    """(H, W) int32 labels 1..K of the hole-filled components of at least ``min_area`` px."""
+    opened = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    out = np.zeros(mask.shape, np.int32)
+    order = sorted((i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_area),
+                   key=lambda i: -stats[i, cv2.CC_STAT_AREA])
+    for k, i in enumerate(order, start=1):
+        out[binary_fill_holes(lab == i) & (out == 0)] = k
+    return out
+
+
+def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np.ndarray],
+                 options: RegionOptions = RegionOptions()) -> tuple[np.ndarray, np.ndarray, PlaneEvidence, PlaneEvidence]:
+    """Object silhouettes in both views: what no plane explains, less the occlusion regions.
+
+    Args:
+        image_a, image_b: uint8 images.
+        homographies: per plane, (3, 3) A -> B.
+        options: see :class:`RegionOptions`.
+
+    Returns:
+        ``(labels_a, labels_b, evidence_a, evidence_b)``: (H, W) int32 object labels
+        (0: none, 1..K largest first, per view and not matched across views), and
+        each view's :class:`PlaneEvidence`.
+    """
+    inverse = [np.linalg.inv(H) for H in homographies]
+    ev_a = plane_evidence(image_a, image_b, homographies, options)
+    ev_b = plane_evidence(image_b, image_a, inverse, options)
+    like_a = plane_likeness(image_a, ev_a.confirmed, ev_a.unexplained)
+    like_b = plane_likeness(image_b, ev_b.confirmed, ev_b.unexplained)
+    labels = []
+    for image, ev, like, other_like, other_ev, Hs in ((image_a, ev_a, like_a, like_b, ev_b, homographies),
+                                                      (image_b, ev_b, like_b, like_a, ev_a, inverse)):
+        shape = image.shape[:2]
+        seed = np.zeros(shape, bool)
+        occluded = np.zeros(shape, bool)
+        for k, H in enumerate(Hs):
+            mine = ev.unexplained & (ev.label == k)
+            there, valid = warp_into(other_like, H, shape)
+            obj = mine & valid & (like < there)
+            seed |= obj
+            occluded |= mine & valid & ~obj
+        seed = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        sure_bg = (ev.confirmed | occluded) & ~seed
+        fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px)
+        labels.append(_components(fg, options.min_object_fraction * shape[0] * shape[1]))
+    return labels[0], labels[1], ev_a, ev_b

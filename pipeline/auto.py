@@ -1,0 +1,450 @@
+"""The fully automatic run: correspondences found in the photos, then the shadow.
+
+    images -> detection images -> planes (markers seed, MAGSAC, model selection)
+           -> plane regions and object silhouettes (photometric consistency)
+           -> epipole (a second plane's homology, or off-plane matches)
+           -> object vertices (epipolar search) -> Correspondences -> the shadow core
+
+Each step is a plain function. A step that cannot succeed raises :class:`AutoFailure`
+with one line saying what was found and what was needed; the run then writes
+``report.json`` (status ``failed``, the diagnostics so far) and the overlays, and
+nothing else.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from detectors.corners import fit_polygon
+from detectors.features import FeatureOptions
+from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
+from detectors.registry import detect_and_match
+from detectors.regions import PlaneEvidence, object_masks
+from detectors.robust import EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes, homology_invariant
+from detectors.silhouettes import match_vertices, pair_objects, transfer
+from detectors.types import Matches
+from shadow.failure import Failed
+from shadow.homography import fit_homography, transfer_error
+from shadow.scene import Correspondences, Plane, SceneObject
+
+from .config import Config, to_toml
+from .imageio import read_image, to_dtype
+from .points_io import InputError
+from .run import RunResult, Timer, composite, report_dict, solve_pair, staged_output, write_shadow_outputs
+
+__all__ = ["AutoFailure", "Detection", "detection_image", "check_pair", "find_planes", "find_objects",
+           "find_epipole", "object_from_silhouettes", "detect_correspondences", "run_auto"]
+
+
+class AutoFailure(RuntimeError):
+    """A detection step cannot succeed (one line: what was found, what was needed)."""
+
+
+@dataclass
+class Detection:
+    """What detection found, for the report and the overlays (detection-image pixels)."""
+
+    scale: float = 1.0
+    counts: dict = field(default_factory=dict)
+    planes: list = field(default_factory=list)
+    markers: dict = field(default_factory=dict)
+    inliers: list = field(default_factory=list)       # per plane (x_a, x_b)
+    labels: tuple | None = None                        # object labels (A, B)
+    plane_labels: tuple | None = None
+    epipole: dict = field(default_factory=dict)
+    objects: list = field(default_factory=list)        # per object dicts with polygons
+    warnings: list = field(default_factory=list)
+
+    def report(self) -> dict:
+        return {"scale": self.scale, "counts": self.counts, "planes": self.planes, "markers": self.markers,
+                "epipole": self.epipole, "objects": [{k: v for k, v in o.items() if not k.startswith("_")}
+                                                     for o in self.objects]}
+
+
+def detection_image(image: np.ndarray, max_side: int) -> tuple[np.ndarray, float]:
+    """An 8-bit BGR copy for detection (grey, BGRA and 16-bit accepted), downscaled to ``max_side``.
+
+    Returns:
+        ``(image, scale)`` with detection pixel = scale * (original pixel + 0.5) - 0.5.
+    """
+    img = image
+    if img.dtype == np.uint16:
+        img = to_dtype(img.astype(np.float64) / 257.0, np.uint8)
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    scale = 1.0
+    side = max(img.shape[:2])
+    if max_side and side > max_side:
+        scale = max_side / side
+        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(img), scale
+
+
+def to_original(xy: np.ndarray, scale: float) -> np.ndarray:
+    """Detection pixels back to original pixels (pixel centres at integers)."""
+    return (np.asarray(xy, float) + 0.5) / scale - 0.5
+
+
+def check_pair(img_a: np.ndarray, img_b: np.ndarray) -> None:
+    """Reject pairs no detection can use: blank images, or the same image twice."""
+    for name, img in (("A", img_a), ("B", img_b)):
+        if float(img.std()) < 1.0:
+            raise InputError(f"image {name} is blank (all pixels within one level of {img.mean():.0f}); expected a photo")
+    if img_a.shape == img_b.shape and np.array_equal(img_a, img_b):
+        raise InputError("images A and B are identical; expected two photos from different viewpoints")
+
+
+# --- planes -----------------------------------------------------------------------------------
+
+def _marker_planes(img_a, img_b, det: Detection) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """(name, ids, x_a, x_b) per plane of markers seen in both views."""
+    ma, mb = detect_markers(img_a), detect_markers(img_b)
+    det.markers = {"a": 0 if isinstance(ma, Failed) else len(ma), "b": 0 if isinstance(mb, Failed) else len(mb)}
+    if isinstance(ma, Failed) or isinstance(mb, Failed) or ma.dictionary != mb.dictionary:
+        return []
+    det.markers["dictionary"] = ma.dictionary
+    names, xa, xb = marker_correspondences(ma, mb)
+    ids = np.array([int(n[1:].split("_")[0]) for n in names])
+    out = []
+    for group in group_markers_by_plane(ma, mb):
+        keep = np.isin(ids, group)
+        out.append((f"markers {','.join(map(str, group))}", np.array(names)[keep], xa[keep], xb[keep]))
+    return out
+
+
+def _spread(n: int, k: int, seed: int = 0) -> np.ndarray:
+    return np.sort(np.random.default_rng(seed).choice(n, size=k, replace=False)) if n > k else np.arange(n)
+
+
+@dataclass(frozen=True)
+class FoundPlane:
+    """A plane: its homography A -> B and reference points (detection pixels)."""
+
+    id: str
+    H_ab: np.ndarray
+    ids: tuple[str, ...]
+    x_a: np.ndarray
+    x_b: np.ndarray
+    markers: int
+    matches: int
+
+
+def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: float) -> FoundPlane | None:
+    H = fit_homography(xa, xb)
+    if isinstance(H, Failed):
+        return None
+    near = (transfer_error(H, matches.xy_a, matches.xy_b) < threshold) & ~claimed
+    claimed |= near
+    all_a = np.concatenate([xa, matches.xy_a[near]])
+    all_b = np.concatenate([xb, matches.xy_b[near]])
+    H = fit_homography(all_a, all_b)
+    if isinstance(H, Failed):
+        return None
+    names = tuple(ids) + tuple(f"f{i}" for i in np.flatnonzero(near))
+    return FoundPlane(name, H, names, all_a, all_b, len(ids) // 4, int(near.sum()))
+
+
+def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detection) -> list[FoundPlane]:
+    """Planes: marker groups first (each refitted with the matches it explains), then MAGSAC planes.
+
+    Raises:
+        AutoFailure: no plane has enough support.
+    """
+    cfg = config.detect
+    _, _, matches = detect_and_match(img_a, img_b, cfg.features,
+                                     FeatureOptions(max_keypoints=cfg.max_keypoints, contrast_threshold=cfg.contrast_threshold))
+    det.counts["matches"] = len(matches)
+    claimed = np.zeros(len(matches), bool)
+    planes = []
+    if cfg.markers:
+        for name, ids, xa, xb in _marker_planes(img_a, img_b, det):
+            p = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
+            # one marker's four corners extrapolate poorly: it needs the matches to confirm it
+            if p is not None and (p.markers >= 2 or p.matches >= cfg.min_plane_inliers):
+                planes.append(p)
+    rest = np.flatnonzero(~claimed)
+    best = 0
+    if len(planes) < cfg.max_planes and len(rest) >= cfg.min_plane_inliers:
+        options = MultiPlaneOptions(homography=HomographyOptions(min_inliers=cfg.min_plane_inliers),
+                                    max_planes=cfg.max_planes - len(planes))
+        fits = fit_planes(matches.subset(rest), options)
+        if not isinstance(fits, Failed):
+            for k, fit in enumerate(fits):
+                idx = rest[fit.inliers]
+                if planes and any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
+                                  or not _second_plane(p.H_ab, fit.H_ab) for p in planes):
+                    continue  # the same plane as a marker plane, or a repeated-texture copy of it
+                sel = idx[_spread(len(idx), 200)]
+                planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),
+                                         matches.xy_a[sel], matches.xy_b[sel], 0, len(idx)))
+        else:
+            best = _best_count(fits)
+    det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches} for p in planes]
+    if not planes:
+        raise AutoFailure(
+            f"no receiving plane: {det.markers.get('a', 0)} markers in A, {det.markers.get('b', 0)} in B; "
+            f"best homography {best} inliers of {len(matches)} matches, needs {cfg.min_plane_inliers}")
+    for p in planes:
+        det.inliers.append((p.x_a, p.x_b))
+    return planes
+
+
+def _second_plane(H_1: np.ndarray, H_k: np.ndarray) -> bool:
+    """Whether ``H_k`` is another plane of the same rigid scene as ``H_1`` (a homology, not an elation)."""
+    mu, _, split = homology_invariant(H_1, H_k)
+    return split <= 0.03 and mu > 0 and abs(mu - 1) > 0.02
+
+
+def _best_count(failed: Failed) -> int:
+    digits = [int(t) for t in failed.reason.split() if t.isdigit()]
+    return digits[0] if digits else 0
+
+
+# --- objects ----------------------------------------------------------------------------------
+
+def find_objects(img_a, img_b, planes: list[FoundPlane], det: Detection) -> tuple[np.ndarray, np.ndarray, list, PlaneEvidence]:
+    """Object silhouettes of both views and their pairing across views.
+
+    Raises:
+        AutoFailure: no object is found, or none is seen in both views.
+    """
+    Hs = [p.H_ab for p in planes]
+    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs)
+    det.labels = (la, lb)
+    det.plane_labels = (ev_a.label, ev_b.label)
+    det.counts["objects_a"], det.counts["objects_b"] = int(la.max()), int(lb.max())
+    if la.max() == 0 or lb.max() == 0:
+        raise AutoFailure(f"no object: {int(la.max())} regions off the planes in A, {int(lb.max())} in B; "
+                          "needs an object standing on a plane, seen in both views")
+    return la, lb, ev_a
+
+
+def base_plane(labels_a: np.ndarray, evidence: PlaneEvidence, n_planes: int) -> int:
+    """The plane the objects stand on: the commonest plane label in a ring around them."""
+    objects = (labels_a > 0).astype(np.uint8)
+    ring = (cv2.dilate(objects, np.ones((9, 9), np.uint8)) > 0) & (objects == 0) & evidence.confirmed
+    votes = np.bincount(evidence.label[ring & (evidence.label >= 0)].astype(np.int64), minlength=n_planes)
+    return int(np.argmax(votes)) if votes.sum() else 0
+
+
+def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, config: Config,
+                 det: Detection) -> np.ndarray:
+    """The epipole ``e_b``: from a second plane's homology with the base plane, else off-plane matches.
+
+    Raises:
+        AutoFailure: neither gives a reliable epipole.
+    """
+    H0 = planes[base].H_ab
+    for k, p in enumerate(planes):
+        if k == base:
+            continue
+        if _second_plane(H0, p.H_ab):
+            mu, vertex, split = homology_invariant(H0, p.H_ab)
+            e_b = H0 @ vertex
+            det.epipole = {"source": f"homology of planes {planes[base].id} and {p.id}", "mu": mu, "split": split}
+            return e_b / np.linalg.norm(e_b)
+    la, lb = labels
+    near_a = cv2.dilate((la > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
+    near_b = cv2.dilate((lb > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
+    _, _, m = detect_and_match(img_a, img_b, config.detect.features,
+                               FeatureOptions(max_keypoints=config.detect.max_keypoints, contrast_threshold=0.01),
+                               mask_a=near_a, mask_b=near_b)
+    need = config.detect.epipole_min_inliers
+    fit = fit_epipole_robust(H0, m.xy_a, m.xy_b, EpipoleOptions(min_inliers=need)) if len(m) else Failed("no matches")
+    det.counts["object_matches"] = len(m)
+    if isinstance(fit, Failed):
+        raise AutoFailure(f"unreliable epipole: no second plane gives a homology ({len(planes)} plane(s) found); {len(m)} matches on the objects, "
+                          f"{fit.reason}")
+    det.epipole = {"source": "off-plane matches", "inliers": int(fit.inliers.sum()), "matches": len(m),
+                   "median_residual_px": float(np.median(fit.residuals_px[fit.inliers]))}
+    return fit.e_b
+
+
+def object_from_silhouettes(name: str, img_a, img_b, mask_a, mask_b, H_ab, e_b, base: int, config: Config,
+                            det: Detection) -> SceneObject | None:
+    """Silhouette vertices of both views matched along epipolar lines; low parallax marks base points."""
+    cfg = config.detect
+    polys = [fit_polygon(m, cfg.polygon_tol_px, max_vertices=24) for m in (mask_a, mask_b)]
+    record = {"id": name, "vertices": 0, "_poly_a": None, "_poly_b": None}
+    det.objects.append(record)
+    if any(isinstance(p, Failed) for p in polys):
+        det.warnings.append(f"object {name}: no silhouette polygon ({next(p for p in polys if isinstance(p, Failed)).reason})")
+        return None
+    pa, pb = polys[0].vertices, polys[1].vertices
+    record["_poly_a"], record["_poly_b"] = pa, pb
+    fwd = match_vertices(img_a, img_b, mask_a, mask_b, pa, pb, H_ab, e_b)
+    back = match_vertices(img_b, img_a, mask_b, mask_a, pb, pa, np.linalg.inv(H_ab), np.linalg.inv(H_ab) @ e_b)
+    xa, xb = list(fwd.x_a), list(fwd.x_b)
+    for ya, yb in zip(back.x_b, back.x_a):
+        if not xa or np.linalg.norm(np.array(xa) - ya, axis=1).min() > 2.0:
+            xa.append(ya)
+            xb.append(yb)
+    if len(xa) < 4:
+        det.warnings.append(f"object {name}: {len(xa)} vertices matched in both views, a solid needs 4; left out")
+        return None
+    xa, xb = np.array(xa), np.array(xb)
+    parallax = np.linalg.norm(transfer(H_ab, xa) - xb, axis=1)
+    is_base = parallax < cfg.base_px
+    record.update(vertices=len(xa), base=int(is_base.sum()), polygon_vertices=[len(pa), len(pb)])
+    if is_base.all():
+        det.warnings.append(f"object {name}: every matched vertex lies on the plane (no height); left out")
+        return None
+    ids = tuple(f"v{i}" for i in range(len(xa)))
+    return SceneObject(name, base, ids, xa, xb, is_base)
+
+
+def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detection,
+                           timer: Timer) -> Correspondences:
+    """All steps from the two detection images to :class:`Correspondences` (detection pixels)."""
+    with timer.stage("planes"):
+        planes = find_planes(img_a, img_b, config, det)
+    with timer.stage("objects"):
+        la, lb, ev_a = find_objects(img_a, img_b, planes, det)
+        base = base_plane(la, ev_a, len(planes))
+        pairs = pair_objects(la, lb, planes[base].H_ab)
+        det.counts["objects_paired"] = len(pairs)
+        if not pairs:
+            raise AutoFailure(f"no object seen in both views: {int(la.max())} in A, {int(lb.max())} in B, none overlap "
+                              "under the plane homography")
+    with timer.stage("epipole"):
+        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), config, det)
+    with timer.stage("vertices"):
+        objects = []
+        for k, (ia, ib) in enumerate(pairs):
+            obj = object_from_silhouettes(f"object{k}", img_a, img_b, la == ia, lb == ib, planes[base].H_ab, e_b,
+                                          0, config, det)
+            if obj is not None:
+                objects.append(obj)
+        if not objects:
+            raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched "
+                              "vertices off the plane (see the report's detection.objects)")
+    order = [base] + [k for k in range(len(planes)) if k != base]
+    plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b) for k in order)
+    return Correspondences(plane_objs, tuple(objects))
+
+
+def _rescale(corr: Correspondences, scale: float) -> Correspondences:
+    from dataclasses import replace
+
+    if scale == 1.0:
+        return corr
+    planes = tuple(replace(p, points_a=to_original(p.points_a, scale), points_b=to_original(p.points_b, scale))
+                   for p in corr.planes)
+    objects = tuple(replace(o, x_a=to_original(o.x_a, scale), x_b=to_original(o.x_b, scale)) for o in corr.objects)
+    return Correspondences(planes, objects)
+
+
+def draw_overlay(image: np.ndarray, det: Detection, view: int, e_other_view: np.ndarray | None) -> np.ndarray:
+    """What detection saw in one view: plane inliers, plane labels, object outlines and polygons, epipole."""
+    out = image.copy()
+    colours = [(0, 200, 0), (200, 120, 0), (0, 160, 255), (200, 0, 200)]
+    if det.plane_labels is not None:
+        lab = det.plane_labels[view]
+        tint = out.copy()
+        for k in range(int(lab.max()) + 1):
+            tint[lab == k] = colours[k % len(colours)]
+        out = cv2.addWeighted(out, 0.75, tint, 0.25, 0)
+    for k, (xa, xb) in enumerate(det.inliers):
+        for x in (xa, xb)[view]:
+            cv2.circle(out, (int(round(x[0])), int(round(x[1]))), 2, colours[k % len(colours)], -1)
+    if det.labels is not None:
+        contours, _ = cv2.findContours((det.labels[view] > 0).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(out, contours, -1, (255, 0, 255), 1)
+    for o in det.objects:
+        poly = o.get("_poly_a" if view == 0 else "_poly_b")
+        if poly is not None:
+            cv2.polylines(out, [np.rint(poly).astype(np.int32)], True, (0, 255, 255), 1)
+            for v in poly:
+                cv2.circle(out, (int(round(v[0])), int(round(v[1]))), 3, (0, 0, 255), 1)
+    if e_other_view is not None and abs(e_other_view[2]) > 1e-12:
+        e = e_other_view[:2] / e_other_view[2]
+        h, w = out.shape[:2]
+        if -w < e[0] < 2 * w and -h < e[1] < 2 * h:
+            cv2.drawMarker(out, (int(np.clip(e[0], 0, w - 1)), int(np.clip(e[1], 0, h - 1))), (0, 0, 255),
+                           cv2.MARKER_CROSS, 25, 2)
+    return out
+
+
+def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, config: Config) -> RunResult:
+    """``shadowpair run A B --out DIR``: everything from the two photos.
+
+    Raises:
+        AutoFailure: a step failed; ``report.json`` and the overlays were written.
+        InputError: unusable images (nothing written).
+    """
+    timer = Timer()
+    with timer.stage("load"):
+        orig_a, orig_b = read_image(image_a), read_image(image_b)
+        det_a, scale_a = detection_image(orig_a, config.detect.max_side)
+        det_b, scale_b = detection_image(orig_b, config.detect.max_side)
+    check_pair(det_a, det_b)
+    scale = min(scale_a, scale_b)
+    if scale_a != scale_b:  # one scale for both, so that pixels keep one meaning
+        det_a, _ = detection_image(orig_a, int(round(max(orig_a.shape[:2]) * scale)))
+        det_b, _ = detection_image(orig_b, int(round(max(orig_b.shape[:2]) * scale)))
+    det = Detection(scale=scale)
+    if scale < 1.0:
+        det.warnings.append(f"images downscaled by {scale:.3f} for detection (detect.max_side = {config.detect.max_side})")
+    if orig_a.shape[:2] != orig_b.shape[:2]:
+        det.warnings.append(f"images differ in size ({orig_a.shape[1]}x{orig_a.shape[0]} and "
+                            f"{orig_b.shape[1]}x{orig_b.shape[0]}); each view keeps its own pixels")
+    inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": None}
+    out_dir = Path(out_dir)
+    try:
+        corr = detect_correspondences(det_a, det_b, config, det, timer)
+    except AutoFailure as exc:
+        _write_failure(out_dir, str(exc), det, (det_a, det_b), inputs, config, timer)
+        raise
+    corr = _rescale(corr, scale)
+    shapes = (orig_a.shape[:2], orig_b.shape[:2])
+    solution = solve_pair(corr, shapes, config, None, timer)
+    with timer.stage("composite"):
+        shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((orig_a, orig_b), solution.views)]
+    warnings = (*det.warnings, *solution.warnings)
+    from dataclasses import replace
+
+    solution = replace(solution, warnings=tuple(warnings))
+    e_b = solution.geometry[0].frame.e_other
+    e_a = solution.geometry[0].frame.e_own
+    with staged_output(out_dir) as scratch, timer.stage("write"):
+        write_shadow_outputs(scratch, solution, shadowed, config)
+        _write_overlays(scratch, det, (det_a, det_b), (_to_detection(e_a, scale), _to_detection(e_b, scale)))
+        from .synthetic import points_document
+
+        (scratch / "points.json").write_text(json.dumps(points_document(solution.correspondences or corr), indent=1))
+        report = report_dict(solution, solution.correspondences or corr, inputs, config, timer.seconds)
+        report["status"] = "ok"
+        report["detection"] = det.report()
+        (scratch / "report.json").write_text(json.dumps(report, indent=2))
+    return RunResult(out_dir, report, tuple(warnings))
+
+
+def _to_detection(e: np.ndarray, scale: float) -> np.ndarray:
+    """A homogeneous point from original to detection pixels."""
+    S = np.array([[scale, 0, 0.5 * scale - 0.5], [0, scale, 0.5 * scale - 0.5], [0, 0, 1.0]])
+    return S @ e
+
+
+def _write_overlays(folder: Path, det: Detection, images, epipoles) -> None:
+    for view, name in enumerate("ab"):
+        cv2.imwrite(str(folder / f"overlay_{name}.png"), draw_overlay(images[view], det, view, epipoles[view]))
+
+
+def _write_failure(out_dir: Path, reason: str, det: Detection, images, inputs, config: Config, timer: Timer) -> None:
+    report = {"shadowpair": "report/1", "status": "failed", "error": reason, "inputs": inputs,
+              "detection": det.report(), "warnings": det.warnings,
+              "timings_s": {k: round(v, 6) for k, v in timer.seconds.items()}}
+    from .config import to_dict
+
+    report["config"] = to_dict(config)
+    with staged_output(out_dir) as scratch:
+        (scratch / "report.json").write_text(json.dumps(report, indent=2))
+        (scratch / "config.toml").write_text(to_toml(config))
+        _write_overlays(scratch, det, images, (None, None))

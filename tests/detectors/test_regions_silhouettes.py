@@ -1,0 +1,83 @@
+"""Object silhouettes from plane consistency, their pairing, and epipolar tangents."""
+
+import cv2
+import numpy as np
+import pytest
+
+from detectors.regions import RegionOptions, object_masks, plane_evidence, warp_into
+from detectors.silhouettes import common_tangents, pair_objects, transfer
+from pipeline.scenes import load_scene
+
+
+def _iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+@pytest.fixture(scope="module")
+def box_masks():
+    sc = load_scene("box_markers")
+    a, b = (np.ascontiguousarray(im[..., ::-1]) for im in sc.load_images())
+    H = sc.planes[0].homography_ab
+    return sc, a, b, H, object_masks(a, b, [H])
+
+
+def test_object_masks_match_the_rendered_truth(box_masks):
+    sc, _, _, _, (la, lb, _, _) = box_masks
+    assert la.max() == 1 and lb.max() == 1
+    assert _iou(la > 0, sc.truth.object_id_a >= 0) > 0.9
+    assert _iou(lb > 0, sc.truth.object_id_b >= 0) > 0.9
+
+
+def test_plane_pixels_are_confirmed_and_objects_are_not(box_masks):
+    sc, _, _, _, (_, _, ev_a, _) = box_masks
+    on_object = sc.truth.object_id_a >= 0
+    # object pixels near the contact have no parallax, so a few percent agree with the plane
+    assert ev_a.confirmed[on_object].mean() < 0.05
+    assert ev_a.confirmed[~on_object].mean() > 0.5
+
+
+def test_pairing_under_the_plane_homography(box_masks):
+    _, _, _, H, (la, lb, _, _) = box_masks
+    assert pair_objects(la, lb, H) == [(1, 1)]
+    assert pair_objects(la, np.zeros_like(lb), H) == []
+
+
+def test_identical_views_leave_nothing_unexplained():
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8), (0, 0), 1.0)
+    ev = plane_evidence(img, img, [np.eye(3)])
+    assert not ev.unexplained.any()
+    la, lb, _, _ = object_masks(img, img, [np.eye(3)])
+    assert la.max() == 0 and lb.max() == 0
+
+
+def test_warp_into_samples_b_at_h_x():
+    img = np.arange(100, dtype=np.float32).reshape(10, 10)
+    H = np.array([[1.0, 0, 2], [0, 1, 1], [0, 0, 1]])
+    warped, valid = warp_into(img, H, (10, 10))
+    assert warped[3, 4] == pytest.approx(img[4, 6])
+    assert valid[0, 0] and not valid[9, 9]
+
+
+def test_common_tangents_of_two_squares():
+    P = np.array([[0, 0], [10, 0], [10, 10], [0, 10]], float)
+    Q = P + [30, 0]
+    lines = common_tangents(P, Q)
+    ys = sorted(-L[2] / L[1] for L in lines)   # both horizontal: y = 0 and y = 10
+    assert np.allclose(ys, [0, 10], atol=1e-9)
+    assert np.allclose(np.abs(lines[:, 0]), 0, atol=1e-9)
+
+
+def test_nested_polygons_have_no_common_tangent():
+    P = np.array([[0, 0], [10, 0], [10, 10], [0, 10]], float)
+    assert not common_tangents(P, 0.5 * P + 2.5)
+
+
+def test_transfer_is_the_homography():
+    H = np.array([[2.0, 0, 1], [0, 1, 0], [0, 0, 1]])
+    assert np.allclose(transfer(H, [[1, 2]]), [[3, 2]])
+
+
+def test_region_options_are_validated():
+    with pytest.raises(ValueError, match="plane_diff"):
+        RegionOptions(plane_diff=100.0)
