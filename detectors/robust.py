@@ -35,6 +35,7 @@ __all__ = [
     "fit_plane_homography",
     "fit_planes",
     "homology_invariant",
+    "is_second_plane",
     "fit_epipole_robust",
     "epipolar_distance",
     "guided_corner_matches",
@@ -214,6 +215,15 @@ def _is_rigid_plane(H_1: np.ndarray, H_k: np.ndarray, e_a: np.ndarray | None, ce
     if e_a is None:
         return abs(mu - 1.0) > options.min_homology
     return _vertex_angle_deg(vertex, np.asarray(e_a, float), centre) <= options.max_vertex_angle_deg
+
+
+def is_second_plane(H_1: np.ndarray, H_k: np.ndarray, options: MultiPlaneOptions = MultiPlaneOptions()) -> bool:
+    """Whether ``H_k`` is another plane of the same rigid scene as ``H_1``, without a known epipole.
+
+    The test :func:`fit_planes` applies to each added plane: ``H_1^-1 H_k`` is a homology
+    with ``mu > 0`` that is not an elation (a repeated-texture copy or a parallel plane).
+    """
+    return _is_rigid_plane(H_1, H_k, None, np.zeros(2), options)
 
 
 def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(),

@@ -14,7 +14,7 @@ nothing else.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -25,17 +25,19 @@ from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.registry import detect_and_match
 from detectors.regions import PlaneEvidence, object_masks
-from detectors.robust import EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes, homology_invariant
+from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
+                              homology_invariant, is_second_plane)
 from detectors.silhouettes import match_vertices, pair_objects, transfer
 from detectors.types import Matches
 from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
 from shadow.scene import Correspondences, Plane, SceneObject
 
-from .config import Config, to_toml
+from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype
 from .points_io import InputError
 from .run import RunResult, Timer, composite, report_dict, solve_pair, staged_output, write_shadow_outputs
+from .synthetic import points_document
 
 __all__ = ["AutoFailure", "Detection", "detection_image", "check_pair", "find_planes", "find_objects",
            "find_epipole", "object_from_silhouettes", "detect_correspondences", "run_auto"]
@@ -170,7 +172,7 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detec
             if p is not None and (p.markers >= 2 or p.matches >= cfg.min_plane_inliers):
                 planes.append(p)
     rest = np.flatnonzero(~claimed)
-    best = 0
+    fit_reason = f"{len(rest)} matches left by the markers, a plane needs {cfg.min_plane_inliers}"
     if len(planes) < cfg.max_planes and len(rest) >= cfg.min_plane_inliers:
         options = MultiPlaneOptions(homography=HomographyOptions(min_inliers=cfg.min_plane_inliers),
                                     max_planes=cfg.max_planes - len(planes))
@@ -179,32 +181,21 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detec
             for k, fit in enumerate(fits):
                 idx = rest[fit.inliers]
                 if planes and any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
-                                  or not _second_plane(p.H_ab, fit.H_ab) for p in planes):
+                                  or not is_second_plane(p.H_ab, fit.H_ab) for p in planes):
                     continue  # the same plane as a marker plane, or a repeated-texture copy of it
                 sel = idx[_spread(len(idx), 200)]
                 planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),
                                          matches.xy_a[sel], matches.xy_b[sel], 0, len(idx)))
         else:
-            best = _best_count(fits)
+            fit_reason = fits.reason
     det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches} for p in planes]
     if not planes:
         raise AutoFailure(
             f"no receiving plane: {det.markers.get('a', 0)} markers in A, {det.markers.get('b', 0)} in B; "
-            f"best homography {best} inliers of {len(matches)} matches, needs {cfg.min_plane_inliers}")
+            f"best homography: {fit_reason}")
     for p in planes:
         det.inliers.append((p.x_a, p.x_b))
     return planes
-
-
-def _second_plane(H_1: np.ndarray, H_k: np.ndarray) -> bool:
-    """Whether ``H_k`` is another plane of the same rigid scene as ``H_1`` (a homology, not an elation)."""
-    mu, _, split = homology_invariant(H_1, H_k)
-    return split <= 0.03 and mu > 0 and abs(mu - 1) > 0.02
-
-
-def _best_count(failed: Failed) -> int:
-    digits = [int(t) for t in failed.reason.split() if t.isdigit()]
-    return digits[0] if digits else 0
 
 
 # --- objects ----------------------------------------------------------------------------------
@@ -245,7 +236,7 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     for k, p in enumerate(planes):
         if k == base:
             continue
-        if _second_plane(H0, p.H_ab):
+        if is_second_plane(H0, p.H_ab):
             mu, vertex, split = homology_invariant(H0, p.H_ab)
             e_b = H0 @ vertex
             det.epipole = {"source": f"homology of planes {planes[base].id} and {p.id}", "mu": mu, "split": split}
@@ -331,8 +322,6 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
 
 
 def _rescale(corr: Correspondences, scale: float) -> Correspondences:
-    from dataclasses import replace
-
     if scale == 1.0:
         return corr
     planes = tuple(replace(p, points_a=to_original(p.points_a, scale), points_b=to_original(p.points_b, scale))
@@ -408,16 +397,12 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
     with timer.stage("composite"):
         shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((orig_a, orig_b), solution.views)]
     warnings = (*det.warnings, *solution.warnings)
-    from dataclasses import replace
-
     solution = replace(solution, warnings=tuple(warnings))
     e_b = solution.geometry[0].frame.e_other
     e_a = solution.geometry[0].frame.e_own
     with staged_output(out_dir) as scratch, timer.stage("write"):
         write_shadow_outputs(scratch, solution, shadowed, config)
         _write_overlays(scratch, det, (det_a, det_b), (_to_detection(e_a, scale), _to_detection(e_b, scale)))
-        from .synthetic import points_document
-
         (scratch / "points.json").write_text(json.dumps(points_document(solution.correspondences or corr), indent=1))
         report = report_dict(solution, solution.correspondences or corr, inputs, config, timer.seconds)
         report["status"] = "ok"
@@ -441,8 +426,6 @@ def _write_failure(out_dir: Path, reason: str, det: Detection, images, inputs, c
     report = {"shadowpair": "report/1", "status": "failed", "error": reason, "inputs": inputs,
               "detection": det.report(), "warnings": det.warnings,
               "timings_s": {k: round(v, 6) for k, v in timer.seconds.items()}}
-    from .config import to_dict
-
     report["config"] = to_dict(config)
     with staged_output(out_dir) as scratch:
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
