@@ -2,8 +2,10 @@
 
     images -> detection images -> planes (markers seed, MAGSAC, model selection)
            -> plane regions and object silhouettes (photometric consistency)
-           -> epipole (a second plane's homology, or off-plane matches)
-           -> object vertices (epipolar search) -> Correspondences -> the shadow core
+           -> faces of each object, their corners matched across views (detectors.faces)
+           -> epipole (a second plane's homology, else face corners, else off-plane matches)
+           -> object vertices (face corners that agree with the epipole, silhouette base
+              points) -> Correspondences -> the shadow core
 
 Each step is a plain function. A step that cannot succeed raises :class:`AutoFailure`
 with one line saying what was found and what was needed; the run then writes
@@ -27,7 +29,8 @@ from detectors.registry import detect_and_match
 from detectors.regions import PlaneEvidence, object_masks
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_second_plane)
-from detectors.silhouettes import match_vertices, pair_objects, transfer
+from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
+from detectors.silhouettes import pair_objects, transfer
 from detectors.types import Matches
 from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
@@ -40,7 +43,7 @@ from .run import RunResult, Timer, composite, report_dict, solve_pair, staged_ou
 from .synthetic import points_document
 
 __all__ = ["AutoFailure", "Detection", "detection_image", "check_pair", "find_planes", "find_objects",
-           "find_epipole", "object_from_silhouettes", "detect_correspondences", "run_auto"]
+           "face_pairs", "find_epipole", "object_from_corners", "detect_correspondences", "run_auto"]
 
 
 class AutoFailure(RuntimeError):
@@ -225,12 +228,43 @@ def base_plane(labels_a: np.ndarray, evidence: PlaneEvidence, n_planes: int) -> 
     return int(np.argmax(votes)) if votes.sum() else 0
 
 
-def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, config: Config,
-                 det: Detection) -> np.ndarray:
-    """The epipole ``e_b``: from a second plane's homology with the base plane, else off-plane matches.
+def object_regions(labels_a: np.ndarray, labels_b: np.ndarray, pairs: list[tuple[int, int]]) -> list[tuple]:
+    """Per paired object, its silhouettes in A and B, each filled to its convex hull.
+
+    The shadow core models an object by the convex hull of its vertices (DESIGN §6),
+    and a silhouette's concave notches are segmentation errors far more often than shape.
+    """
+    return [(fill_convex(labels_a == ia), fill_convex(labels_b == ib)) for ia, ib in pairs]
+
+
+def fill_convex(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the mask's convex hull, rasterised (``cv2.convexHull`` + ``cv2.fillPoly``)."""
+    hull = cv2.convexHull(np.argwhere(mask)[:, ::-1].astype(np.int32))
+    out = np.zeros(mask.shape, np.uint8)
+    cv2.fillPoly(out, [hull], 1)
+    return out > 0
+
+
+def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detection) -> list[Pairing]:
+    """The flat faces of every object in both views, and their corner matchings (``detectors.faces``)."""
+    pairings: list[Pairing] = []
+    for k, (ma, mb) in enumerate(regions):
+        fa, fb = face_polygons(img_a, ma), face_polygons(img_b, mb)
+        found = face_pairings(fa, fb, H_ab, face_offset=max((p.face for p in pairings), default=-1) + 1, group=k)
+        det.objects.append({"id": f"object{k}", "faces": [len(fa), len(fb)], "face_pairs": len({p.face for p in found}),
+                            "_faces_a": [f.polygon for f in fa], "_faces_b": [f.polygon for f in fb]})
+        pairings += found
+    det.counts["face_matchings"] = len(pairings)
+    return pairings
+
+
+def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, pairings: list[Pairing],
+                 config: Config, det: Detection) -> np.ndarray:
+    """The epipole ``e_b``: a second plane's homology with the base plane, else the objects' face
+    corners, else off-plane descriptor matches.
 
     Raises:
-        AutoFailure: neither gives a reliable epipole.
+        AutoFailure: none gives a reliable epipole.
     """
     H0 = planes[base].H_ab
     for k, p in enumerate(planes):
@@ -242,6 +276,15 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
             det.epipole = {"source": f"homology of planes {planes[base].id} and {p.id}", "mu": mu, "split": split}
             return e_b / np.linalg.norm(e_b)
     la, lb = labels
+    ys, xs = np.nonzero(lb > 0)
+    faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]))
+    if not isinstance(faces, Failed):
+        det.epipole = {"source": "object face corners", "support": faces.support, "rival_support": faces.rival_support,
+                       "hypotheses": faces.hypotheses}
+        if faces.rival_support >= faces.support:
+            det.warnings.append(f"epipole: a direction more than 5 degrees away is supported by {faces.rival_support} "
+                                f"face corners, as many as the chosen one ({faces.support}); check overlay_b.png")
+        return faces.e_b
     near_a = cv2.dilate((la > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     near_b = cv2.dilate((lb > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     _, _, m = detect_and_match(img_a, img_b, config.detect.features,
@@ -251,44 +294,87 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     fit = fit_epipole_robust(H0, m.xy_a, m.xy_b, EpipoleOptions(min_inliers=need)) if len(m) else Failed("no matches")
     det.counts["object_matches"] = len(m)
     if isinstance(fit, Failed):
-        raise AutoFailure(f"unreliable epipole: no second plane gives a homology ({len(planes)} plane(s) found); {len(m)} matches on the objects, "
-                          f"{fit.reason}")
+        raise AutoFailure(f"unreliable epipole: no second plane gives a homology ({len(planes)} plane(s) found); "
+                          f"face corners: {faces.reason}; {len(m)} descriptor matches on the objects, {fit.reason}")
     det.epipole = {"source": "off-plane matches", "inliers": int(fit.inliers.sum()), "matches": len(m),
                    "median_residual_px": float(np.median(fit.residuals_px[fit.inliers]))}
     return fit.e_b
 
 
-def object_from_silhouettes(name: str, img_a, img_b, mask_a, mask_b, H_ab, e_b, base: int, config: Config,
-                            det: Detection) -> SceneObject | None:
-    """Silhouette vertices of both views matched along epipolar lines; low parallax marks base points."""
-    cfg = config.detect
-    polys = [fit_polygon(m, cfg.polygon_tol_px, max_vertices=24) for m in (mask_a, mask_b)]
-    record = {"id": name, "vertices": 0, "_poly_a": None, "_poly_b": None}
-    det.objects.append(record)
+CORNER_TOL_PX = 6.0
+
+
+def onto_epipolar_lines(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+    """(N, 2) each ``x_b`` moved to the nearest point of its epipolar line ``e_b x H x_a``."""
+    if not len(x_a):
+        return x_b
+    lines = np.cross(np.c_[transfer(H_ab, x_a), np.ones(len(x_a))], e_b)
+    norm = np.linalg.norm(lines[:, :2], axis=1)
+    ok = norm > 1e-12  # a base corner at the epipole's own image: leave it
+    n = lines[ok, :2] / norm[ok, None]
+    d = (np.c_[x_b[ok], np.ones(ok.sum())] * lines[ok]).sum(axis=1) / norm[ok]
+    out = x_b.copy()
+    out[ok] = x_b[ok] - d[:, None] * n
+    return out
+
+
+def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndarray, config: Config) -> tuple:
+    """Silhouette polygon vertices on the plane: a vertex of A whose transfer lies on B's outline, and
+    the other way round. Returns matching (N, 2) points in A and B, and the two polygon fits."""
+    tol = config.detect.polygon_tol_px
+    polys = [fit_polygon(m, tol, max_vertices=24) for m in (mask_a, mask_b)]
     if any(isinstance(p, Failed) for p in polys):
-        det.warnings.append(f"object {name}: no silhouette polygon ({next(p for p in polys if isinstance(p, Failed)).reason})")
-        return None
+        return np.zeros((0, 2)), np.zeros((0, 2)), polys
     pa, pb = polys[0].vertices, polys[1].vertices
-    record["_poly_a"], record["_poly_b"] = pa, pb
-    fwd = match_vertices(img_a, img_b, mask_a, mask_b, pa, pb, H_ab, e_b)
-    back = match_vertices(img_b, img_a, mask_b, mask_a, pb, pa, np.linalg.inv(H_ab), np.linalg.inv(H_ab) @ e_b)
-    xa, xb = list(fwd.x_a), list(fwd.x_b)
-    for ya, yb in zip(back.x_b, back.x_a):
-        if not xa or np.linalg.norm(np.array(xa) - ya, axis=1).min() > 2.0:
-            xa.append(ya)
-            xb.append(yb)
-    if len(xa) < 4:
-        det.warnings.append(f"object {name}: {len(xa)} vertices matched in both views, a solid needs 4; left out")
-        return None
-    xa, xb = np.array(xa), np.array(xb)
-    parallax = np.linalg.norm(transfer(H_ab, xa) - xb, axis=1)
-    is_base = parallax < cfg.base_px
-    record.update(vertices=len(xa), base=int(is_base.sum()), polygon_vertices=[len(pa), len(pb)])
-    if is_base.all():
-        det.warnings.append(f"object {name}: every matched vertex lies on the plane (no height); left out")
+    H_ba = np.linalg.inv(H_ab)
+    on_b = _outline_distance(transfer(H_ab, pa), pb) < config.detect.base_px
+    on_a = _outline_distance(transfer(H_ba, pb), pa) < config.detect.base_px
+    xa = np.vstack([pa[on_b], transfer(H_ba, pb[on_a])])
+    xb = np.vstack([transfer(H_ab, pa[on_b]), pb[on_a]])
+    keep = _distinct(xa, 3.0)
+    return xa[keep], xb[keep], polys
+
+
+def _outline_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """(N,) distance of points to a closed polygon outline."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(((points[:, None] - a[None]) * ab[None]).sum(axis=2) / np.maximum((ab**2).sum(axis=1), 1e-12), 0, 1)
+    return np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=2).min(axis=1)
+
+
+def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool keeping the first of points closer than ``radius`` to an earlier one."""
+    keep = np.ones(len(xy), bool)
+    for i in range(len(xy)):
+        if keep[i] and i + 1 < len(xy):
+            keep[i + 1:] &= np.linalg.norm(xy[i + 1:] - xy[i], axis=1) >= radius
+    return keep
+
+
+def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray, e_b: np.ndarray,
+                        config: Config, det: Detection) -> SceneObject | None:
+    """One object: its face corners that agree with the epipole, and its silhouette's base points."""
+    name = f"object{k}"
+    record = det.objects[k]
+    # The epipole is fixed by now (by every object, or by a homology), so each object's
+    # faces may miss it by more than the voting tolerance; the B corners then move onto
+    # their epipolar lines, so that every vertex pair is consistent with e_b.
+    chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b, FaceOptions(tol_px=CORNER_TOL_PX))
+    ca, cb = merge_corners(chosen)
+    cb = onto_epipolar_lines(H_ab, e_b, ca, cb)
+    ba, bb, polys = silhouette_base_points(*regions, H_ab, config)
+    record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
+    off = np.linalg.norm(transfer(H_ab, ca) - cb, axis=1) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
+    xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
+    is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
+    record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()))
+    if off.sum() < 1 or len(xa) < 4:
+        det.warnings.append(f"object {name}: {int(off.sum())} corners off the plane and {len(ba)} base points matched; "
+                            "a solid needs 4 vertices with at least one off the plane; left out")
         return None
     ids = tuple(f"v{i}" for i in range(len(xa)))
-    return SceneObject(name, base, ids, xa, xb, is_base)
+    return SceneObject(name, 0, ids, xa, xb, is_base)
 
 
 def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detection,
@@ -299,23 +385,22 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with timer.stage("objects"):
         la, lb, ev_a = find_objects(img_a, img_b, planes, det)
         base = base_plane(la, ev_a, len(planes))
-        pairs = pair_objects(la, lb, planes[base].H_ab)
+        H0 = planes[base].H_ab
+        pairs = pair_objects(la, lb, H0)
         det.counts["objects_paired"] = len(pairs)
         if not pairs:
             raise AutoFailure(f"no object seen in both views: {int(la.max())} in A, {int(lb.max())} in B, none overlap "
                               "under the plane homography")
+        regions = object_regions(la, lb, pairs)
+    with timer.stage("faces"):
+        pairings = face_pairs(img_a, img_b, regions, H0, det)
     with timer.stage("epipole"):
-        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), config, det)
+        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), pairings, config, det)
     with timer.stage("vertices"):
-        objects = []
-        for k, (ia, ib) in enumerate(pairs):
-            obj = object_from_silhouettes(f"object{k}", img_a, img_b, la == ia, lb == ib, planes[base].H_ab, e_b,
-                                          0, config, det)
-            if obj is not None:
-                objects.append(obj)
+        objects = [o for k, r in enumerate(regions) if (o := object_from_corners(k, r, pairings, H0, e_b, config, det))]
         if not objects:
             raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched "
-                              "vertices off the plane (see the report's detection.objects)")
+                              "vertices and one off the plane (see the report's detection.objects)")
     order = [base] + [k for k in range(len(planes)) if k != base]
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b) for k in order)
     return Correspondences(plane_objs, tuple(objects))

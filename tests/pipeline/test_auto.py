@@ -9,6 +9,7 @@ import pytest
 from pipeline.auto import check_pair, detection_image, to_original
 from pipeline.cli import EXIT_DETECTION_FAILED, main
 from pipeline.config import ConfigError, resolve
+from pipeline.evaluate import evaluate_run
 from pipeline.points_io import InputError
 from pipeline.scenes import load_scene
 
@@ -71,20 +72,41 @@ def test_cli_same_image_twice(tmp_path, box, capsys):
     assert not out.exists()
 
 
-def test_cli_failure_writes_the_diagnostics_only(tmp_path, box, capsys):
-    """On the bundled box the epipole step cannot succeed yet: a clear failure with its report."""
+def test_cli_automatic_run_on_the_bundled_box(tmp_path, box, capsys):
+    """No points given: planes, object, faces, epipole and vertices are all found, and the
+    shadow agrees with the rendered truth (measured 0.96 / 0.94 any-shadow IoU)."""
     out = tmp_path / "out"
-    code = main(["run", str(box[0]), str(box[1]), "--out", str(out)])
+    assert main(["run", str(box[0]), str(box[1]), "--out", str(out)]) == 0
+    for name in ("visibility_a.npy", "shadowed_a.png", "overlay_a.png", "overlay_b.png", "points.json", "report.json"):
+        assert (out / name).exists(), name
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "ok"
+    assert report["detection"]["epipole"]["source"] == "object face corners"
+    result = evaluate_run(out, load_scene("box_markers"))
+    for view in "ab":
+        assert result["views"][view]["iou_shadow"] > 0.9, result["views"][view]
+
+
+def _plane_only_pair():
+    """A textured plane seen twice through a known homography, and nothing on it."""
+    rng = np.random.default_rng(5)
+    tex = cv2.resize(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8), (640, 480), interpolation=cv2.INTER_CUBIC)
+    H = np.array([[1.02, 0.03, -12.0], [-0.01, 0.98, 6.0], [2e-5, 1e-5, 1.0]])
+    return tex, cv2.warpPerspective(tex, H, (640, 480), borderMode=cv2.BORDER_REFLECT)
+
+
+def test_cli_failure_writes_the_diagnostics_only(tmp_path, capsys):
+    """A plane with no object on it: exit 4, one line, and only the report, config and overlays."""
+    a, b = _plane_only_pair()
+    pa, pb, out = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "out"
+    cv2.imwrite(str(pa), a)
+    cv2.imwrite(str(pb), b)
+    code = main(["run", str(pa), str(pb), "--out", str(out)])
     err = _one_line(capsys.readouterr().err)
-    if code == 0:  # detection improved: then the full output contract holds
-        assert (out / "visibility_a.npy").exists() and (out / "overlay_a.png").exists()
-        return
     assert code == EXIT_DETECTION_FAILED
     report = json.loads((out / "report.json").read_text())
-    assert report["status"] == "failed" and report["error"] in err
-    det = report["detection"]
-    assert det["markers"]["a"] >= 4 and det["planes"][0]["markers"] >= 4
-    assert det["counts"]["objects_paired"] == 1
+    assert report["status"] == "failed" and report["error"] in err and "no object" in err
+    assert len(report["detection"]["planes"]) == 1
     assert sorted(p.name for p in out.iterdir()) == ["config.toml", "overlay_a.png", "overlay_b.png", "report.json"]
 
 

@@ -1,0 +1,360 @@
+"""Faces of untextured polyhedra, and the epipole from their corners matched across views.
+
+A rough-plastic object under diffuse light shows each planar face as one flat colour,
+and that colour is nearly the same in both views (the diffuse part does not depend on
+the viewpoint). So:
+
+* :func:`face_polygons` splits an object's silhouette into faces: seeds are the
+  regions between colour edges, ``cv2.watershed`` grows them to the edges, and each
+  face is fitted with the fewest-vertex polygon (:func:`detectors.corners.fit_polygon`).
+* :func:`face_pairings` pairs the faces of A and B that have the same colour and, for
+  each pair, lists every order-preserving cyclic matching of their corners (a polygon
+  fit may add or drop a corner, so the longer outline gives up the extra ones).
+* :func:`epipole_from_faces` finds the epipole ``e_b`` that the most corners agree
+  with: a corner pair ``(x_a, x_b)`` off the plane lies on the epipolar line
+  ``e_b x H x_a``. Hypotheses come from single pairings and from two pairings of
+  different faces together; each is scored by how many corners of every face pair
+  (its best matching) lie within ``tol_px`` of their lines; the best is refitted to
+  its supporters. A face pair contributes one matching at most, so that a face's
+  many near-identical variants do not vote many times.
+
+The vertices that agree with the chosen epipole are the object's matched corners.
+Objects with no flat faces (spheres, cylinders' sides) give no pairing; they still
+count through their flat caps.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from shadow.failure import Failed
+from shadow.projective import homogeneous
+
+from .corners import fit_polygon
+
+__all__ = ["FaceOptions", "Face", "Pairing", "FaceEpipole", "face_polygons", "face_pairings", "epipole_from_faces",
+           "pairings_for_epipole", "merge_corners"]
+
+
+@dataclass(frozen=True)
+class FaceOptions:
+    """Face splitting and corner matching.
+
+    Attributes:
+        edge_threshold: Lab colour gradient (Sobel, per channel max) above which a pixel is a face edge (> 0).
+        min_face_px: a face seed has at least this many pixels (>= 1).
+        polygon_tol_px: face outline fit tolerance (> 0).
+        max_colour_diff: faces of A and B pair if their mean Lab colours differ by at most this (> 0).
+        base_px: a corner whose parallax under the plane homography is below this is on the plane (> 0).
+        tol_px: a corner pair agrees with an epipole when it is within this of its epipolar line (> 0).
+        max_parallax: corners further apart than this times the object's size are not paired (> 0).
+        min_support: at least this many off-plane corners must agree with the epipole (>= 3).
+    """
+
+    edge_threshold: float = 20.0
+    min_face_px: int = 120
+    polygon_tol_px: float = 3.0
+    max_colour_diff: float = 12.0
+    base_px: float = 3.0
+    tol_px: float = 3.0
+    max_parallax: float = 1.5
+    min_support: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("edge_threshold", "polygon_tol_px", "max_colour_diff", "base_px", "tol_px", "max_parallax"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} {getattr(self, name)!r} must be > 0")
+        if not isinstance(self.min_face_px, int) or self.min_face_px < 1:
+            raise ValueError(f"min_face_px {self.min_face_px!r} must be an int >= 1")
+        if not isinstance(self.min_support, int) or self.min_support < 3:
+            raise ValueError(f"min_support {self.min_support!r} must be an int >= 3")
+
+
+@dataclass(frozen=True)
+class Face:
+    """One face of an object in one view: (V, 2) outline in boundary order and mean Lab colour."""
+
+    polygon: np.ndarray
+    colour: np.ndarray
+
+
+@dataclass(frozen=True)
+class Pairing:
+    """One cyclic matching of the corners of a face of A with a face of B.
+
+    Attributes:
+        face: index of the face pair (pairings of one face pair share it).
+        group: the object it belongs to (the caller's index).
+        x_a, x_b: (K, 2) matched corners.
+        off: (K,) bool, corners off the plane (parallax >= ``base_px``).
+    """
+
+    face: int
+    group: int
+    x_a: np.ndarray
+    x_b: np.ndarray
+    off: np.ndarray
+
+
+@dataclass(frozen=True)
+class FaceEpipole:
+    """The epipole that the most face corners agree with.
+
+    Attributes:
+        e_b: (3,) unit homogeneous epipole in B.
+        support: off-plane corners within ``tol_px`` of their epipolar lines.
+        rival_support: the best support of an epipole more than 5 degrees (seen from the
+            objects) away from ``e_b``: close to ``support`` means ambiguous.
+        chosen: each face pair's matching that agrees with ``e_b``.
+        hypotheses: how many epipoles were scored.
+    """
+
+    e_b: np.ndarray
+    support: int
+    rival_support: int
+    chosen: list[Pairing]
+    hypotheses: int
+
+
+def _colour_edges(lab: np.ndarray, threshold: float) -> np.ndarray:
+    mag = np.zeros(lab.shape[:2], np.float32)
+    for c in range(3):
+        ch = lab[..., c].astype(np.float32)
+        mag = np.maximum(mag, np.hypot(cv2.Sobel(ch, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(ch, cv2.CV_32F, 0, 1, ksize=3)))
+    return mag > threshold
+
+
+def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = FaceOptions()) -> list[Face]:
+    """The flat-coloured faces inside one object's silhouette (module docstring).
+
+    Args:
+        image: (H, W, 3) uint8 BGR image.
+        mask: (H, W) bool silhouette of one object.
+    """
+    colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    lab = cv2.cvtColor(cv2.GaussianBlur(colour, (0, 0), 1.0), cv2.COLOR_BGR2LAB)
+    m8 = mask.astype(np.uint8)
+    inner = cv2.erode(m8, np.ones((5, 5), np.uint8)) > 0
+    edges = cv2.dilate(_colour_edges(lab, options.edge_threshold).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    n, seeds, stats, _ = cv2.connectedComponentsWithStats((inner & ~edges).astype(np.uint8), connectivity=4)
+    keep = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= options.min_face_px]
+    if not keep:
+        return []
+    markers = np.zeros(mask.shape, np.int32)
+    markers[cv2.dilate(m8, np.ones((7, 7), np.uint8)) == 0] = 1
+    for k, i in enumerate(keep):
+        markers[seeds == i] = k + 2
+    cv2.watershed(np.ascontiguousarray(colour), markers)
+    grown_mask = cv2.dilate(m8, np.ones((3, 3), np.uint8)) > 0
+    faces = []
+    for k, i in enumerate(keep):
+        region = (cv2.dilate((markers == k + 2).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & grown_mask
+        poly = fit_polygon(region, options.polygon_tol_px, max_vertices=12)
+        if not isinstance(poly, Failed):
+            faces.append(Face(poly.vertices, lab[seeds == i].mean(axis=0)))
+    return faces
+
+
+def _transfer(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    m = homogeneous(xy) @ H.T
+    return m[:, :2] / m[:, 2:3]
+
+
+def face_pairings(faces_a: list[Face], faces_b: list[Face], H_ab: np.ndarray, face_offset: int = 0,
+                  group: int = 0, options: FaceOptions = FaceOptions()) -> list[Pairing]:
+    """Every order-preserving cyclic corner matching of same-coloured faces (module docstring).
+
+    Matchings with fewer than two off-plane corners, or a corner moved further than
+    ``max_parallax`` times the face pair's size, are left out.
+    """
+    out = []
+    pair = face_offset
+    for fa, fb in itertools.product(faces_a, faces_b):
+        if np.linalg.norm(fa.colour - fb.colour) > options.max_colour_diff:
+            continue
+        pa, pb = fa.polygon, fb.polygon
+        k = min(len(pa), len(pb))
+        if abs(len(pa) - len(pb)) > 2:  # not the same face, or one badly fitted
+            continue
+        reach = options.max_parallax * max(np.ptp(pa, axis=0).max(), np.ptp(pb, axis=0).max())
+        found = False
+        for ia in itertools.combinations(range(len(pa)), k):
+            xa = pa[list(ia)]
+            hxa = _transfer(H_ab, xa)
+            for ib in itertools.combinations(range(len(pb)), k):
+                for shift in range(k):
+                    xb = np.roll(pb[list(ib)], -shift, axis=0)
+                    parallax = np.linalg.norm(xb - hxa, axis=1)
+                    off = parallax >= options.base_px
+                    if off.sum() < 2 or parallax.max() > reach:
+                        continue
+                    out.append(Pairing(pair, group, xa, xb, off))
+                    found = True
+        pair += found
+    return out
+
+
+def _lines(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+    """(N, 3) parallax lines ``x_b x H x_a``, normalised to unit normals."""
+    lines = np.cross(homogeneous(x_b), homogeneous(_transfer(H_ab, x_a)))
+    return lines / np.maximum(np.linalg.norm(lines[:, :2], axis=1, keepdims=True), 1e-12)
+
+
+def _meet(lines: np.ndarray) -> np.ndarray:
+    """(h, K, 3) stacks of lines (zero rows ignored) to their (h, 3) least-squares meets."""
+    e = np.linalg.svd(lines)[2][:, -1]
+    return e / np.linalg.norm(e, axis=1, keepdims=True)
+
+
+class _Corners:
+    """Every pairing's off-plane corners, flattened, for scoring many epipoles at once."""
+
+    def __init__(self, H_ab: np.ndarray, pairings: list[Pairing]):
+        self.H = H_ab
+        self.pairings = pairings
+        xa = np.vstack([p.x_a[p.off] for p in pairings])
+        xb = np.vstack([p.x_b[p.off] for p in pairings])
+        self.hxa = homogeneous(_transfer(H_ab, xa))
+        self.xb = homogeneous(xb)
+        counts = np.array([p.off.sum() for p in pairings])
+        self.starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self.counts = counts
+        self.face = np.array([p.face for p in pairings])
+        if np.any(np.diff(self.face) < 0):
+            raise ValueError("pairings must be ordered by face pair")
+        self.face_starts = np.flatnonzero(np.diff(self.face, prepend=-1))
+
+    def residuals(self, E: np.ndarray) -> np.ndarray:
+        """(h, P) distance of every corner of B to its epipolar line under each epipole."""
+        L = np.cross(self.hxa[None], E[:, None])
+        return np.abs((L * self.xb[None]).sum(axis=2)) / np.maximum(np.linalg.norm(L[..., :2], axis=2), 1e-12)
+
+    def support(self, E: np.ndarray, tol: float) -> np.ndarray:
+        """(h,) total support of each epipole: per face pair, its best matching's agreeing corners."""
+        worst = np.maximum.reduceat(self.residuals(E), self.starts, axis=1)
+        votes = np.where(worst < tol, self.counts[None], 0)
+        return np.maximum.reduceat(votes, self.face_starts, axis=1).sum(axis=1)
+
+    def chosen(self, e: np.ndarray, tol: float) -> list[Pairing]:
+        """Each face pair's best matching under one epipole (none where no matching agrees)."""
+        worst = np.maximum.reduceat(self.residuals(e[None])[0], self.starts)
+        votes = np.where(worst < tol, self.counts, 0)
+        out = []
+        for lo, hi in zip(self.face_starts, [*self.face_starts[1:], len(votes)]):
+            j = lo + int(np.argmax(votes[lo:hi]))
+            if votes[j] > 0:
+                out.append(self.pairings[j])
+        return out
+
+
+def _hypotheses(H_ab: np.ndarray, pairings: list[Pairing], max_pairs: int, rng: np.random.Generator) -> np.ndarray:
+    """Epipoles from single pairings and from two pairings of different faces."""
+    lines = [_lines(H_ab, p.x_a[p.off], p.x_b[p.off]) for p in pairings]
+    width = max(len(x) for x in lines)
+    singles = np.zeros((len(lines), 2 * width, 3))
+    for i, ln in enumerate(lines):
+        singles[i, :len(ln)] = ln
+    i, j = np.triu_indices(len(lines), 1)
+    face = np.array([p.face for p in pairings])
+    keep = face[i] != face[j]
+    i, j = i[keep], j[keep]
+    if len(i) > max_pairs:
+        pick = rng.choice(len(i), max_pairs, replace=False)
+        i, j = i[pick], j[pick]
+    doubles = singles[i].copy()
+    doubles[:, width:] = singles[j, :width]
+    return np.vstack([_meet(singles), _meet(doubles)]) if len(i) else _meet(singles)
+
+
+def _angle_deg(e: np.ndarray, f: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(h,) angle at ``centre`` between the directions to epipoles ``e`` (h, 3) and ``f`` (3,)."""
+    d1 = e[:, :2] - centre[None] * e[:, 2:3]
+    d2 = f[:2] - centre * f[2]
+    cos = np.abs(d1 @ d2) / np.maximum(np.linalg.norm(d1, axis=1) * np.linalg.norm(d2), 1e-300)
+    return np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+
+
+def epipole_from_faces(H_ab: np.ndarray, pairings: list[Pairing], centre: np.ndarray,
+                       options: FaceOptions = FaceOptions(), max_pairs: int = 8000,
+                       seed: int = 0) -> FaceEpipole | Failed:
+    """The epipole the most face corners agree with (module docstring).
+
+    Args:
+        H_ab: (3, 3) the plane the objects stand on, A -> B.
+        pairings: from :func:`face_pairings` over all objects (face indices distinct per object).
+        centre: (2,) a point among the objects in B, to measure directions from.
+    """
+    if not pairings:
+        return Failed("no face is seen in both views with the same colour")
+    corners = _Corners(H_ab, pairings)
+    E = _hypotheses(H_ab, pairings, max_pairs, np.random.default_rng(seed))
+    total = np.concatenate([corners.support(E[s:s + 2000], options.tol_px) for s in range(0, len(E), 2000)])
+    best = None
+    for k in np.flatnonzero(total == total.max())[:30]:  # ties: refit each, keep the tightest
+        e = _refit(H_ab, corners, E[k], options.tol_px)
+        chosen = corners.chosen(e, options.tol_px)
+        key = (int(corners.support(e[None], options.tol_px)[0]),
+               -float(np.sqrt(np.mean(_pairing_residuals(H_ab, chosen, e) ** 2))) if chosen else -np.inf)
+        if best is None or key > best[0]:
+            best = (key, e)
+    (support, _), e = best
+    far = _angle_deg(E, e, np.asarray(centre, float)) > 5.0
+    rival = int(total[far].max()) if far.any() else 0
+    if support < options.min_support:
+        return Failed(f"{support} face corners agree on an epipole, needs {options.min_support}")
+    return FaceEpipole(e, support, rival, corners.chosen(e, options.tol_px), len(E))
+
+
+def pairings_for_epipole(H_ab: np.ndarray, pairings: list[Pairing], e_b: np.ndarray,
+                         options: FaceOptions = FaceOptions()) -> list[Pairing]:
+    """Each face pair's corner matching that best agrees with a known epipole (within ``tol_px``)."""
+    return _Corners(H_ab, pairings).chosen(np.asarray(e_b, float), options.tol_px) if pairings else []
+
+
+def merge_corners(chosen: list[Pairing], radius_px: float = 2.5) -> tuple[np.ndarray, np.ndarray]:
+    """One (x_a, x_b) per object corner: a corner shared by several faces is averaged."""
+    xa, xb = [], []
+    for p in chosen:
+        for a, b in zip(p.x_a, p.x_b):
+            for k, (ya, yb) in enumerate(zip(xa, xb)):
+                if np.linalg.norm(ya[-1] - a) < radius_px and np.linalg.norm(yb[-1] - b) < radius_px:
+                    ya.append(a)
+                    yb.append(b)
+                    break
+            else:
+                xa.append([a])
+                xb.append([b])
+    return (np.array([np.mean(v, axis=0) for v in xa]).reshape(-1, 2),
+            np.array([np.mean(v, axis=0) for v in xb]).reshape(-1, 2))
+
+
+def _refit(H_ab: np.ndarray, corners: _Corners, e: np.ndarray, tol: float) -> np.ndarray:
+    """``e`` refitted to the corners that agree with it, the tolerance narrowing from 1.5 ``tol``.
+
+    The wider first pass lets in corners of other objects that a hypothesis from one
+    object's faces misses by a little. Each line is weighted by its corner's parallax:
+    the distance of ``x_b`` to the epipolar line is the parallax times the line's angle
+    to the true one, so long parallax pins the direction best.
+    """
+    for scale in (1.5, 1.25, 1.0, 1.0):
+        chosen = corners.chosen(e, scale * tol)
+        if not chosen:
+            break
+        xa = np.vstack([p.x_a[p.off] for p in chosen])
+        xb = np.vstack([p.x_b[p.off] for p in chosen])
+        weight = np.linalg.norm(xb - _transfer(H_ab, xa), axis=1, keepdims=True)
+        e = _meet((_lines(H_ab, xa, xb) * weight)[None])[0]
+    return e
+
+
+def _pairing_residuals(H_ab: np.ndarray, chosen: list[Pairing], e_b: np.ndarray) -> np.ndarray:
+    out = []
+    for p in chosen:
+        L = np.cross(homogeneous(_transfer(H_ab, p.x_a)), e_b)
+        d = np.abs((L * homogeneous(p.x_b)).sum(axis=1)) / np.maximum(np.linalg.norm(L[:, :2], axis=1), 1e-12)
+        out.append(np.where(p.off, d, 0.0))
+    return np.concatenate(out)

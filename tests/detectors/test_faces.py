@@ -1,0 +1,125 @@
+"""Faces of flat-shaded boxes, their corners matched across views, and the epipole from them.
+
+The pictures are drawn from physical scenes (random cameras, a box on the ground):
+each visible face is filled with a colour from its normal, as a diffuse surface under
+an overcast sky looks, over a textured ground. Truth is the projected geometry.
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from detectors.faces import (FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons,
+                             merge_corners, pairings_for_epipole)
+from detectors.silhouettes import transfer
+from pipeline.synthetic import make_scene
+from shadow.failure import Failed
+
+SIZE = (480, 360)
+
+
+def _ground_homography(scene):
+    """A -> B for the plane z = 0, from the cameras: columns r1, r2, t of each camera."""
+    Hs = [c.K @ np.c_[c.R[:, 0], c.R[:, 1], c.t] for c in scene.cameras]
+    return Hs[1] @ np.linalg.inv(Hs[0])
+
+
+def _draw(scene, view, rng):
+    cam = scene.cameras[view]
+    w, h = cam.size
+    noise = rng.normal(128, 35, (h // 2, w // 2, 3))
+    img = np.clip(cv2.resize(noise, (w, h), interpolation=cv2.INTER_NEAREST), 0, 255).astype(np.uint8)
+    box = scene.objects[0]
+    faces = []
+    for f in box.faces:
+        X = box.vertices[list(f)]
+        n = np.cross(X[1] - X[0], X[2] - X[0])
+        n /= np.linalg.norm(n)
+        if n @ (X.mean(axis=0) - box.vertices.mean(axis=0)) < 0:
+            n = -n
+        if n @ (cam.centre - X[0]) <= 0:
+            continue  # faces away from this camera
+        shade = 0.45 + 0.5 * max(n[2], 0.0) + 0.15 * n[0]
+        colour = tuple(int(c) for c in np.clip(np.array([40, 60, 200]) * shade, 0, 255))
+        x = cam.project(X)
+        cv2.fillPoly(img, [np.rint(x * 16).astype(np.int32)], colour, lineType=cv2.LINE_AA, shift=4)
+        faces.append(x)
+    mask = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(mask, [cv2.convexHull(np.rint(cam.project(box.vertices)).astype(np.int32))], 1)
+    return img, mask > 0, faces
+
+
+@pytest.fixture(scope="module")
+def box_pair():
+    scene = make_scene("box", seed=3, size=SIZE)
+    rng = np.random.default_rng(0)
+    (img_a, mask_a, faces_a), (img_b, mask_b, faces_b) = (_draw(scene, v, rng) for v in (0, 1))
+    H = _ground_homography(scene)
+    e_b = np.append(scene.cameras[1].project(scene.cameras[0].centre[None])[0], 1.0)
+    return scene, img_a, mask_a, faces_a, img_b, mask_b, faces_b, H, e_b / np.linalg.norm(e_b)
+
+
+def _angle(e, f, centre):
+    d1, d2 = e[:2] - centre * e[2], f[:2] - centre * f[2]
+    return np.degrees(np.arccos(min(1.0, abs(d1 @ d2) / np.linalg.norm(d1) / np.linalg.norm(d2))))
+
+
+def test_ground_homography_maps_base_corners(box_pair):
+    scene, *_, H, _ = box_pair
+    base = scene.objects[0].vertices[:4]
+    xa, xb = (c.project(base) for c in scene.cameras)
+    assert np.abs(transfer(H, xa) - xb).max() < 1e-6
+
+
+def test_face_polygons_find_every_visible_face(box_pair):
+    _, img_a, mask_a, faces_a, *_ = box_pair
+    found = face_polygons(img_a, mask_a)
+    assert len(found) == len(faces_a) == 3
+    for truth in faces_a:  # each true face has a found polygon with a vertex near each of its corners
+        errs = [np.linalg.norm(f.polygon[:, None] - truth[None], axis=2).min(axis=0).max() for f in found]
+        assert min(errs) < 3.0  # watershed edges and the 3 px outline fit: corners to ~2 px
+
+
+def test_epipole_from_faces_recovers_the_camera_centre(box_pair):
+    _, img_a, mask_a, _, img_b, mask_b, _, H, e_true = box_pair
+    pairings = face_pairings(face_polygons(img_a, mask_a), face_polygons(img_b, mask_b), H)
+    assert pairings and all(isinstance(p, Pairing) for p in pairings)
+    centre = np.argwhere(mask_b).mean(axis=0)[::-1]
+    fit = epipole_from_faces(H, pairings, centre)
+    assert not isinstance(fit, Failed), fit
+    assert fit.support >= 4
+    assert _angle(fit.e_b, e_true, centre) < 1.0
+    assert fit.rival_support < fit.support
+
+
+def test_matched_corners_are_the_box_corners(box_pair):
+    scene, img_a, mask_a, _, img_b, mask_b, _, H, e_true = box_pair
+    pairings = face_pairings(face_polygons(img_a, mask_a), face_polygons(img_b, mask_b), H)
+    xa, xb = merge_corners(pairings_for_epipole(H, pairings, e_true))
+    va, vb = (c.project(scene.objects[0].vertices) for c in scene.cameras)
+    assert len(xa) >= 5
+    for a, b in zip(xa, xb):  # every matched pair is one true vertex seen in both views
+        k = int(np.argmin(np.linalg.norm(va - a, axis=1)))
+        assert np.linalg.norm(va[k] - a) < 3.0 and np.linalg.norm(vb[k] - b) < 3.0
+
+
+def test_no_faces_is_a_failure_not_a_guess():
+    assert isinstance(epipole_from_faces(np.eye(3), [], np.zeros(2)), Failed)
+    img = np.full((120, 160, 3), 128, np.uint8)
+    mask = np.zeros((120, 160), bool)
+    assert face_polygons(img, mask) == []
+
+
+def test_merge_corners_averages_a_shared_corner():
+    p1 = Pairing(0, 0, np.array([[0.0, 0], [10, 0]]), np.array([[5.0, 0], [15, 0]]), np.array([True, True]))
+    p2 = Pairing(1, 0, np.array([[0.5, 0], [0, 10]]), np.array([[5.5, 0], [5, 10]]), np.array([True, True]))
+    xa, xb = merge_corners([p1, p2])
+    assert len(xa) == 3
+    assert np.allclose(xa[0], [0.25, 0]) and np.allclose(xb[0], [5.25, 0])
+
+
+@pytest.mark.parametrize("field, value", [("tol_px", 0.0), ("min_support", 2), ("min_face_px", 0),
+                                          ("max_colour_diff", -1.0)])
+def test_face_options_are_validated(field, value):
+    with pytest.raises(ValueError, match=field):
+        FaceOptions(**{field: value})
