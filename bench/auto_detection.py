@@ -20,7 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from detectors.silhouettes import pair_objects  # noqa: E402
-from pipeline.auto import AutoFailure, Detection, base_plane, find_epipole, find_objects, find_planes  # noqa: E402
+from pipeline.auto import (AutoFailure, Detection, base_plane, face_pairs, find_epipole, find_objects,  # noqa: E402
+                           find_planes, object_regions)
 from pipeline.config import resolve  # noqa: E402
 from pipeline.evaluate import score_homography  # noqa: E402
 from pipeline.scenes import list_scenes, load_scene  # noqa: E402
@@ -45,7 +46,7 @@ def evaluate(name: str) -> dict:
         t["planes"] = time.perf_counter() - s
         row["planes"] = len(planes)
         s = time.perf_counter()
-        la, lb, ev = find_objects(a, b, planes, det)
+        la, lb, ev = find_objects(a, b, planes, cfg, det)
         t["objects"] = time.perf_counter() - s
         base = base_plane(la, ev, len(planes))
         mask = sc.truth.plane_id_a == 0
@@ -54,11 +55,13 @@ def evaluate(name: str) -> dict:
         row["iou_b"] = _iou(lb > 0, sc.truth.object_id_b >= 0)
         row["paired"] = len(pair_objects(la, lb, planes[base].H_ab))
         s = time.perf_counter()
-        e_b = find_epipole(a, b, planes, base, (la, lb), cfg, det)
+        pairs = pair_objects(la, lb, planes[base].H_ab)
+        pairings = face_pairs(a, b, object_regions(la, lb, pairs), planes[base].H_ab, det)
+        e_b = find_epipole(a, b, planes, base, (la, lb), pairings, cfg, det)
         t["epipole"] = time.perf_counter() - s
         truth = np.append(sc.cameras["b"].project(sc.cameras["a"].centre[None])[0], 1.0)
         row["epipole_deg"] = _angle_deg(e_b, truth, np.array([a.shape[1] / 2, a.shape[0] / 2]))
-        row["stops_at"] = "vertices (see run)"
+        row["stops_at"] = "- (epipole found; bench/auto_run.py scores the shadow)"
     except AutoFailure as exc:
         row["stops_at"] = str(exc)[:90]
     row["seconds"] = {k: round(v, 2) for k, v in t.items()}

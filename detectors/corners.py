@@ -216,7 +216,7 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
     boundary = mask_boundary(mask)
     if isinstance(boundary, Failed):
         return boundary
-    index = _Boundary(boundary)
+    index = _Boundary(boundary, step_px=0.25)  # outline-to-boundary overestimates by <= 0.125 px
     span = float(np.ptp(boundary, axis=0).max())
 
     def attempt(eps: float, start: int) -> tuple[np.ndarray, float] | None:
@@ -232,7 +232,7 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
     for start in np.linspace(0, len(boundary), starts, endpoint=False).astype(int):
         lo, hi = 0.0, max(2.0 * tol_px, 0.25 * span)
         found = attempt(0.5 * tol_px, start)
-        for _ in range(12):  # eps to 1/4096 of its range
+        for _ in range(9):  # eps to 1/512 of its range
             mid = 0.5 * (lo + hi)
             fit = attempt(mid, start)
             if fit is not None:

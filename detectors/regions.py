@@ -45,6 +45,8 @@ class RegionOptions:
         grabcut_iterations: ``cv2.grabCut`` iterations (>= 1).
         grow_px: undecided pixels up to this far from the decided object pixels may
             join an object (>= 1): parts whose colour agrees in both views.
+        grabcut_scale: run the graph cut on the images resized by this, in (0, 1]
+            (the cut is most of the object step's time; see BENCHMARKS.md).
         unlike_below: an undecided pixel within ``grow_px`` of an object whose (blurred)
             plane likeness, a log-ratio, is below this is taken as object too. An
             untextured face warps onto itself under H when the parallax is smaller
@@ -62,6 +64,7 @@ class RegionOptions:
     grabcut_iterations: int = 5
     grow_px: int = 40
     unlike_below: float = -1.0
+    grabcut_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.blur_sigma > 0 or not self.diff_threshold > 0:
@@ -74,6 +77,8 @@ class RegionOptions:
             raise ValueError("min_ncc must be in (0, 1) and min_texture >= 0")
         if not 0 < self.min_object_fraction < 1:
             raise ValueError(f"min_object_fraction {self.min_object_fraction!r} must be in (0, 1)")
+        if not 0 < self.grabcut_scale <= 1:
+            raise ValueError(f"grabcut_scale {self.grabcut_scale!r} must be in (0, 1]")
         if not isinstance(self.grabcut_iterations, int) or self.grabcut_iterations < 1:
             raise ValueError(f"grabcut_iterations {self.grabcut_iterations!r} must be an int >= 1")
 
@@ -185,8 +190,12 @@ def plane_likeness(image: np.ndarray, plane: np.ndarray, other: np.ndarray) -> n
 
 
 def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterations: int,
-             reach_px: int) -> np.ndarray:
-    """Objects grown from ``sure_fg`` over the undecided pixels within ``reach_px`` of it."""
+             reach_px: int, scale: float = 1.0) -> np.ndarray:
+    """Objects grown from ``sure_fg`` over the undecided pixels within ``reach_px`` of it.
+
+    With ``scale`` < 1 the cut runs on a resized copy (``cv2.INTER_AREA``) and its
+    result is resized back; the seeds keep their full-resolution pixels.
+    """
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     mask = np.full(sure_fg.shape, cv2.GC_PR_BGD, np.uint8)
     size = 2 * reach_px + 1
@@ -196,9 +205,17 @@ def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterat
     mask[sure_fg] = cv2.GC_FGD
     if not (mask == cv2.GC_FGD).any() or not (mask == cv2.GC_BGD).any():
         return sure_fg.copy()
+    h, w = sure_fg.shape
+    if scale < 1.0:
+        small = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+        colour = cv2.resize(colour, small, interpolation=cv2.INTER_AREA)
+        mask = cv2.resize(mask, small, interpolation=cv2.INTER_NEAREST)
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
     cv2.grabCut(np.ascontiguousarray(colour), mask, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
-    return (mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)
+    fg = ((mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)).astype(np.float32)
+    if scale < 1.0:
+        fg = cv2.resize(fg, (w, h), interpolation=cv2.INTER_LINEAR)
+    return ((fg > 0.5) | sure_fg) & ~sure_bg
 
 
 def _components(mask: np.ndarray, min_area: float) -> np.ndarray:
@@ -250,6 +267,6 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
         unlike = near & ~ev.confirmed & ~occluded & (cv2.GaussianBlur(like, (0, 0), 2.0) < options.unlike_below)
         seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         sure_bg = (ev.confirmed | occluded) & ~seed
-        fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px)
+        fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale)
         labels.append(_components(fg, options.min_object_fraction * shape[0] * shape[1]))
     return labels[0], labels[1], ev_a, ev_b

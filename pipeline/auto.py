@@ -26,7 +26,7 @@ from detectors.corners import fit_polygon
 from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.registry import detect_and_match
-from detectors.regions import PlaneEvidence, object_masks
+from detectors.regions import PlaneEvidence, RegionOptions, object_masks
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
@@ -203,14 +203,15 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detec
 
 # --- objects ----------------------------------------------------------------------------------
 
-def find_objects(img_a, img_b, planes: list[FoundPlane], det: Detection) -> tuple[np.ndarray, np.ndarray, list, PlaneEvidence]:
+def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config,
+                 det: Detection) -> tuple[np.ndarray, np.ndarray, PlaneEvidence]:
     """Object silhouettes of both views and their pairing across views.
 
     Raises:
         AutoFailure: no object is found, or none is seen in both views.
     """
     Hs = [p.H_ab for p in planes]
-    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs)
+    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, RegionOptions(grabcut_scale=config.detect.grabcut_scale))
     det.labels = (la, lb)
     det.plane_labels = (ev_a.label, ev_b.label)
     det.counts["objects_a"], det.counts["objects_b"] = int(la.max()), int(lb.max())
@@ -368,7 +369,7 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     off = np.linalg.norm(transfer(H_ab, ca) - cb, axis=1) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
     xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
     is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
-    record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()))
+    record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()), _x_a=xa, _x_b=xb, _base=is_base)
     if off.sum() < 1 or len(xa) < 4:
         det.warnings.append(f"object {name}: {int(off.sum())} corners off the plane and {len(ba)} base points matched; "
                             "a solid needs 4 vertices with at least one off the plane; left out")
@@ -383,7 +384,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with timer.stage("planes"):
         planes = find_planes(img_a, img_b, config, det)
     with timer.stage("objects"):
-        la, lb, ev_a = find_objects(img_a, img_b, planes, det)
+        la, lb, ev_a = find_objects(img_a, img_b, planes, config, det)
         base = base_plane(la, ev_a, len(planes))
         H0 = planes[base].H_ab
         pairs = pair_objects(la, lb, H0)
@@ -416,7 +417,9 @@ def _rescale(corr: Correspondences, scale: float) -> Correspondences:
 
 
 def draw_overlay(image: np.ndarray, det: Detection, view: int, e_other_view: np.ndarray | None) -> np.ndarray:
-    """What detection saw in one view: plane inliers, plane labels, object outlines and polygons, epipole."""
+    """What detection saw in one view: plane labels (tint) and inliers (dots), object outlines (magenta),
+    silhouette polygons (yellow, red vertices), faces (cyan), matched vertices (green off the
+    plane, blue on it), and the epipole (red cross, clamped to the image)."""
     out = image.copy()
     colours = [(0, 200, 0), (200, 120, 0), (0, 160, 255), (200, 0, 200)]
     if det.plane_labels is not None:
@@ -432,6 +435,10 @@ def draw_overlay(image: np.ndarray, det: Detection, view: int, e_other_view: np.
         contours, _ = cv2.findContours((det.labels[view] > 0).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(out, contours, -1, (255, 0, 255), 1)
     for o in det.objects:
+        for face in o.get("_faces_a" if view == 0 else "_faces_b", []):
+            cv2.polylines(out, [np.rint(face).astype(np.int32)], True, (255, 255, 0), 1)
+        for x, base in zip(o.get("_x_a" if view == 0 else "_x_b", []), o.get("_base", [])):
+            cv2.circle(out, (int(round(x[0])), int(round(x[1]))), 4, (255, 0, 0) if base else (0, 255, 0), 2)
         poly = o.get("_poly_a" if view == 0 else "_poly_b")
         if poly is not None:
             cv2.polylines(out, [np.rint(poly).astype(np.int32)], True, (0, 255, 255), 1)

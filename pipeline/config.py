@@ -119,6 +119,10 @@ class DetectConfig:
         epipole_min_inliers: off-plane matches that must agree on the epipole.
         polygon_tol_px: silhouette polygons fit the mask boundary to this (detection pixels).
         base_px: a matched vertex with less plane parallax than this is a base point.
+        grabcut_scale: the object step's graph cut runs on images resized by this, in
+            (0, 1]. 0.5 makes the mask step about 3x faster for about 0.01 less mask IoU,
+            but the face corners then fail on three bundled scenes (BENCHMARKS.md §7), so
+            every preset keeps 1.
     """
 
     features: str = "opencv_sift"
@@ -131,6 +135,7 @@ class DetectConfig:
     epipole_min_inliers: int = 8
     polygon_tol_px: float = 1.5
     base_px: float = 2.0
+    grabcut_scale: float = 1.0
 
     def __post_init__(self) -> None:
         _choice("detect.features", self.features, FEATURES)
@@ -143,6 +148,7 @@ class DetectConfig:
         _in_range("detect.epipole_min_inliers", self.epipole_min_inliers, 2, 10_000)
         _in_range("detect.polygon_tol_px", self.polygon_tol_px, 0.1, 20.0)
         _in_range("detect.base_px", self.base_px, 0.1, 50.0)
+        _in_range("detect.grabcut_scale", self.grabcut_scale, 0.1, 1.0)
 
 
 @dataclass(frozen=True)
