@@ -358,3 +358,4 @@ def _pairing_residuals(H_ab: np.ndarray, chosen: list[Pairing], e_b: np.ndarray)
         d = np.abs((L * homogeneous(p.x_b)).sum(axis=1)) / np.maximum(np.linalg.norm(L[:, :2], axis=1), 1e-12)
         out.append(np.where(p.off, d, 0.0))
     return np.concatenate(out)
+

@@ -247,7 +247,8 @@ def fill_convex(mask: np.ndarray) -> np.ndarray:
 
 
 def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detection) -> list[Pairing]:
-    """The flat faces of every object in both views, and their corner matchings (``detectors.faces``)."""
+    """The flat faces of every object in both views, and their corner matchings (``detectors.faces``);
+    each matching's ``group`` is its object's index."""
     pairings: list[Pairing] = []
     for k, (ma, mb) in enumerate(regions):
         fa, fb = face_polygons(img_a, ma), face_polygons(img_b, mb)
@@ -353,9 +354,14 @@ def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:
     return keep
 
 
-def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray, e_b: np.ndarray,
-                        config: Config, det: Detection) -> SceneObject | None:
-    """One object: its face corners that agree with the epipole, and its silhouette's base points."""
+def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray,
+                        e_b: np.ndarray, config: Config, det: Detection) -> SceneObject | None:
+    """One object: its face corners that agree with the epipole, and its silhouette's base points.
+
+    The base points are the silhouette polygon's vertices on the plane. The silhouette's
+    foot is where segmentation errs most (the contact with the plane is darkened), and
+    a hidden base corner is not modelled; BENCHMARKS.md §7b measures what that costs.
+    """
     name = f"object{k}"
     record = det.objects[k]
     # The epipole is fixed by now (by every object, or by a homology), so each object's
@@ -364,9 +370,9 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b, FaceOptions(tol_px=CORNER_TOL_PX))
     ca, cb = merge_corners(chosen)
     cb = onto_epipolar_lines(H_ab, e_b, ca, cb)
+    off = np.linalg.norm(transfer(H_ab, ca) - cb, axis=1) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
     ba, bb, polys = silhouette_base_points(*regions, H_ab, config)
     record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
-    off = np.linalg.norm(transfer(H_ab, ca) - cb, axis=1) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
     xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
     is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
     record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()), _x_a=xa, _x_b=xb, _base=is_base)

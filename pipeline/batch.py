@@ -1,9 +1,11 @@
 """``shadowpair batch DIR --out OUT``: many pairs, one row each in a summary table.
 
-A pair is a folder holding ``a.*`` and ``b.*`` images (png, jpg, tif) and, until
-automatic detection lands, a ``points.json``. Every pair runs on its own; a
-failing pair is reported in its row and never stops the batch. ``--workers N``
-runs pairs in parallel processes.
+A pair is a folder holding ``a.*`` and ``b.*`` images (png, jpg, tif) and, if you
+have them, correspondences in ``points.json``; a pair without one (or every pair,
+with ``--detect``) is run by the automatic detection. Every pair runs on its own; a
+failing pair is reported in its row (status ``error``, ``detection failed`` or
+``internal error``) and never stops the batch. ``--workers N`` runs pairs in
+parallel processes.
 """
 
 from __future__ import annotations
@@ -28,10 +30,13 @@ SUMMARY_FIELDS = (
     "status",
     "message",
     "seconds",
+    "mode",
+    "t_detection",
     "t_geometry",
     "t_visibility_a",
     "t_visibility_b",
     "planes",
+    "matches",
     "objects",
     "shadow_pixels_a",
     "shadow_pixels_b",
@@ -67,20 +72,29 @@ def find_pairs(root: str | Path) -> list[PairJob]:
             points = folder / "points.json"
             jobs.append(PairJob(folder.name if folder != root else root.name, a, b, points if points.is_file() else None))
     if not jobs:
-        raise InputError(f"no pairs in '{root}': expected subfolders with a.png and b.png (and points.json)")
+        raise InputError(f"no pairs in '{root}': expected subfolders with a.png and b.png (points.json optional)")
     return jobs
 
 
-def _run_one(job: PairJob, out_root: Path, config: Config) -> dict:
+DETECTION_STAGES = ("planes", "objects", "faces", "epipole", "vertices")
+
+
+def _run_one(job: PairJob, out_root: Path, config: Config, detect: bool = False) -> dict:
+    from .auto import AutoFailure, run_auto
     from .run import run_with_points
 
     row = {f: "" for f in SUMMARY_FIELDS}
     row["pair"] = job.name
+    automatic = detect or job.points is None
+    row["mode"] = "detected" if automatic else "points"
     start = time.perf_counter()
     try:
-        if job.points is None:
-            raise InputError("no points.json: automatic detection is not built yet")
-        result = run_with_points(job.image_a, job.image_b, job.points, out_root / job.name, config)
+        if automatic:
+            result = run_auto(job.image_a, job.image_b, out_root / job.name, config)
+        else:
+            result = run_with_points(job.image_a, job.image_b, job.points, out_root / job.name, config)
+    except AutoFailure as exc:
+        row.update(status="detection failed", message=str(exc))
     except (InputError, ConfigError, GeometryError, OSError) as exc:
         row.update(status="error", message=str(exc))
     except Exception as exc:  # one bad pair never stops the batch
@@ -88,8 +102,11 @@ def _run_one(job: PairJob, out_root: Path, config: Config) -> dict:
     else:
         report = result.report
         t = report["timings_s"]
+        detection = report.get("detection", {})
         row.update(
             status="ok",
+            t_detection=f"{sum(t.get(k, 0) for k in DETECTION_STAGES):.4f}" if automatic else "",
+            matches=detection.get("counts", {}).get("matches", ""),
             t_geometry=f"{t.get('geometry', 0):.4f}",
             t_visibility_a=f"{t.get('visibility_a', 0):.4f}",
             t_visibility_b=f"{t.get('visibility_b', 0):.4f}",
@@ -113,8 +130,12 @@ def _progress(done: int, total: int, row: dict) -> None:
     sys.stderr.flush()
 
 
-def run_batch(root: str | Path, out_root: str | Path, config: Config, workers: int = 1, progress: bool = True) -> tuple[Path, list[dict]]:
-    """Run every pair under ``root``; write ``OUT/summary.csv``; return its path and rows."""
+def run_batch(root: str | Path, out_root: str | Path, config: Config, workers: int = 1, progress: bool = True,
+              detect: bool = False) -> tuple[Path, list[dict]]:
+    """Run every pair under ``root``; write ``OUT/summary.csv``; return its path and rows.
+
+    ``detect``: ignore the pairs' ``points.json`` and detect everything.
+    """
     if workers < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
     jobs = find_pairs(root)
@@ -123,12 +144,12 @@ def run_batch(root: str | Path, out_root: str | Path, config: Config, workers: i
     rows: dict[str, dict] = {}
     if workers == 1:
         for n, job in enumerate(jobs, 1):
-            rows[job.name] = _run_one(job, out_root, config)
+            rows[job.name] = _run_one(job, out_root, config, detect)
             if progress:
                 _progress(n, len(jobs), rows[job.name])
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_run_one, job, out_root, config): job for job in jobs}
+            futures = {pool.submit(_run_one, job, out_root, config, detect): job for job in jobs}
             for n, future in enumerate(as_completed(futures), 1):
                 row = future.result()
                 rows[row["pair"]] = row

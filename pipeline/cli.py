@@ -67,10 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(demo)
     _add_shadow_options(demo)
 
-    batch = sub.add_parser("batch", help="run many pairs (subfolders with a.png, b.png, points.json)")
+    batch = sub.add_parser("batch", help="run many pairs (subfolders with a.png, b.png, and optionally points.json)")
     batch.add_argument("folder")
     batch.add_argument("--out", required=True, metavar="DIR", help="output folder: one subfolder per pair and summary.csv")
     batch.add_argument("--workers", type=int, default=1, metavar="N", help="pairs in parallel processes (default 1)")
+    batch.add_argument("--detect", action="store_true", help="ignore points.json files and detect everything")
     _add_config_options(batch)
     _add_shadow_options(batch)
 
@@ -169,7 +170,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_batch(args: argparse.Namespace) -> int:
     from .batch import run_batch
 
-    summary, rows = run_batch(args.folder, args.out, _config(args), args.workers)
+    summary, rows = run_batch(args.folder, args.out, _config(args), args.workers, detect=args.detect)
     failed = [r for r in rows if r["status"] != "ok"]
     print(f"{len(rows) - len(failed)} of {len(rows)} pairs ok; summary in {summary}")
     for r in failed:

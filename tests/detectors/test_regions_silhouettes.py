@@ -81,3 +81,12 @@ def test_transfer_is_the_homography():
 def test_region_options_are_validated():
     with pytest.raises(ValueError, match="plane_diff"):
         RegionOptions(plane_diff=100.0)
+
+
+def test_object_masks_do_not_depend_on_opencv_global_rng(box_masks):
+    """grabCut's k-means draws from OpenCV's global RNG: a run must not depend on what ran before."""
+    sc, a, b, H, (la, lb, _, _) = box_masks
+    cv2.setRNGSeed(12345)
+    cv2.randu(np.zeros((100, 100), np.float32), 0, 1)  # move the global state on
+    la2, lb2, _, _ = object_masks(a, b, [H])
+    assert np.array_equal(la, la2) and np.array_equal(lb, lb2)

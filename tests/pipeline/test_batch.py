@@ -40,3 +40,28 @@ def test_batch_of_an_empty_folder_is_an_error(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["batch", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
     assert "no pairs" in capsys.readouterr().err
+
+
+def test_batch_detects_pairs_without_points(tmp_path, capsys):
+    """No points.json: the pair goes through the automatic run; a detection failure is its row's status."""
+    import shutil
+
+    from pipeline.scenes import load_scene
+    from tests.pipeline.test_auto import _plane_only_pair
+
+    root = tmp_path / "pairs"
+    sc = load_scene("box_markers")
+    (root / "box").mkdir(parents=True)
+    shutil.copy(sc.image_a_path, root / "box" / "a.png")
+    shutil.copy(sc.image_b_path, root / "box" / "b.png")
+    (root / "bare").mkdir()
+    for name, img in zip("ab", _plane_only_pair()):
+        cv2.imwrite(str(root / "bare" / f"{name}.png"), img)
+    out = tmp_path / "out"
+    assert main(["batch", str(root), "--out", str(out)]) == 1
+    rows = {r["pair"]: r for r in csv.DictReader(open(out / "summary.csv"))}
+    assert rows["box"]["status"] == "ok" and rows["box"]["mode"] == "detected"
+    assert float(rows["box"]["t_detection"]) > 0 and int(rows["box"]["matches"]) > 30
+    assert rows["bare"]["status"] == "detection failed" and "no object" in rows["bare"]["message"]
+    assert (out / "bare" / "report.json").is_file() and not (out / "bare" / "visibility_a.npy").exists()
+    assert "pair 'bare' failed" in capsys.readouterr().err
