@@ -279,7 +279,7 @@ def _angle_deg(e: np.ndarray, f: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def epipole_from_faces(H_ab: np.ndarray, pairings: list[Pairing], centre: np.ndarray,
-                       options: FaceOptions = FaceOptions(), max_pairs: int = 8000,
+                       options: FaceOptions = FaceOptions(), max_pairs: int = 2000,
                        seed: int = 0) -> FaceEpipole | Failed:
     """The epipole the most face corners agree with (module docstring).
 
