@@ -37,7 +37,8 @@ from shadow.projective import homogeneous
 from .corners import fit_polygon
 
 __all__ = ["FaceOptions", "Face", "Pairing", "FaceEpipole", "face_polygons", "face_pairings", "epipole_from_faces",
-           "pairings_for_epipole", "merge_corners"]
+           "pairings_for_epipole", "merge_corners",
+           "tangent_residual_px"]
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,10 @@ class FaceEpipole:
             objects) away from ``e_b``: close to ``support`` means ambiguous.
         chosen: each face pair's matching that agrees with ``e_b``.
         hypotheses: how many epipoles were scored.
+        tangency_px: the silhouettes' tangency miss under ``e_b`` (0 without hulls).
+        tie_margin_px: how much worse the tangency of the best equally supported
+            direction more than 5 degrees away is (inf: none). Small means the corners
+            and the silhouettes cannot tell two directions apart.
     """
 
     e_b: np.ndarray
@@ -118,14 +123,17 @@ class FaceEpipole:
     rival_support: int
     chosen: list[Pairing]
     hypotheses: int
+    tangency_px: float = 0.0
+    tie_margin_px: float = float("inf")
 
 
-def _colour_edges(lab: np.ndarray, threshold: float) -> np.ndarray:
+def _colour_gradient(lab: np.ndarray) -> np.ndarray:
+    """(H, W) float32: the largest Sobel gradient magnitude over the three Lab channels."""
     mag = np.zeros(lab.shape[:2], np.float32)
     for c in range(3):
         ch = lab[..., c].astype(np.float32)
         mag = np.maximum(mag, np.hypot(cv2.Sobel(ch, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(ch, cv2.CV_32F, 0, 1, ksize=3)))
-    return mag > threshold
+    return mag
 
 
 def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = FaceOptions()) -> list[Face]:
@@ -139,7 +147,7 @@ def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = Fa
     lab = cv2.cvtColor(cv2.GaussianBlur(colour, (0, 0), 1.0), cv2.COLOR_BGR2LAB)
     m8 = mask.astype(np.uint8)
     inner = cv2.erode(m8, np.ones((5, 5), np.uint8)) > 0
-    edges = cv2.dilate(_colour_edges(lab, options.edge_threshold).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    edges = cv2.dilate((_colour_gradient(lab) > options.edge_threshold).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     n, seeds, stats, _ = cv2.connectedComponentsWithStats((inner & ~edges).astype(np.uint8), connectivity=4)
     keep = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= options.min_face_px]
     if not keep:
@@ -278,35 +286,76 @@ def _angle_deg(e: np.ndarray, f: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
 
 
+def tangent_residual_px(H_ab: np.ndarray, e_b: np.ndarray, hulls: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """Epipolar tangency of the silhouettes under ``e_b``: summed miss in px (Hartley & Zisserman §11.9).
+
+    The two lines from ``e_a = H^-1 e_b`` that touch A's silhouette are epipolar lines;
+    mapped to B by ``H^-T`` they must touch B's silhouette too. Each miss is the
+    distance of B's outline from touching (gap or overlap). A tangent at a contact
+    point with the plane holds for any epipole; the other one tells directions apart
+    even where the face corners cannot.
+
+    Args:
+        hulls: per object, (K, 2) convex outlines in A and in B.
+    """
+    e_a = np.linalg.solve(H_ab, e_b)
+    to_b = np.linalg.inv(H_ab).T
+    total = 0.0
+    for hull_a, hull_b in hulls:
+        lines = np.cross(homogeneous(hull_a), e_a)
+        lines /= np.maximum(np.linalg.norm(lines[:, :2], axis=1, keepdims=True), 1e-12)
+        ref = lines[0]
+        side = lines[:, :2] @ np.array([-ref[1], ref[0]])  # order the lines by angle about e_a
+        for line in (lines[int(np.argmin(side))], lines[int(np.argmax(side))]):
+            lb = to_b @ line
+            d = homogeneous(hull_b) @ (lb / max(np.linalg.norm(lb[:2]), 1e-12))
+            total += min(abs(d.max()), abs(d.min())) if d.max() * d.min() >= 0 else min(-d.min(), d.max())
+    return float(total)
+
+
 def epipole_from_faces(H_ab: np.ndarray, pairings: list[Pairing], centre: np.ndarray,
-                       options: FaceOptions = FaceOptions(), max_pairs: int = 2000,
-                       seed: int = 0) -> FaceEpipole | Failed:
+                       options: FaceOptions = FaceOptions(), max_pairs: int = 2000, seed: int = 0,
+                       hulls: list[tuple[np.ndarray, np.ndarray]] | None = None) -> FaceEpipole | Failed:
     """The epipole the most face corners agree with (module docstring).
+
+    The best-supported hypotheses (up to 30) are each refitted; among those with the
+    most support, the silhouettes' tangency (:func:`tangent_residual_px`, when ``hulls``
+    are given) and then the corners' RMS residual decide.
 
     Args:
         H_ab: (3, 3) the plane the objects stand on, A -> B.
         pairings: from :func:`face_pairings` over all objects (face indices distinct per object).
         centre: (2,) a point among the objects in B, to measure directions from.
+        hulls: per object, its convex silhouettes in A and B (optional).
     """
     if not pairings:
         return Failed("no face is seen in both views with the same colour")
     corners = _Corners(H_ab, pairings)
     E = _hypotheses(H_ab, pairings, max_pairs, np.random.default_rng(seed))
     total = np.concatenate([corners.support(E[s:s + 2000], options.tol_px) for s in range(0, len(E), 2000)])
-    best = None
-    for k in np.flatnonzero(total == total.max())[:30]:  # ties: refit each, keep the tightest
+    candidates = []
+    for k in np.argsort(-total, kind="stable")[:30]:
         e = _refit(H_ab, corners, E[k], options.tol_px)
         chosen = corners.chosen(e, options.tol_px)
-        key = (int(corners.support(e[None], options.tol_px)[0]),
-               -float(np.sqrt(np.mean(_pairing_residuals(H_ab, chosen, e) ** 2))) if chosen else -np.inf)
-        if best is None or key > best[0]:
-            best = (key, e)
-    (support, _), e = best
-    far = _angle_deg(E, e, np.asarray(centre, float)) > 5.0
-    rival = int(total[far].max()) if far.any() else 0
+        if not chosen:
+            continue
+        support = int(corners.support(e[None], options.tol_px)[0])
+        tangency = tangent_residual_px(H_ab, e, hulls) if hulls else 0.0
+        rms = float(np.sqrt(np.mean(_pairing_residuals(H_ab, chosen, e) ** 2)))
+        candidates.append(((-support, tangency, rms), e))
+    if not candidates:
+        return Failed("no face corners agree on an epipole")
+    candidates.sort(key=lambda c: c[0])
+    (neg_support, tangency, _), e = candidates[0]
+    support = -neg_support
     if support < options.min_support:
         return Failed(f"{support} face corners agree on an epipole, needs {options.min_support}")
-    return FaceEpipole(e, support, rival, corners.chosen(e, options.tol_px), len(E))
+    centre = np.asarray(centre, float)
+    others = [c for c in candidates[1:] if _angle_deg(c[1][None], e, centre)[0] > 5.0]
+    rival = max((-c[0][0] for c in others), default=0)
+    tied = [c for c in others if -c[0][0] == support]
+    margin = min((c[0][1] - tangency for c in tied), default=np.inf)
+    return FaceEpipole(e, support, rival, corners.chosen(e, options.tol_px), len(E), tangency, float(margin))
 
 
 def pairings_for_epipole(H_ab: np.ndarray, pairings: list[Pairing], e_b: np.ndarray,

@@ -30,7 +30,7 @@ from detectors.regions import PlaneEvidence, RegionOptions, object_masks
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
-from detectors.silhouettes import pair_objects, transfer
+from detectors.silhouettes import mask_hull, pair_objects, transfer
 from detectors.types import Matches
 from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
@@ -261,7 +261,7 @@ def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detect
 
 
 def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, pairings: list[Pairing],
-                 config: Config, det: Detection) -> np.ndarray:
+                 config: Config, det: Detection, regions: list[tuple] | None = None) -> np.ndarray:
     """The epipole ``e_b``: a second plane's homology with the base plane, else the objects' face
     corners, else off-plane descriptor matches.
 
@@ -279,13 +279,25 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
             return e_b / np.linalg.norm(e_b)
     la, lb = labels
     ys, xs = np.nonzero(lb > 0)
-    faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]))
+    hulls = [tuple(mask_hull(m) for m in r) for r in regions] if regions else None
+    faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]), hulls=hulls)
     if not isinstance(faces, Failed):
         det.epipole = {"source": "object face corners", "support": faces.support, "rival_support": faces.rival_support,
-                       "hypotheses": faces.hypotheses}
+                       "hypotheses": faces.hypotheses, "tangency_px": round(faces.tangency_px, 3),
+                       "tie_margin_px": None if not np.isfinite(faces.tie_margin_px) else round(faces.tie_margin_px, 3)}
+        per_tangent = faces.tangency_px / (2 * len(hulls)) if hulls else 0.0
+        if per_tangent > MAX_TANGENCY_PX:
+            raise AutoFailure(f"unreliable epipole: {faces.support} face corners agree on it, but the objects' "
+                              f"silhouettes miss its epipolar tangents by {per_tangent:.1f} px on average (allows "
+                              f"{MAX_TANGENCY_PX}); see overlay_a.png and overlay_b.png")
+        if faces.tie_margin_px < TIE_MARGIN_PX:
+            raise AutoFailure(f"unreliable epipole: two directions more than 5 degrees apart are each supported by "
+                              f"{faces.support} face corners, and the silhouettes' tangency tells them apart by only "
+                              f"{faces.tie_margin_px:.2f} px (needs {TIE_MARGIN_PX}); see overlay_a.png and overlay_b.png")
         if faces.rival_support >= faces.support:
             det.warnings.append(f"epipole: a direction more than 5 degrees away is supported by {faces.rival_support} "
-                                f"face corners, as many as the chosen one ({faces.support}); check overlay_b.png")
+                                f"face corners, as many as the chosen one ({faces.support}); the silhouettes' tangency "
+                                f"chose, by {faces.tie_margin_px:.2f} px")
         return faces.e_b
     near_a = cv2.dilate((la > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     near_b = cv2.dilate((lb > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
@@ -304,6 +316,8 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
 
 
 CORNER_TOL_PX = 6.0
+TIE_MARGIN_PX = 1.0  # tangency (px) that must separate equally supported epipole directions
+MAX_TANGENCY_PX = 5.0  # mean miss per silhouette tangent; 0.4-1.5 px on the bundled scenes
 
 
 def onto_epipolar_lines(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
@@ -402,7 +416,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with timer.stage("faces"):
         pairings = face_pairs(img_a, img_b, regions, H0, det)
     with timer.stage("epipole"):
-        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), pairings, config, det)
+        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), pairings, config, det, regions)
     with timer.stage("vertices"):
         objects = [o for k, r in enumerate(regions) if (o := object_from_corners(k, r, pairings, H0, e_b, config, det))]
         if not objects:

@@ -123,3 +123,18 @@ def test_merge_corners_averages_a_shared_corner():
 def test_face_options_are_validated(field, value):
     with pytest.raises(ValueError, match=field):
         FaceOptions(**{field: value})
+
+
+def test_silhouette_tangency_tells_the_true_epipole(box_pair):
+    """Under the true epipole the silhouettes' epipolar tangents correspond; turned 20 degrees they do not."""
+    from detectors.faces import tangent_residual_px
+    from detectors.silhouettes import mask_hull
+
+    _, _, mask_a, _, _, mask_b, _, H, e_true = box_pair
+    hulls = [(mask_hull(mask_a), mask_hull(mask_b))]
+    centre = np.argwhere(mask_b).mean(axis=0)[::-1]
+    c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
+    d = e_true[:2] - centre * e_true[2]
+    turned = np.array([*(centre * e_true[2] + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])), e_true[2]])
+    assert tangent_residual_px(H, e_true, hulls) < 3.0  # two tangents, rasterised masks
+    assert tangent_residual_px(H, turned, hulls) > 3 * tangent_residual_px(H, e_true, hulls) + 3.0

@@ -127,3 +127,20 @@ def test_bad_toml_is_one_line(tmp_path, box, capsys):
 
 def test_presets_set_the_detector_budget():
     assert resolve("fast").detect.max_side < resolve("balanced").detect.max_side < resolve("accurate").detect.max_side
+
+
+def test_blurred_pair_fails_clearly_instead_of_a_wrong_shadow(tmp_path, capsys):
+    """Gaussian blur of 2 px merges the objects' faces: the face corners then agree on a wrong
+    epipole that the silhouettes' tangency rejects (BENCHMARKS.md §7c). Exit 4, one line."""
+    sc = load_scene("multi_objects")
+    paths = []
+    for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
+        p = tmp_path / f"{name}.png"
+        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(src)), (0, 0), 2.0))
+        paths.append(p)
+    out = tmp_path / "out"
+    assert main(["run", str(paths[0]), str(paths[1]), "--out", str(out)]) == EXIT_DETECTION_FAILED
+    err = _one_line(capsys.readouterr().err)
+    assert "unreliable epipole" in err
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "failed" and not (out / "visibility_a.npy").exists()
