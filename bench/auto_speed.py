@@ -1,0 +1,88 @@
+"""Speed of the automatic run on an 800x600 pair, against SIFT + matching + MAGSAC alone.
+
+The bundled ``box_markers`` pair is resized to 800x600 (``cv2.INTER_CUBIC``) and
+written to a temporary folder. In one process, alternating so that load drifts hit
+both alike, it times (median of ``--repeats``):
+
+- ``baseline``: OpenCV SIFT detect on both images, ratio-test matching
+  (``detectors.registry.detect_and_match``) and ``cv2.findHomography`` with
+  ``cv2.USAC_MAGSAC``: what any plane-based tool pays at least;
+- ``run_auto``: the whole automatic run with the given preset, outputs written.
+
+Then the cold CLI time: ``shadowpair run A B --out DIR`` in a fresh interpreter
+(imports included), median of three.
+
+    python bench/auto_speed.py [--preset balanced] [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from detectors.features import FeatureOptions  # noqa: E402
+from detectors.registry import detect_and_match  # noqa: E402
+from pipeline.auto import run_auto  # noqa: E402
+from pipeline.config import resolve  # noqa: E402
+from pipeline.scenes import load_scene  # noqa: E402
+
+
+def baseline(img_a: np.ndarray, img_b: np.ndarray) -> int:
+    _, _, m = detect_and_match(img_a, img_b, "opencv_sift", FeatureOptions())
+    H, inliers = cv2.findHomography(m.xy_a, m.xy_b, cv2.USAC_MAGSAC, 2.0)
+    return int(inliers.sum()) if inliers is not None else 0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="balanced")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    sc = load_scene("box_markers")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        paths = []
+        for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
+            p = tmp / f"{name}.png"
+            cv2.imwrite(str(p), cv2.resize(cv2.imread(str(src)), (800, 600), interpolation=cv2.INTER_CUBIC))
+            paths.append(p)
+        imgs = [cv2.imread(str(p)) for p in paths]
+        config = resolve(args.preset)
+        run_auto(paths[0], paths[1], tmp / "warm", config)  # imports, caches
+        base_t, auto_t, stages = [], [], []
+        for k in range(args.repeats):
+            t = time.perf_counter()
+            baseline(*imgs)
+            base_t.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            result = run_auto(paths[0], paths[1], tmp / f"out{k}", config)
+            auto_t.append(time.perf_counter() - t)
+            stages.append(result.report["timings_s"])
+        cold = []
+        for k in range(3):
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(paths[0]), str(paths[1]), "--out",
+                            str(tmp / f"cold{k}"), "--preset", args.preset], check=True, capture_output=True,
+                           cwd=Path(__file__).resolve().parents[1])
+            cold.append(time.perf_counter() - t)
+    b, a = statistics.median(base_t), statistics.median(auto_t)
+    print(f"800x600 box_markers, preset {args.preset}, median of {args.repeats}")
+    print(f"baseline SIFT + match + MAGSAC: {b:.3f} s")
+    print(f"run_auto in-process:           {a:.3f} s  ({a / b:.1f}x the baseline)")
+    keys = stages[0].keys()
+    print("stages (median s): " + ", ".join(f"{k} {statistics.median(s[k] for s in stages):.3f}" for k in keys))
+    print(f"cold CLI (python -m pipeline.cli run ...): {statistics.median(cold):.2f} s (median of 3)")
+
+
+if __name__ == "__main__":
+    main()
