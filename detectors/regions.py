@@ -213,10 +213,42 @@ def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterat
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
     cv2.setRNGSeed(0)  # grabCut seeds its colour models by k-means on OpenCV's global RNG
     cv2.grabCut(np.ascontiguousarray(colour), mask, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
-    fg = ((mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)).astype(np.float32)
+    fg = (mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)
     if scale < 1.0:
-        fg = cv2.resize(fg, (w, h), interpolation=cv2.INTER_LINEAR)
-    return ((fg > 0.5) | sure_fg) & ~sure_bg
+        fg = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
+        fg = _refine_band(image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), fg, sure_fg, sure_bg,
+                          band_px=int(np.ceil(2.0 / scale)))
+    return (fg | sure_fg) & ~sure_bg
+
+
+def _refine_band(colour: np.ndarray, fg: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray,
+                 band_px: int, iterations: int = 2) -> np.ndarray:
+    """A coarse mask's outline recut at full resolution, in a band of ``band_px`` about it.
+
+    The cut runs on the crop around the band only, with the mask's inside as certain
+    object and the outside beyond the band as certain background: its colour models
+    are local to the objects, which is what an outline needs.
+    """
+    k = np.ones((2 * band_px + 1, 2 * band_px + 1), np.uint8)
+    inside = cv2.erode(fg.astype(np.uint8), k) > 0
+    outside = ~(cv2.dilate(fg.astype(np.uint8), k) > 0)
+    if not inside.any() or outside.all():
+        return fg
+    mask = np.where(fg, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
+    mask[inside | sure_fg] = cv2.GC_FGD
+    mask[outside | sure_bg] = cv2.GC_BGD
+    ys, xs = np.nonzero(~outside)
+    pad = 4 * band_px
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, fg.shape[0])
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, fg.shape[1])
+    crop = np.ascontiguousarray(mask[y0:y1, x0:x1])
+    if not (crop == cv2.GC_BGD).any() or not (crop == cv2.GC_FGD).any():
+        return fg
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.grabCut(np.ascontiguousarray(colour[y0:y1, x0:x1]), crop, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    out = fg.copy()
+    out[y0:y1, x0:x1] = (crop == cv2.GC_FGD) | (crop == cv2.GC_PR_FGD)
+    return out
 
 
 def _components(mask: np.ndarray, min_area: float) -> np.ndarray:

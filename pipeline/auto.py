@@ -141,19 +141,19 @@ class FoundPlane:
     matches: int
 
 
-def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: float) -> FoundPlane | None:
+def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: float) -> tuple[FoundPlane, np.ndarray] | None:
+    """A marker group's plane refitted with the unclaimed matches it explains, and those matches (a mask)."""
     H = fit_homography(xa, xb)
     if isinstance(H, Failed):
         return None
     near = (transfer_error(H, matches.xy_a, matches.xy_b) < threshold) & ~claimed
-    claimed |= near
     all_a = np.concatenate([xa, matches.xy_a[near]])
     all_b = np.concatenate([xb, matches.xy_b[near]])
     H = fit_homography(all_a, all_b)
     if isinstance(H, Failed):
         return None
     names = tuple(ids) + tuple(f"f{i}" for i in np.flatnonzero(near))
-    return FoundPlane(name, H, names, all_a, all_b, len(ids) // 4, int(near.sum()))
+    return FoundPlane(name, H, names, all_a, all_b, len(ids) // 4, int(near.sum())), near
 
 
 def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detection) -> list[FoundPlane]:
@@ -170,10 +170,17 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detec
     planes = []
     if cfg.markers:
         for name, ids, xa, xb in _marker_planes(img_a, img_b, det):
-            p = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
+            found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
+            if found is None:
+                continue
+            p, near = found
             # one marker's four corners extrapolate poorly: it needs the matches to confirm it
-            if p is not None and (p.markers >= 2 or p.matches >= cfg.min_plane_inliers):
+            if p.markers >= 2 or p.matches >= cfg.min_plane_inliers:
                 planes.append(p)
+                claimed |= near
+            else:  # its matches stay free for the MAGSAC planes below
+                det.warnings.append(f"plane of {name} left out: one marker, confirmed by {p.matches} matches, "
+                                    f"needs {cfg.min_plane_inliers} (detect.min_plane_inliers)")
     rest = np.flatnonzero(~claimed)
     fit_reason = f"{len(rest)} matches left by the markers, a plane needs {cfg.min_plane_inliers}"
     if len(planes) < cfg.max_planes and len(rest) >= cfg.min_plane_inliers:

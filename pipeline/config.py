@@ -120,9 +120,9 @@ class DetectConfig:
         polygon_tol_px: silhouette polygons fit the mask boundary to this (detection pixels).
         base_px: a matched vertex with less plane parallax than this is a base point.
         grabcut_scale: the object step's graph cut runs on images resized by this, in
-            (0, 1]. 0.5 makes the mask step about 3x faster for about 0.01 less mask IoU,
-            but the face corners then fail on three bundled scenes (BENCHMARKS.md §7), so
-            every preset keeps 1.
+            (0, 1], and the outline is then recut at full resolution in a band. 0.5 makes
+            the object step 2-3x faster for about 0.01 less mask IoU, but the face
+            corners are sensitive to it (BENCHMARKS.md §7): ``fast`` uses 0.5, the others 1.
     """
 
     features: str = "opencv_sift"
@@ -175,7 +175,10 @@ PRESETS: dict[str, Config] = {
     # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md §4), so
     # every preset uses it. "fast" skips the refinement (about 17 ms per pair on the
     # bundled scenes, at the cost of the accuracy it buys on noisy points, §6) and
-    # detects on images of at most 1000 px and 2000 keypoints; "accurate" allows 200
+    # detects on images of at most 1000 px and 2000 keypoints, with the object step's
+    # graph cut at half resolution (2.0-4.1 s instead of 2.6-6.3 s per bundled pair, but
+    # room_corner loses its object and box_markers A falls 0.96 -> 0.87 IoU, §7b);
+    # "accurate" allows 200
     # refinement iterations and detects at up to 2400 px with 8000 keypoints.
     "fast": Config(preset="fast", refine=RefineConfig(enabled=False),
                    detect=DetectConfig(max_side=1000, max_keypoints=2000)),

@@ -90,3 +90,13 @@ def test_object_masks_do_not_depend_on_opencv_global_rng(box_masks):
     cv2.randu(np.zeros((100, 100), np.float32), 0, 1)  # move the global state on
     la2, lb2, _, _ = object_masks(a, b, [H])
     assert np.array_equal(la, la2) and np.array_equal(lb, lb2)
+
+
+def test_half_resolution_cut_keeps_the_outline(box_masks):
+    """grabcut_scale 0.5: the cut at half size, then the outline recut at full size in a band."""
+    sc, a, b, H, (la, lb, _, _) = box_masks
+    ha, hb, _, _ = object_masks(a, b, [H], RegionOptions(grabcut_scale=0.5))
+    assert _iou(ha > 0, sc.truth.object_id_a >= 0) > 0.9 and _iou(hb > 0, sc.truth.object_id_b >= 0) > 0.9
+    assert _iou(ha > 0, la > 0) > 0.97
+    with pytest.raises(ValueError, match="grabcut_scale"):
+        RegionOptions(grabcut_scale=0.0)
