@@ -122,7 +122,7 @@ class DetectConfig:
         grabcut_scale: the object step's graph cut runs on images resized by this, in
             (0, 1], and the outline is then recut at full resolution in a band. 0.5 makes
             the object step 2-3x faster for about 0.01 less mask IoU, but the face
-            corners are sensitive to it (BENCHMARKS.md §7): ``fast`` uses 0.5, the others 1.
+            corners are sensitive to it (BENCHMARKS.md §7b), so every preset keeps 1.
     """
 
     features: str = "opencv_sift"
@@ -175,9 +175,9 @@ PRESETS: dict[str, Config] = {
     # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md §4), so
     # every preset uses it. "fast" skips the refinement (about 17 ms per pair on the
     # bundled scenes, at the cost of the accuracy it buys on noisy points, §6) and
-    # detects on images of at most 1000 px and 2000 keypoints, with the object step's
-    # graph cut at half resolution (2.0-4.1 s instead of 2.6-6.3 s per bundled pair, but
-    # room_corner loses its object and box_markers A falls 0.96 -> 0.87 IoU, §7b);
+    # detects on images of at most 1000 px and 2000 keypoints (the object step's graph cut
+    # at half resolution would save another 1-2 s per pair, but box_markers A falls
+    # 0.96 -> 0.88 IoU and hard B 0.94 -> 0.80, §7b, so it stays at full resolution);
     # "accurate" allows 200
     # refinement iterations and detects at up to 2400 px with 8000 keypoints.
     "fast": Config(preset="fast", refine=RefineConfig(enabled=False),
