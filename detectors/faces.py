@@ -242,10 +242,17 @@ class _Corners:
         return np.abs((L * self.xb[None]).sum(axis=2)) / np.maximum(np.linalg.norm(L[..., :2], axis=2), 1e-12)
 
     def support(self, E: np.ndarray, tol: float) -> np.ndarray:
-        """(h,) total support of each epipole: per face pair, its best matching's agreeing corners."""
-        worst = np.maximum.reduceat(self.residuals(E), self.starts, axis=1)
-        votes = np.where(worst < tol, self.counts[None], 0)
-        return np.maximum.reduceat(votes, self.face_starts, axis=1).sum(axis=1)
+        """(h,) total support of each epipole: per face pair, its best matching's agreeing corners.
+
+        Scored in chunks of at most ~1e6 epipole-corner pairs, so memory stays bounded.
+        """
+        step = max(1, 1_000_000 // len(self.xb))
+        out = np.empty(len(E), np.int64)
+        for s in range(0, len(E), step):
+            worst = np.maximum.reduceat(self.residuals(E[s:s + step]), self.starts, axis=1)
+            votes = np.where(worst < tol, self.counts[None], 0)
+            out[s:s + step] = np.maximum.reduceat(votes, self.face_starts, axis=1).sum(axis=1)
+        return out
 
     def chosen(self, e: np.ndarray, tol: float) -> list[Pairing]:
         """Each face pair's best matching under one epipole (none where no matching agrees)."""
@@ -253,7 +260,7 @@ class _Corners:
         votes = np.where(worst < tol, self.counts, 0)
         out = []
         for lo, hi in zip(self.face_starts, [*self.face_starts[1:], len(votes)]):
-            j = lo + int(np.argmax(votes[lo:hi]))
+            j = lo + int(np.lexsort((worst[lo:hi], -votes[lo:hi]))[0])  # most votes, then the tightest
             if votes[j] > 0:
                 out.append(self.pairings[j])
         return out
@@ -266,9 +273,15 @@ def _hypotheses(H_ab: np.ndarray, pairings: list[Pairing], max_pairs: int, rng: 
     singles = np.zeros((len(lines), 2 * width, 3))
     for i, ln in enumerate(lines):
         singles[i, :len(ln)] = ln
-    i, j = np.triu_indices(len(lines), 1)
+    n = len(lines)
     face = np.array([p.face for p in pairings])
-    keep = face[i] != face[j]
+    if n * (n - 1) // 2 <= 4 * max_pairs:
+        i, j = np.triu_indices(n, 1)
+    else:  # draw pairs directly: all n^2 / 2 of them would not fit for large n
+        i, j = rng.integers(0, n, (2, 4 * max_pairs))
+        i, j = np.minimum(i, j), np.maximum(i, j)
+        i, j = np.unique(np.stack([i, j]), axis=1)
+    keep = (face[i] != face[j]) & (i != j)
     i, j = i[keep], j[keep]
     if len(i) > max_pairs:
         pick = rng.choice(len(i), max_pairs, replace=False)
@@ -302,15 +315,35 @@ def tangent_residual_px(H_ab: np.ndarray, e_b: np.ndarray, hulls: list[tuple[np.
     to_b = np.linalg.inv(H_ab).T
     total = 0.0
     for hull_a, hull_b in hulls:
-        lines = np.cross(homogeneous(hull_a), e_a)
-        lines /= np.maximum(np.linalg.norm(lines[:, :2], axis=1, keepdims=True), 1e-12)
-        ref = lines[0]
-        side = lines[:, :2] @ np.array([-ref[1], ref[0]])  # order the lines by angle about e_a
-        for line in (lines[int(np.argmin(side))], lines[int(np.argmax(side))]):
+        touching = _tangent_points(hull_a, e_a)
+        if touching is None:
+            return float("inf")  # the epipole inside a silhouette: no tangents
+        for x in touching:
+            line = np.cross(np.append(x, 1.0), e_a)
             lb = to_b @ line
             d = homogeneous(hull_b) @ (lb / max(np.linalg.norm(lb[:2]), 1e-12))
             total += min(abs(d.max()), abs(d.min())) if d.max() * d.min() >= 0 else min(-d.min(), d.max())
     return float(total)
+
+
+def _tangent_points(hull: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The two points of a convex outline where the lines from the point ``e`` touch it (None: inside).
+
+    For a finite ``e`` the outline's directions from it are ordered by their signed
+    angle to the direction of the outline's centre (all within 180 degrees of it when
+    ``e`` is outside); for ``e`` at infinity the lines are parallel, and the extremes
+    are along their normal.
+    """
+    centre = hull.mean(axis=0)
+    if abs(e[2]) > 1e-12 * np.linalg.norm(e[:2]):
+        p = e[:2] / e[2]
+        if cv2.pointPolygonTest(hull.astype(np.float32).reshape(-1, 1, 2), (float(p[0]), float(p[1])), False) >= 0:
+            return None
+        ref, v = centre - p, hull - p
+        angle = np.arctan2(ref[0] * v[:, 1] - ref[1] * v[:, 0], v @ ref)
+    else:
+        angle = hull @ np.array([-e[1], e[0]])
+    return hull[int(np.argmin(angle))], hull[int(np.argmax(angle))]
 
 
 def epipole_from_faces(H_ab: np.ndarray, pairings: list[Pairing], centre: np.ndarray,
@@ -332,7 +365,7 @@ def epipole_from_faces(H_ab: np.ndarray, pairings: list[Pairing], centre: np.nda
         return Failed("no face is seen in both views with the same colour")
     corners = _Corners(H_ab, pairings)
     E = _hypotheses(H_ab, pairings, max_pairs, np.random.default_rng(seed))
-    total = np.concatenate([corners.support(E[s:s + 2000], options.tol_px) for s in range(0, len(E), 2000)])
+    total = corners.support(E, options.tol_px)
     candidates = []
     for k in np.argsort(-total, kind="stable")[:30]:
         e = _refit(H_ab, corners, E[k], options.tol_px)
@@ -364,21 +397,24 @@ def pairings_for_epipole(H_ab: np.ndarray, pairings: list[Pairing], e_b: np.ndar
     return _Corners(H_ab, pairings).chosen(np.asarray(e_b, float), options.tol_px) if pairings else []
 
 
-def merge_corners(chosen: list[Pairing], radius_px: float = 2.5) -> tuple[np.ndarray, np.ndarray]:
-    """One (x_a, x_b) per object corner: a corner shared by several faces is averaged."""
-    xa, xb = [], []
+def merge_corners(chosen: list[Pairing], radius_px: float = 4.5) -> tuple[np.ndarray, np.ndarray]:
+    """One (x_a, x_b) per object corner: a corner that several faces share is averaged in both views.
+
+    Corners are grouped by their A position (within ``radius_px`` of the group's mean,
+    1.5 times the faces' 3 px outline tolerance); B positions of one group are averaged.
+    """
+    groups: list[tuple[list, list]] = []
     for p in chosen:
         for a, b in zip(p.x_a, p.x_b):
-            for k, (ya, yb) in enumerate(zip(xa, xb)):
-                if np.linalg.norm(ya[-1] - a) < radius_px and np.linalg.norm(yb[-1] - b) < radius_px:
-                    ya.append(a)
-                    yb.append(b)
+            for ga, gb in groups:
+                if np.linalg.norm(np.mean(ga, axis=0) - a) < radius_px:
+                    ga.append(a)
+                    gb.append(b)
                     break
             else:
-                xa.append([a])
-                xb.append([b])
-    return (np.array([np.mean(v, axis=0) for v in xa]).reshape(-1, 2),
-            np.array([np.mean(v, axis=0) for v in xb]).reshape(-1, 2))
+                groups.append(([a], [b]))
+    return (np.array([np.mean(ga, axis=0) for ga, _ in groups]).reshape(-1, 2),
+            np.array([np.mean(gb, axis=0) for _, gb in groups]).reshape(-1, 2))
 
 
 def _refit(H_ab: np.ndarray, corners: _Corners, e: np.ndarray, tol: float) -> np.ndarray:

@@ -301,6 +301,9 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
             raise AutoFailure(f"unreliable epipole: two directions more than 5 degrees apart are each supported by "
                               f"{faces.support} face corners, and the silhouettes' tangency tells them apart by only "
                               f"{faces.tie_margin_px:.2f} px (needs {TIE_MARGIN_PX}); see overlay_a.png and overlay_b.png")
+        if len({p.face for p in faces.chosen}) == 1:
+            det.warnings.append(f"epipole: its {faces.support} agreeing corners all come from one face seen in both "
+                                "views; with one face a wrong corner matching cannot be outvoted")
         if faces.rival_support >= faces.support:
             det.warnings.append(f"epipole: a direction more than 5 degrees away is supported by {faces.rival_support} "
                                 f"face corners, as many as the chosen one ({faces.support}); the silhouettes' tangency "

@@ -138,3 +138,25 @@ def test_silhouette_tangency_tells_the_true_epipole(box_pair):
     turned = np.array([*(centre * e_true[2] + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])), e_true[2]])
     assert tangent_residual_px(H, e_true, hulls) < 3.0  # two tangents, rasterised masks
     assert tangent_residual_px(H, turned, hulls) > 3 * tangent_residual_px(H, e_true, hulls) + 3.0
+
+
+@pytest.mark.parametrize("roll", range(4))
+def test_tangency_of_a_wide_silhouette_near_the_epipole(roll):
+    """Seen from an epipole close by, a silhouette spans more than 90 degrees: the tangents must
+    still be the extreme lines, wherever the outline starts (review finding)."""
+    from detectors.faces import tangent_residual_px
+
+    square = np.roll(np.array([[0.0, 0], [100, 0], [100, 100], [0, 100]]), roll, axis=0)
+    assert tangent_residual_px(np.eye(3), np.array([50.0, -10.0, 1.0]), [(square, square)]) < 1e-9
+    assert tangent_residual_px(np.eye(3), np.array([50.0, 50.0, 1.0]), [(square, square)]) == np.inf
+
+
+def test_a_tie_in_votes_goes_to_the_tighter_matching():
+    """Two matchings of one face pair agree with the epipole: the one nearer its lines is chosen."""
+    H = np.eye(3)
+    e = np.array([1.0, 0.0, 0.0])  # epipolar lines horizontal
+    xa = np.array([[0.0, 0], [10, 20], [20, 40]])
+    exact = Pairing(0, 0, xa, xa + [30, 0], np.ones(3, bool))
+    loose = Pairing(0, 0, xa, xa + [30, 2.5], np.ones(3, bool))
+    assert pairings_for_epipole(H, [loose, exact], e)[0] is exact
+    assert pairings_for_epipole(H, [exact, loose], e)[0] is exact
