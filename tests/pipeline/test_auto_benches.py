@@ -1,0 +1,57 @@
+"""The automatic-run benches (bench/auto_*.py) on the smallest inputs that exercise them."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.scenes import load_scene
+
+BENCH = Path(__file__).resolve().parents[2] / "bench"
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def degradation():
+    return _load("auto_degradation")
+
+
+def test_degradations_keep_the_image_format_and_grow_with_the_level(degradation):
+    img = np.random.default_rng(0).integers(0, 256, (60, 80, 3), dtype=np.uint8)
+    for kind, levels in degradation.LEVELS.items():
+        errs = []
+        for level in levels:
+            out = degradation.degrade(img, kind, level, seed=1)
+            assert out.shape == img.shape and out.dtype == np.uint8
+            errs.append(np.abs(out.astype(float) - img).mean())
+        # ordered from mild to strong (JPEG quality falls as the damage grows)
+        assert errs == sorted(errs), (kind, errs)
+    assert np.array_equal(degradation.degrade(img, "blur_sigma_px", 0.0, 0), img)
+    assert np.array_equal(degradation.degrade(img, "noise_sigma", 0.0, 0), img)
+
+
+def test_epipole_error_is_zero_for_the_true_epipole_and_90_for_a_turned_one():
+    auto_run = _load("auto_run")
+    sc = load_scene("box_markers")
+    truth = np.append(sc.cameras["b"].project(sc.cameras["a"].centre[None])[0], 1.0)
+    assert auto_run._epipole_error_deg({"epipole_b": list(truth / np.linalg.norm(truth))}, sc) < 1e-6
+    c = np.array([sc.width / 2, sc.height / 2, 1.0])
+    d = truth[:2] / truth[2] - c[:2]
+    turned = np.array([c[0] - d[1], c[1] + d[0], 1.0])
+    assert abs(auto_run._epipole_error_deg({"epipole_b": list(turned)}, sc) - 90.0) < 1e-6
+    assert np.isnan(auto_run._epipole_error_deg({}, sc))
+
+
+def test_degradation_run_one_reports_a_failure_line(tmp_path, degradation):
+    """Blur of 3 px: no plane is found, and the row carries the failure, not a score."""
+    row = degradation.run_one(load_scene("box_markers"), "blur_sigma_px", 3.0, tmp_path)
+    assert row["status"] == "failed" and "no receiving plane" in row["message"]
