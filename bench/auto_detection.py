@@ -56,8 +56,9 @@ def evaluate(name: str) -> dict:
         row["paired"] = len(pair_objects(la, lb, planes[base].H_ab))
         s = time.perf_counter()
         pairs = pair_objects(la, lb, planes[base].H_ab)
-        pairings = face_pairs(a, b, object_regions(la, lb, pairs), planes[base].H_ab, det)
-        e_b = find_epipole(a, b, planes, base, (la, lb), pairings, cfg, det)
+        regions = object_regions(la, lb, pairs)
+        pairings = face_pairs(a, b, regions, planes[base].H_ab, det)
+        e_b = find_epipole(a, b, planes, base, (la, lb), regions, pairings, cfg, det)
         t["epipole"] = time.perf_counter() - s
         truth = np.append(sc.cameras["b"].project(sc.cameras["a"].centre[None])[0], 1.0)
         row["epipole_deg"] = _angle_deg(e_b, truth, np.array([a.shape[1] / 2, a.shape[0] / 2]))

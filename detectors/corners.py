@@ -22,7 +22,7 @@ from shadow.failure import Failed
 from .features import check_mask, to_gray
 from .types import Polygon
 
-__all__ = ["CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon"]
+__all__ = ["CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon", "outline_distance"]
 
 
 @dataclass(frozen=True)
@@ -126,7 +126,7 @@ def _densify(poly: np.ndarray, step_px: float) -> np.ndarray:
     return np.concatenate([a + np.arange(n)[:, None] / n * (b - a) for a, b, n in zip(poly, nxt, counts)])
 
 
-def _to_outline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+def outline_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """(N,) exact distance of (N, 2) points to the closed (V, 2) polygon outline."""
     a, b = poly, np.roll(poly, -1, axis=0)
     ab = b - a
@@ -143,7 +143,7 @@ class _Boundary:
         self.step_px = step_px
 
     def hausdorff(self, poly: np.ndarray) -> float:
-        forward = _to_outline(self.points, poly).max()
+        forward = outline_distance(self.points, poly).max()
         backward = self.tree.query(_densify(poly, self.step_px))[0].max()
         return float(max(forward, backward))
 

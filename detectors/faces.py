@@ -31,10 +31,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from shadow.epipolar import epipolar_residuals_px, parallax_lines, parallax_px
 from shadow.failure import Failed
 from shadow.projective import homogeneous
 
 from .corners import fit_polygon
+from .silhouettes import transfer
 
 __all__ = ["FaceOptions", "Face", "Pairing", "FaceEpipole", "face_polygons", "face_pairings", "epipole_from_faces",
            "pairings_for_epipole", "merge_corners",
@@ -167,11 +169,6 @@ def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = Fa
     return faces
 
 
-def _transfer(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    m = homogeneous(xy) @ H.T
-    return m[:, :2] / m[:, 2:3]
-
-
 def face_pairings(faces_a: list[Face], faces_b: list[Face], H_ab: np.ndarray, face_offset: int = 0,
                   group: int = 0, options: FaceOptions = FaceOptions()) -> list[Pairing]:
     """Every order-preserving cyclic corner matching of same-coloured faces (module docstring).
@@ -192,7 +189,7 @@ def face_pairings(faces_a: list[Face], faces_b: list[Face], H_ab: np.ndarray, fa
         found = False
         for ia in itertools.combinations(range(len(pa)), k):
             xa = pa[list(ia)]
-            hxa = _transfer(H_ab, xa)
+            hxa = transfer(H_ab, xa)
             for ib in itertools.combinations(range(len(pb)), k):
                 for shift in range(k):
                     xb = np.roll(pb[list(ib)], -shift, axis=0)
@@ -206,12 +203,6 @@ def face_pairings(faces_a: list[Face], faces_b: list[Face], H_ab: np.ndarray, fa
     return out
 
 
-def _lines(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
-    """(N, 3) parallax lines ``x_b x H x_a``, normalised to unit normals."""
-    lines = np.cross(homogeneous(x_b), homogeneous(_transfer(H_ab, x_a)))
-    return lines / np.maximum(np.linalg.norm(lines[:, :2], axis=1, keepdims=True), 1e-12)
-
-
 def _meet(lines: np.ndarray) -> np.ndarray:
     """(h, K, 3) stacks of lines (zero rows ignored) to their (h, 3) least-squares meets."""
     e = np.linalg.svd(lines)[2][:, -1]
@@ -222,11 +213,10 @@ class _Corners:
     """Every pairing's off-plane corners, flattened, for scoring many epipoles at once."""
 
     def __init__(self, H_ab: np.ndarray, pairings: list[Pairing]):
-        self.H = H_ab
         self.pairings = pairings
         xa = np.vstack([p.x_a[p.off] for p in pairings])
         xb = np.vstack([p.x_b[p.off] for p in pairings])
-        self.hxa = homogeneous(_transfer(H_ab, xa))
+        self.hxa = homogeneous(transfer(H_ab, xa))
         self.xb = homogeneous(xb)
         counts = np.array([p.off.sum() for p in pairings])
         self.starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -268,7 +258,7 @@ class _Corners:
 
 def _hypotheses(H_ab: np.ndarray, pairings: list[Pairing], max_pairs: int, rng: np.random.Generator) -> np.ndarray:
     """Epipoles from single pairings and from two pairings of different faces."""
-    lines = [_lines(H_ab, p.x_a[p.off], p.x_b[p.off]) for p in pairings]
+    lines = [parallax_lines(H_ab, p.x_a[p.off], p.x_b[p.off]) for p in pairings]
     width = max(len(x) for x in lines)
     singles = np.zeros((len(lines), 2 * width, 3))
     for i, ln in enumerate(lines):
@@ -431,16 +421,11 @@ def _refit(H_ab: np.ndarray, corners: _Corners, e: np.ndarray, tol: float) -> np
             break
         xa = np.vstack([p.x_a[p.off] for p in chosen])
         xb = np.vstack([p.x_b[p.off] for p in chosen])
-        weight = np.linalg.norm(xb - _transfer(H_ab, xa), axis=1, keepdims=True)
-        e = _meet((_lines(H_ab, xa, xb) * weight)[None])[0]
+        e = _meet((parallax_lines(H_ab, xa, xb) * parallax_px(H_ab, xa, xb)[:, None])[None])[0]
     return e
 
 
 def _pairing_residuals(H_ab: np.ndarray, chosen: list[Pairing], e_b: np.ndarray) -> np.ndarray:
-    out = []
-    for p in chosen:
-        L = np.cross(homogeneous(_transfer(H_ab, p.x_a)), e_b)
-        d = np.abs((L * homogeneous(p.x_b)).sum(axis=1)) / np.maximum(np.linalg.norm(L[:, :2], axis=1), 1e-12)
-        out.append(np.where(p.off, d, 0.0))
-    return np.concatenate(out)
+    """Each chosen corner's distance to its epipolar line (0 for corners on the plane)."""
+    return np.concatenate([np.where(p.off, epipolar_residuals_px(H_ab, p.x_a, p.x_b, e_b), 0.0) for p in chosen])
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from detectors.corners import fit_polygon
+from detectors.corners import fit_polygon, outline_distance
 from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.registry import detect_and_match
@@ -32,6 +32,7 @@ from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptio
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
 from detectors.silhouettes import mask_hull, pair_objects, transfer
 from detectors.types import Matches
+from shadow.epipolar import parallax_px
 from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
 from shadow.scene import Correspondences, Plane, SceneObject
@@ -259,7 +260,7 @@ def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detect
     pairings: list[Pairing] = []
     for k, (ma, mb) in enumerate(regions):
         fa, fb = face_polygons(img_a, ma), face_polygons(img_b, mb)
-        found = face_pairings(fa, fb, H_ab, face_offset=max((p.face for p in pairings), default=-1) + 1, group=k)
+        found = face_pairings(fa, fb, H_ab, face_offset=pairings[-1].face + 1 if pairings else 0, group=k)
         det.objects.append({"id": f"object{k}", "faces": [len(fa), len(fb)], "face_pairs": len({p.face for p in found}),
                             "_faces_a": [f.polygon for f in fa], "_faces_b": [f.polygon for f in fb]})
         pairings += found
@@ -267,8 +268,8 @@ def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detect
     return pairings
 
 
-def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, pairings: list[Pairing],
-                 config: Config, det: Detection, regions: list[tuple] | None = None) -> np.ndarray:
+def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, regions: list[tuple],
+                 pairings: list[Pairing], config: Config, det: Detection) -> np.ndarray:
     """The epipole ``e_b``: a second plane's homology with the base plane, else the objects' face
     corners, else off-plane descriptor matches.
 
@@ -286,13 +287,13 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
             return e_b / np.linalg.norm(e_b)
     la, lb = labels
     ys, xs = np.nonzero(lb > 0)
-    hulls = [tuple(mask_hull(m) for m in r) for r in regions] if regions else None
+    hulls = [tuple(mask_hull(m) for m in r) for r in regions]
     faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]), hulls=hulls)
     if not isinstance(faces, Failed):
         det.epipole = {"source": "object face corners", "support": faces.support, "rival_support": faces.rival_support,
                        "hypotheses": faces.hypotheses, "tangency_px": round(faces.tangency_px, 3),
                        "tie_margin_px": None if not np.isfinite(faces.tie_margin_px) else round(faces.tie_margin_px, 3)}
-        per_tangent = faces.tangency_px / (2 * len(hulls)) if hulls else 0.0
+        per_tangent = faces.tangency_px / (2 * len(hulls))
         if per_tangent > MAX_TANGENCY_PX:
             raise AutoFailure(f"unreliable epipole: {faces.support} face corners agree on it, but the objects' "
                               f"silhouettes miss its epipolar tangents by {per_tangent:.1f} px on average (allows "
@@ -353,20 +354,12 @@ def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndar
         return np.zeros((0, 2)), np.zeros((0, 2)), polys
     pa, pb = polys[0].vertices, polys[1].vertices
     H_ba = np.linalg.inv(H_ab)
-    on_b = _outline_distance(transfer(H_ab, pa), pb) < config.detect.base_px
-    on_a = _outline_distance(transfer(H_ba, pb), pa) < config.detect.base_px
+    on_b = outline_distance(transfer(H_ab, pa), pb) < config.detect.base_px
+    on_a = outline_distance(transfer(H_ba, pb), pa) < config.detect.base_px
     xa = np.vstack([pa[on_b], transfer(H_ba, pb[on_a])])
     xb = np.vstack([transfer(H_ab, pa[on_b]), pb[on_a]])
     keep = _distinct(xa, 3.0)
     return xa[keep], xb[keep], polys
-
-
-def _outline_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """(N,) distance of points to a closed polygon outline."""
-    a, b = poly, np.roll(poly, -1, axis=0)
-    ab = b - a
-    t = np.clip(((points[:, None] - a[None]) * ab[None]).sum(axis=2) / np.maximum((ab**2).sum(axis=1), 1e-12), 0, 1)
-    return np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=2).min(axis=1)
 
 
 def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:
@@ -394,7 +387,7 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b, FaceOptions(tol_px=CORNER_TOL_PX))
     ca, cb = merge_corners(chosen)
     cb = onto_epipolar_lines(H_ab, e_b, ca, cb)
-    off = np.linalg.norm(transfer(H_ab, ca) - cb, axis=1) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
+    off = parallax_px(H_ab, ca, cb) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
     ba, bb, polys = silhouette_base_points(*regions, H_ab, config)
     record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
     xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
@@ -426,7 +419,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with timer.stage("faces"):
         pairings = face_pairs(img_a, img_b, regions, H0, det)
     with timer.stage("epipole"):
-        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), pairings, config, det, regions)
+        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
     with timer.stage("vertices"):
         objects = [o for k, r in enumerate(regions) if (o := object_from_corners(k, r, pairings, H0, e_b, config, det))]
         if not objects:

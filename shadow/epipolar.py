@@ -21,6 +21,7 @@ __all__ = [
     "fundamental_from_plane",
     "relative_affine_structure",
     "parallax_px",
+    "epipolar_residuals_px",
 ]
 
 
@@ -96,10 +97,10 @@ def fit_epipole(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, weights: np.
     e = vt[-1]
     # How far the lines are from meeting in one point: 0 when they do; two lines always do.
     conditioning = s[2] / s[1] if len(s) == 3 and s[1] > 0 else 0.0
-    return Epipole(e=e, residuals_px=_epipolar_residuals(H_ab, x_a, x_b, e), conditioning=float(conditioning))
+    return Epipole(e=e, residuals_px=epipolar_residuals_px(H_ab, x_a, x_b, e), conditioning=float(conditioning))
 
 
-def _epipolar_residuals(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+def epipolar_residuals_px(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, e_b: np.ndarray) -> np.ndarray:
     """Distance of x_b from the line through H_ab x_a and e_b, in pixels."""
     mapped = homogeneous(x_a) @ np.asarray(H_ab).T
     lines = normalize_line(np.cross(mapped, e_b))
