@@ -189,12 +189,24 @@ def plane_likeness(image: np.ndarray, plane: np.ndarray, other: np.ndarray) -> n
     return ratio[idx].astype(np.float32)
 
 
+def _seeded_grabcut(colour: np.ndarray, mask: np.ndarray, iterations: int) -> None:
+    """``cv2.grabCut`` from a label mask (updated in place), independent of what ran before.
+
+    grabCut seeds its colour models by k-means on OpenCV's global RNG, so every cut
+    reseeds it first.
+    """
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)
+    cv2.grabCut(np.ascontiguousarray(colour), mask, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+
+
 def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterations: int,
              reach_px: int, scale: float = 1.0) -> np.ndarray:
     """Objects grown from ``sure_fg`` over the undecided pixels within ``reach_px`` of it.
 
-    With ``scale`` < 1 the cut runs on a resized copy (``cv2.INTER_AREA``) and its
-    result is resized back; the seeds keep their full-resolution pixels.
+    With ``scale`` < 1 the cut runs on a resized copy (``cv2.INTER_AREA``), its result
+    is resized back and its outline recut at full resolution (:func:`_refine_band`);
+    the seeds keep their full-resolution pixels.
     """
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     mask = np.full(sure_fg.shape, cv2.GC_PR_BGD, np.uint8)
@@ -208,16 +220,14 @@ def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterat
     h, w = sure_fg.shape
     if scale < 1.0:
         small = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
-        colour = cv2.resize(colour, small, interpolation=cv2.INTER_AREA)
         mask = cv2.resize(mask, small, interpolation=cv2.INTER_NEAREST)
-    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
-    cv2.setRNGSeed(0)  # grabCut seeds its colour models by k-means on OpenCV's global RNG
-    cv2.grabCut(np.ascontiguousarray(colour), mask, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+        _seeded_grabcut(cv2.resize(colour, small, interpolation=cv2.INTER_AREA), mask, iterations)
+    else:
+        _seeded_grabcut(colour, mask, iterations)
     fg = (mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)
     if scale < 1.0:
         fg = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
-        fg = _refine_band(image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), fg, sure_fg, sure_bg,
-                          band_px=int(np.ceil(2.0 / scale)))
+        fg = _refine_band(colour, fg, sure_fg, sure_bg, band_px=int(np.ceil(2.0 / scale)))
     return (fg | sure_fg) & ~sure_bg
 
 
@@ -244,8 +254,7 @@ def _refine_band(colour: np.ndarray, fg: np.ndarray, sure_fg: np.ndarray, sure_b
     crop = np.ascontiguousarray(mask[y0:y1, x0:x1])
     if not (crop == cv2.GC_BGD).any() or not (crop == cv2.GC_FGD).any():
         return fg
-    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
-    cv2.grabCut(np.ascontiguousarray(colour[y0:y1, x0:x1]), crop, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    _seeded_grabcut(colour[y0:y1, x0:x1], crop, iterations)
     out = fg.copy()
     out[y0:y1, x0:x1] = (crop == cv2.GC_FGD) | (crop == cv2.GC_PR_FGD)
     return out
