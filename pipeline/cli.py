@@ -75,11 +75,29 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(batch)
     _add_shadow_options(batch)
 
-    bench = sub.add_parser("bench", help="chart speed against accuracy of the shadow methods on the bundled scenes")
-    bench.add_argument("--out", default="bench/out", metavar="DIR", help="where bench.csv and the charts go")
+    bench = sub.add_parser("bench", help="chart speed against accuracy of the shadow methods and of the automatic run on the bundled scenes")
+    bench.add_argument("--out", default="bench/out", metavar="DIR", help="where bench.csv, bench_auto.csv and the charts go")
     bench.add_argument("--scenes", default=None, help="comma-separated scene names (default: all but 'curved')")
     bench.add_argument("--repeats", type=int, default=3, help="timing repeats per point (median)")
-    bench.add_argument("--quick", action="store_true", help="a tiny configuration: N in {2, 8}, paper N=8, one repeat")
+    bench.add_argument("--quick", action="store_true",
+                       help="a tiny configuration: N in {2, 8}, paper N=8, one repeat; automatic part: "
+                            "opencv_sift, balanced, the first scene (unless --backends / --presets say otherwise)")
+    bench.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
+                       help="the shadow methods on the scenes' oracle correspondences (default on)")
+    bench.add_argument("--auto", action=argparse.BooleanOptionalAction, default=True,
+                       help="the automatic run for each feature backend x preset (default on)")
+    bench.add_argument("--backends", default=None, metavar="A,B",
+                       help="feature backends of the automatic part (default opencv_sift,opencv_orb,kornia_dog)")
+    bench.add_argument("--presets", default=None, metavar="A,B",
+                       help=f"presets of the automatic part (default {','.join(PRESETS)})")
+
+    stab = sub.add_parser("stability", help="where each shadow method breaks under noise, few or degenerate points, "
+                          "short baselines and degraded photos, and whether it warns")
+    stab.add_argument("--out", default="bench/stability", metavar="DIR", help="where the CSVs and stability.png go")
+    stab.add_argument("--axes", default=None, help="comma-separated axes (default: all)")
+    stab.add_argument("--seeds", type=int, default=3, help="random scenes per level")
+    stab.add_argument("--draws", type=int, default=2, help="noise draws per scene")
+    stab.add_argument("--quick", action="store_true", help="the mildest and harshest level of each axis, one seed, one draw")
 
     cfg = sub.add_parser("config", help="configuration tools")
     cfg_sub = cfg.add_subparsers(dest="config_command", parser_class=_Parser)
@@ -178,20 +196,55 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _names(value: str | None, default: list[str], available, what: str) -> list[str]:
+    """Comma-separated names (``default`` when not given), each checked against ``available``."""
+    names = value.split(",") if value else default
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise CliError(f"unknown {what} {unknown[0]!r}: expected one of {', '.join(available)}")
+    return names
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_bench, variants
+    import csv
+
+    from detectors.registry import FEATURE_BACKENDS
+
+    from .bench import AUTO_BACKENDS, auto_combos, auto_table, run_auto_bench, run_bench, variants
     from .scenes import list_scenes
 
     available = list_scenes()
-    names = args.scenes.split(",") if args.scenes else [s for s in available if s != "curved"]
-    unknown = [n for n in names if n not in available]
-    if unknown:
-        raise CliError(f"unknown scene {unknown[0]!r}: expected one of {', '.join(available)}")
+    names = _names(args.scenes, [s for s in available if s != "curved"], available, "scene")
+    backends = _names(args.backends, [AUTO_BACKENDS[0]] if args.quick else list(AUTO_BACKENDS), FEATURE_BACKENDS, "backend")
+    presets = _names(args.presets, ["balanced"] if args.quick else list(PRESETS), PRESETS, "preset")
     if args.repeats < 1:
         raise CliError(f"--repeats must be at least 1, got {args.repeats}")
-    chosen = variants(sampled=(2, 8), paper=(8,)) if args.quick else variants()
-    path = run_bench(args.out, names, chosen, 1 if args.quick else args.repeats)
-    print(f"wrote {path} and charts to {path.parent}")
+    if not (args.oracle or args.auto):
+        raise CliError("--no-oracle and --no-auto leave nothing to run")
+    repeats = 1 if args.quick else args.repeats
+    if args.oracle:
+        chosen = variants(sampled=(2, 8), paper=(8,)) if args.quick else variants()
+        path = run_bench(args.out, names, chosen, repeats)
+        print(f"wrote {path} and charts to {path.parent}")
+    if args.auto:
+        path = run_auto_bench(args.out, names[:1] if args.quick else names, auto_combos(backends, presets), repeats,
+                              log=lambda line: print(f"bench auto: {line}", file=sys.stderr, flush=True))
+        print(f"wrote {path} and {path.parent / 'chart_auto_pipeline.png'}")
+        with open(path, newline="") as fh:
+            print(auto_table(list(csv.DictReader(fh))))
+    return 0
+
+
+def _cmd_stability(args: argparse.Namespace) -> int:
+    from .stability import AXES, breakdown_table, run_study
+
+    axes = _names(args.axes, list(AXES), AXES, "axis")
+    if args.seeds < 1 or args.draws < 1:
+        raise CliError(f"--seeds and --draws must be at least 1, got {args.seeds} and {args.draws}")
+    paths = run_study(args.out, axes, args.seeds, args.draws, args.quick,
+                      progress=lambda line: print(f"stability: {line}", file=sys.stderr, flush=True))
+    print(breakdown_table(paths[1]))
+    print(f"wrote {', '.join(str(p) for p in paths)}")
     return 0
 
 
@@ -223,7 +276,7 @@ def _load_scene(name: str):
         raise CliError(str(exc)) from None
 
 
-COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "bench": _cmd_bench, "config": _cmd_config, "evaluate": _cmd_evaluate}
+COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "bench": _cmd_bench, "stability": _cmd_stability, "config": _cmd_config, "evaluate": _cmd_evaluate}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -231,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command is None:
-            raise CliError("expected a command: run, demo, batch, bench, config or evaluate (see shadowpair --help)")
+            raise CliError("expected a command: run, demo, batch, bench, stability, config or evaluate (see shadowpair --help)")
         return COMMANDS[args.command](args)
     except (CliError, ConfigError, InputError, GeometryError) as exc:
         print(f"shadowpair: error: {exc}", file=sys.stderr)

@@ -54,6 +54,9 @@ class ShadowConfig:
             to C_B (1); values outside [0, 1] extend it along the line.
         height_ratio: ``h_B / h_A``, the cameras' heights above the base plane; 0
             means "from the cameras' intrinsics when given, else 1".
+        stability_draws: bootstrap draws of the geometry under the points' own
+            noise (``shadow.uncertainty``) that warn when the shadow is unstable;
+            0 skips the check.
     """
 
     method: str = "closed-form"
@@ -62,9 +65,11 @@ class ShadowConfig:
     strength: float = 0.6
     light_range: tuple[float, float] = (0.0, 1.0)
     height_ratio: float = 0.0
+    stability_draws: int = 8
 
     def __post_init__(self) -> None:
         _choice("shadow.method", self.method, METHODS)
+        _in_range("shadow.stability_draws", self.stability_draws, 0, 1000)
         _in_range("shadow.lights", self.lights, 1, 100_000)
         _in_range("shadow.strength", self.strength, 0.0, 1.0)
         _in_range("shadow.height_ratio", self.height_ratio, 0.0, 1e6)

@@ -21,10 +21,12 @@ import numpy as np
 from shadow.composite import darken
 from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
-from shadow.homography import fit_homography, height_ratio_from_intrinsics
+from shadow.homography import fit_homography, height_ratio_from_intrinsics, transfer_error
 from shadow.render import ViewResult, view_visibility
-from shadow.refine import RefineResult, refine_correspondences
-from shadow.scene import Correspondences, ViewGeometry, base_point_warnings, check_plane_consistency, lift_objects, solve_view
+from shadow.refine import RefineResult, refine_batch, refine_correspondences
+from shadow.scene import (Correspondences, GeometryError, ViewGeometry, base_point_warnings, check_plane_consistency,
+                          lift_objects, residual_noise_px, solve_view)
+from shadow.uncertainty import Spread, shadow_spread, spread_warnings
 
 from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype, write_image
@@ -62,6 +64,7 @@ class PairSolution:
     warnings: tuple[str, ...]
     refinement: RefineResult | None = None
     correspondences: Correspondences | None = None  # as used (refined when refinement is on)
+    stability: Spread | None = None
 
 
 @dataclass(frozen=True)
@@ -109,12 +112,13 @@ def solve_pair(
         intrinsics: optional {"a": K_a, "b": K_b} to estimate the height ratio.
     """
     timer = timer or Timer()
+    raw = corr
     refinement, raw_warnings = None, []
     if config.refine.enabled:
         with timer.stage("refine"):
             # Refinement puts base points on their plane; a wrong base flag must be
             # reported from the raw data, before it is made consistent.
-            raw_warnings = base_point_warnings(corr, [fit_homography(p.points_a, p.points_b) for p in corr.planes])
+            raw_warnings = _raw_base_point_warnings(corr)
             refinement = refine_correspondences(corr, config.refine.sigma_px, config.refine.max_iter, config.refine.loss)
         corr = refinement.correspondences
     rho, source, warnings = _height_ratio(config, corr, intrinsics)
@@ -137,7 +141,34 @@ def solve_pair(
             warnings += check_plane_consistency(geom, c)
         geoms.append(geom)
         views.append(result)
-    return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)), refinement, corr)
+    with timer.stage("stability"):
+        spread = _stability(raw, corr, geoms[0], rho, shapes[0], config)
+    warnings += spread_warnings(spread) if spread else []
+    return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)), refinement, corr, spread)
+
+
+def _raw_base_point_warnings(corr: Correspondences) -> list[str]:
+    """The base-point check on the data as measured, with a tolerance from their own plane residuals."""
+    homographies = [fit_homography(p.points_a, p.points_b) for p in corr.planes]
+    residuals = [transfer_error(H, p.points_a, p.points_b) for H, p in zip(homographies, corr.planes) if not isinstance(H, Failed)]
+    return base_point_warnings(corr, homographies, residual_noise_px(residuals)[0])
+
+
+def _stability(raw: Correspondences, used: Correspondences, geom: ViewGeometry, rho: float, shape: tuple[int, int],
+               config: Config) -> Spread | None:
+    """The shadow's spread when the measured points are drawn again with their own noise and run the same way."""
+    if config.shadow.stability_draws == 0:
+        return None
+    common = (rho, config.refine.sigma_px, shape, config.shadow.light_range, config.shadow.stability_draws)
+    if raw is used:
+        return shadow_spread(used, geom, *common)
+    try:
+        raw_geom = solve_view(raw, rho)
+    except GeometryError:  # only the refined data can be solved: bootstrap those
+        return shadow_spread(used, geom, *common)
+    r = config.refine
+    return shadow_spread(raw, raw_geom, *common, reference=used,
+                         prepare=lambda cs: refine_batch(cs, r.sigma_px, r.max_iter, r.loss))
 
 
 def composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:
@@ -183,6 +214,7 @@ def report_dict(solution: PairSolution, corr: Correspondences, inputs: dict, con
         "objects": [{"id": o.id, "vertices": len(o.vertex_ids)} for o in corr.objects],
         "views": views,
         "refine": _refine_report(solution.refinement),
+        "stability": _stability_report(solution.stability),
         "timings_s": {k: round(v, 6) for k, v in timings.items()},
         "warnings": list(solution.warnings),
         "config": to_dict(config),
@@ -193,6 +225,14 @@ def _stats(values) -> dict:
     v = np.concatenate([np.ravel(x) for x in values]) if isinstance(values, tuple) else np.ravel(values)
     v = v[np.isfinite(v)]
     return {"median": float(np.median(v)), "max": float(v.max())} if len(v) else {"median": None, "max": None}
+
+
+def _stability_report(spread: Spread | None) -> dict:
+    if spread is None:
+        return {"checked": False}
+    predicted = spread.predicted_mae if np.isfinite(spread.predicted_mae) else None
+    return {"checked": True, "predicted_mae_shadow": predicted, "noise_px": spread.noise_px,
+            "failed_fraction": spread.failed, "draws": spread.draws}
 
 
 def _refine_report(result: RefineResult | None) -> dict:

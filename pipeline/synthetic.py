@@ -25,6 +25,7 @@ __all__ = [
     "box",
     "make_scene",
     "correspondences",
+    "visible_in_both",
     "ray_cast",
     "truth_visibility",
     "analytic_visibility",
@@ -247,6 +248,12 @@ def _sees(scene: Scene3D, cam: Camera, pts: np.ndarray, k: int) -> np.ndarray:
     dirs = pts - cam.centre
     hit_t, _ = _first_hit(scene, np.broadcast_to(cam.centre, pts.shape), dirs)
     return inside & (np.abs(hit_t - 1.0) < 1e-6)
+
+
+def visible_in_both(scene: Scene3D, k: int, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: which 3D points of plane k both cameras see (in the image, unoccluded)."""
+    points = np.asarray(points, dtype=np.float64)
+    return _sees(scene, scene.cameras[0], points, k) & _sees(scene, scene.cameras[1], points, k)
 
 
 def correspondences(scene: Scene3D, rng=None, noise_px: float = 0.0, n_points: int = 12) -> Correspondences:

@@ -124,6 +124,44 @@ def transfer_error(H: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarra
     return np.linalg.norm(mapped[:, :2] / mapped[:, 2:3] - dst, axis=1)
 
 
+def _transfer_jacobian(H: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(M, 2, 9): derivative of the transfer of points x (M, 2) by H with respect to H's entries."""
+    xt = homogeneous(x)
+    w = xt @ H[2]
+    u, v = (xt @ H[0]) / w, (xt @ H[1]) / w
+    J = np.zeros((len(x), 2, 9))
+    J[:, 0, 0:3] = xt / w[:, None]
+    J[:, 0, 6:9] = -(u / w)[:, None] * xt
+    J[:, 1, 3:6] = xt / w[:, None]
+    J[:, 1, 6:9] = -(v / w)[:, None] * xt
+    return J
+
+
+def transfer_leverage(H: np.ndarray, src: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Leverage of query points in the transfer by a homography fitted to ``src``, (M,).
+
+    First order, a point transferred by the least-squares ``H`` varies by ``lev``
+    times the variance of one measured point, per coordinate: the regression's
+    prediction interval widens by ``sqrt(1 + lev)`` (H&Z §5.2.6 for the covariance of
+    ``H``). Small inside a well-spread set of points, large where the transfer
+    extrapolates or the points are nearly degenerate. Computed in Hartley-normalised
+    coordinates, to which it is invariant.
+    """
+    src, query = np.asarray(src, dtype=np.float64), np.asarray(query, dtype=np.float64)
+    T = hartley_normalization(src)
+    Hn = np.asarray(H) @ np.linalg.inv(T)
+    Hn = Hn / np.linalg.norm(Hn)
+    J = _transfer_jacobian(Hn, _apply_similarity(T, src))
+    A = np.einsum("mki,mkj->ij", J, J)
+    Jq = _transfer_jacobian(Hn, _apply_similarity(T, query))
+    return np.einsum("mki,ij,mkj->m", Jq, np.linalg.pinv(A, rcond=1e-12), Jq) / 2.0
+
+
+def _apply_similarity(T: np.ndarray, x: np.ndarray) -> np.ndarray:
+    y = homogeneous(x) @ T.T
+    return y[:, :2] / y[:, 2:3]
+
+
 def height_ratio_from_intrinsics(H_ab: np.ndarray, K_a: np.ndarray, K_b: np.ndarray) -> float:
     """``rho = h_B / h_A`` from a plane homography and both cameras' intrinsics (DESIGN §2).
 

@@ -55,6 +55,7 @@ __all__ = [
     "robust_weights",
     "robust_curvature",
     "refine_correspondences",
+    "refine_batch",
 ]
 
 # Huber / Cauchy scale on each point's displacement in one view, in units of sigma.
@@ -651,6 +652,62 @@ def refine_correspondences(corr: Correspondences, sigma_px: float = 1.0, max_ite
         seconds=time.perf_counter() - start,
         warnings=tuple(_warnings(norms[0].cpu().numpy(), converged, cond_f, max_iter)),
     )
+
+
+def refine_batch(corrs: list[Correspondences], sigma_px: float = 1.0, max_iter: int = 50, loss: str = "huber", *,
+                 device: str | torch.device | None = None) -> list[Correspondences | None]:
+    """Refine copies of one set of correspondences (the same points, other values) in one batch.
+
+    What :func:`refine_correspondences` does to each, but solved together: the
+    bootstrap of :mod:`shadow.uncertainty` refines every noisy redraw of a run's
+    points, and one batched Levenberg-Marquardt costs little more than one solve
+    where eight separate ones cost eight. Only the refined correspondences come
+    back; ``None`` for a copy whose closed form cannot start (its GeometryError).
+
+    Args:
+        corrs: correspondences with identical layout (points seen in both views alike).
+        sigma_px, max_iter, loss: as :func:`refine_correspondences`.
+    """
+    if not corrs:
+        return []
+    lays = [_layout(c) for c in corrs]
+    if any(len(lay.source) != len(lays[0].source) for lay in lays):
+        raise ValueError("refine_batch needs correspondences with one layout")
+    Ta, Tb = _similarity(lays[0].xa), _similarity(lays[0].xb)
+    starts, owner = [], []
+    for i, (c, lay) in enumerate(zip(corrs, lays)):
+        try:
+            H, es, Vs, gammas = _closed_form(lay, c, Ta, Tb)
+        except GeometryError:
+            continue
+        for j in range(len(es)):
+            starts.append((H, es[j], Vs[j], gammas[j], lay))
+            owner.append(i)
+    out: list[Correspondences | None] = [None] * len(corrs)
+    if not starts:
+        return out
+    opts = {"dtype": torch.float64, "device": torch.device(device or "cpu")}
+    xa0 = torch.tensor(np.stack([_apply(Ta, st[4].xa) for st in starts]), **opts)
+    obs = Observations(
+        xa=xa0,
+        xb=torch.tensor(np.stack([_apply(Tb, st[4].xb) for st in starts]), **opts),
+        plane=torch.tensor(lays[0].plane, dtype=torch.int64, device=opts["device"]),
+        unit_px=(torch.tensor([[1.0 / Ta[0, 0], 1.0 / Tb[0, 0]]], **opts) / sigma_px).expand(len(starts), -1),
+    )
+    m0 = Model(*(torch.tensor(np.stack([st[k] for st in starts]), **opts) for k in range(3)), xa0.clone(),
+               torch.tensor(np.stack([st[3] for st in starts]), **opts))
+    with _single_thread(opts["device"]):
+        m, _, _, _, norms = _levenberg_marquardt(m0, obs, loss, max_iter)
+    cost = robust_cost(norms, loss).cpu().numpy()
+    p = predict_b(m.H, m.e, m.V, m.xa, m.gamma, obs.plane).cpu().numpy()
+    xa_n = m.xa.cpu().numpy()
+    Ta_inv, Tb_inv = np.linalg.inv(Ta), np.linalg.inv(Tb)
+    for i in set(owner):
+        rows = [r for r, o in enumerate(owner) if o == i]
+        best = min(rows, key=lambda r: cost[r])
+        xa_ref, xb_ref = _apply(Ta_inv, xa_n[best]), _apply(Tb_inv, p[best, :, :2] / p[best, :, 2:3])
+        out[i] = _rebuild(corrs[i], lays[i], xa_ref, xb_ref)
+    return out
 
 
 @contextmanager

@@ -41,6 +41,9 @@ NONE = -1  # label of pixels that show no receiving plane
 # A triangle whose vertices lie within this fraction of the scene's gamma range of
 # plane k is part of that plane (the top of a slab) and never hides it.
 COPLANAR_TOLERANCE = 1e-3
+# Median distance between the five-point and the all-points transfer of the vertices, over the
+# median trajectory length, above which the paper's shadow is reported as unreliable (BENCHMARKS.md §8).
+PENTAGON_DISAGREEMENT = 0.25
 
 
 @dataclass(frozen=True)
@@ -565,6 +568,7 @@ def _paper_plane(geom, corr, k, objects, lm, reaches, mus, out) -> list[str]:
     if not pent:
         return [f"plane '{plane.id}': {pent.reason}; the paper's method skipped it"]
     fars = _paper_far_shadows(geom, corr, k, pent)
+    warnings = _pentagon_disagreement(geom, corr, k, fars, plane.id)
     rho_k = frame.plane_height_ratio(k)
     scale = _gamma_scale(objects)
     jobs = []
@@ -596,7 +600,35 @@ def _paper_plane(geom, corr, k, objects, lm, reaches, mus, out) -> list[str]:
         buffer.next_light()
     buffer.write(len(mus))
     if unreached:
-        return [f"plane '{plane.id}': edge propagation did not reach every face ({unreached} face-lights left out)"]
+        warnings.append(f"plane '{plane.id}': edge propagation did not reach every face ({unreached} face-lights left out)")
+    return warnings
+
+
+def _pentagon_disagreement(geom: ViewGeometry, corr: Correspondences, k: int, fars, plane_id: str) -> list[str]:
+    """Warn when the five points' transfer of the vertices strays from the homography of all the plane's points.
+
+    Both transfer the other view's vertices onto plane k in this view (the shadows
+    under the light at the other camera). Five points with two of them close, or
+    three nearly in line, fold the pentagon's construction while a least-squares
+    homography stays put: the distance between the two, over the length of the
+    shadow trajectories, says how far the paper's shadow is off.
+    """
+    H_back = np.linalg.inv(geom.homographies[k])
+    gaps, lengths = [], []
+    for obj_in, far in zip(corr.objects, fars):
+        move = np.isfinite(far).all(1) & np.isfinite(obj_in.x_b).all(1) & ~(obj_in.base & (obj_in.plane == k))
+        if not move.any():
+            continue
+        m = homogeneous(obj_in.x_b[move]) @ H_back.T
+        far_h = m[:, :2] / m[:, 2:3]
+        gaps.append(np.linalg.norm(far[move] - far_h, axis=1))
+        lengths.append(np.linalg.norm(far_h - obj_in.x_a[move], axis=1))
+    if not gaps:
+        return []
+    ratio = float(np.median(np.concatenate(gaps)) / max(np.median(np.concatenate(lengths)), 1e-9))
+    if ratio > PENTAGON_DISAGREEMENT:
+        return [f"plane '{plane_id}': the paper's five reference points transfer the vertices {ratio:.0%} of a shadow's "
+                f"length away from the homography of all {len(corr.planes[k].point_ids)} points; its shadow is not reliable"]
     return []
 
 

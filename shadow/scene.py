@@ -16,7 +16,7 @@ import numpy as np
 from .failure import Failed
 from .epipolar import Epipole, fit_epipole, relative_affine_structure
 from .frame import ViewFrame, lift_plane_points
-from .homography import fit_homography, transfer_error
+from .homography import fit_homography, transfer_error, transfer_leverage
 from .projective import cofactor4, homogeneous
 
 __all__ = [
@@ -30,7 +30,14 @@ __all__ = [
     "lift_objects",
     "check_plane_consistency",
     "base_point_warnings",
+    "residual_noise_px",
 ]
+
+
+# Singular value ratio of the parallax lines above which the epipole is reported as poorly constrained.
+EPIPOLE_CONDITIONING_WARNING = 0.6
+BASE_TOLERANCE_PX = 2.0
+BASE_TOLERANCE_SIGMA = 5.3
 
 
 class GeometryError(ValueError):
@@ -217,13 +224,32 @@ def solve_view(corr: Correspondences, rho: float) -> ViewGeometry:
     e_own = -np.linalg.solve(H0, e_other)
     frame = ViewFrame(H=H0, e_other=e_other, e_own=e_own, plane_v=v, rho=float(rho))
     warnings += _frame_warnings(frame, corr, epipole)
-    warnings += base_point_warnings(corr, homographies)
+    warnings += base_point_warnings(corr, homographies, residual_noise_px(residuals)[0])
     return ViewGeometry(frame, tuple(homographies), tuple(residuals), epipole, tuple(warnings))
+
+
+def residual_noise_px(plane_residuals, epipole_residuals=()) -> tuple[float, int]:
+    """Per-point noise (px, one coordinate, one view) that the fits' residuals imply, and its degrees of freedom.
+
+    H&Z §4.2.7: a homography fitted to n points leaves ``2n - 8`` degrees of freedom of
+    residual, and a transfer residual carries the noise of both views in two
+    coordinates; the epipole's V parallax lines leave ``V - 2``.
+    """
+    sq, dof = 0.0, 0
+    for res in plane_residuals:
+        if len(res) > 4:
+            sq, dof = sq + float(np.sum(np.square(res))) / 2.0, dof + 2 * len(res) - 8
+    res = np.asarray(epipole_residuals, dtype=np.float64)
+    if len(res) > 2:
+        sq, dof = sq + float(np.sum(res**2)) / 2.0, dof + len(res) - 2
+    return (float(np.sqrt(sq / dof)) if dof > 0 else 0.0), dof
 
 
 def _frame_warnings(frame: ViewFrame, corr: Correspondences, epipole: Epipole) -> list[str]:
     warnings = []
-    if epipole.conditioning > 0.3:
+    # Above 0.6 the lines hardly agree on a point; lower ratios come from noise alone
+    # and the stability check (shadow.uncertainty) judges their effect on the shadow.
+    if epipole.conditioning > EPIPOLE_CONDITIONING_WARNING:
         warnings.append(f"epipole poorly constrained (singular value ratio {epipole.conditioning:.2f}): parallax lines nearly parallel")
     if np.median(epipole.residuals_px) > 2.0:
         warnings.append(f"parallax lines miss the epipole by {np.median(epipole.residuals_px):.1f} px (median)")
@@ -233,15 +259,25 @@ def _frame_warnings(frame: ViewFrame, corr: Correspondences, epipole: Epipole) -
     return warnings
 
 
-def base_point_warnings(corr: Correspondences, homographies: list[np.ndarray], tol_px: float = 2.0) -> list[str]:
-    """Base points seen in both views must obey their plane's homography (per plane, A -> B)."""
+def base_point_warnings(corr: Correspondences, homographies: list[np.ndarray], noise_px: float = 0.0) -> list[str]:
+    """Base points seen in both views must obey their plane's homography (per plane, A -> B).
+
+    The tolerance is :data:`BASE_TOLERANCE_PX`, or the 99.9 % prediction radius when
+    that is larger: :data:`BASE_TOLERANCE_SIGMA` times the points' noise (a transfer
+    error whose two coordinates each carry the noise of both views), widened by
+    ``sqrt(1 + leverage)`` where the homography extrapolates from its reference points
+    (:func:`shadow.homography.transfer_leverage`).
+    """
     out = []
     for obj in corr.objects:
         both = _both_views(obj.x_a, obj.x_b) & obj.base
-        if both.any() and not isinstance(homographies[obj.plane], Failed):
-            err = transfer_error(homographies[obj.plane], obj.x_a[both], obj.x_b[both])
-            worst = int(np.argmax(err))
-            if err[worst] > tol_px:
+        H = homographies[obj.plane]
+        if both.any() and not isinstance(H, Failed):
+            err = transfer_error(H, obj.x_a[both], obj.x_b[both])
+            lev = transfer_leverage(H, corr.planes[obj.plane].points_a, obj.x_a[both])
+            tol_px = np.maximum(BASE_TOLERANCE_PX, BASE_TOLERANCE_SIGMA * noise_px * np.sqrt(1.0 + lev))
+            worst = int(np.argmax(err / tol_px))
+            if err[worst] > tol_px[worst]:
                 name = np.array(obj.vertex_ids)[both][worst]
                 plane = corr.planes[obj.plane].id
                 out.append(f"object '{obj.id}': base vertex {name} is {err[worst]:.1f} px off plane '{plane}' in view B; is it really on the plane?")

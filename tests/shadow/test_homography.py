@@ -59,3 +59,22 @@ def test_height_ratio_from_intrinsics_matches_the_cameras(kind):
     H = fit_homography(xa, xb)
     rho = height_ratio_from_intrinsics(H, sc.cameras[0].K, sc.cameras[1].K)
     assert rho == pytest.approx(sc.height_ratio(), rel=1e-7)
+
+
+def test_transfer_leverage_is_the_variance_of_the_transferred_point():
+    from shadow.homography import transfer_leverage
+
+    rng = np.random.default_rng(0)
+    src = rng.uniform(0, 300, (8, 2))
+    H = np.array([[1.1, 0.1, 5.0], [0.05, 0.9, -3.0], [1e-4, 2e-4, 1.0]])
+
+    def transfer(H, x):
+        y = np.c_[x, np.ones(len(x))] @ H.T
+        return y[:, :2] / y[:, 2:]
+
+    dst = transfer(H, src)
+    query = np.array([[150.0, 150.0], [600.0, 600.0]])  # inside the points, far outside them
+    lev = transfer_leverage(H, src, query)
+    draws = np.array([transfer(fit_homography(src, dst + rng.normal(0, 1, dst.shape)), query) for _ in range(800)])
+    assert lev[0] < 1 < 50 < lev[1]
+    np.testing.assert_allclose(draws.var(axis=0).mean(axis=1), lev, rtol=0.15)

@@ -260,3 +260,21 @@ def test_start_uses_every_plane_0_match(kind, seed, n_points, sigma):
     ref = np.sqrt(((all_points(res.correspondences) - all_points(truth)) ** 2).mean())
     assert ref < raw
     assert res.converged and not res.warnings
+
+
+def test_refine_batch_matches_one_refinement_per_copy_and_skips_degenerate_ones():
+    scene = syn.make_scene("box", 3, (320, 240))
+    clean = syn.correspondences(scene, np.random.default_rng(3), 0.0, 12)
+    copies = [noisy(clean, np.random.default_rng(i), 1.0) for i in range(3)]
+    ground = copies[2].planes[0]
+    line = np.stack([np.linspace(10, 300, 12), np.full(12, 120.0)], 1)  # all on one line: no homography
+    box = copies[2].objects[0]
+    xa, xb = box.x_a.copy(), box.x_b.copy()
+    xa[box.base], xb[box.base] = line[: box.base.sum()] + 0.5, line[: box.base.sum()] + 1.5  # base vertices too
+    copies[2] = Correspondences((replace(ground, points_a=line, points_b=line + 1),), (replace(box, x_a=xa, x_b=xb),))
+    out = rf.refine_batch(copies)
+    assert out[2] is None
+    for got, corr in zip(out[:2], copies[:2]):
+        want = rf.refine_correspondences(corr).correspondences
+        assert np.abs(got.planes[0].points_b - want.planes[0].points_b).max() < 1e-3
+        assert np.nanmax(np.abs(got.objects[0].x_b - want.objects[0].x_b)) < 1e-3

@@ -1,0 +1,155 @@
+"""How much the shadow changes under the points' own noise: the warning for unstable geometry.
+
+Near-degenerate input (reference points close to a line or to each other, too few
+of them, a short baseline, noisy detections) does not stop the geometry from
+being solved; it makes the answer unstable, and the shadow then comes out wrong
+with no error raised. This module measures that instability directly, whatever
+caused it: it perturbs every 2D point by the noise the data show, solves the
+geometry and the exact visibility again, and reports the mean difference from the
+run's own visibility over the shadow region: the same score the benchmarks use
+against the truth, predicted without the truth.
+
+The noise is the residuals' estimate (H&Z §4.2.7: a homography fitted to n points
+leaves ``2n - 8`` degrees of freedom of residual, the epipole's lines ``V - 2``),
+shrunk towards the detectors' stated noise. A parametric bootstrap rather than
+first-order propagation, because the instability to be caught is where the
+first-order terms fail (a homography that flips near its horizon, a lifted vertex
+that crosses the light's height).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+
+from .render import view_visibility
+from .scene import Correspondences, GeometryError, ViewGeometry, lift_objects, residual_noise_px, solve_view
+
+__all__ = ["Spread", "noise_estimate_px", "shadow_spread", "spread_warnings",
+           "SPREAD_WARNING", "SHADOW_LEVEL"]
+
+# Predicted shadow-region MAE that earns a warning; the stability study's breakdown
+# level (BENCHMARKS.md §8), where the study also measures how often it is right.
+SPREAD_WARNING = 0.3
+# Visibility below which a pixel belongs to the shadow region (as pipeline.evaluate scores it).
+SHADOW_LEVEL = 0.98
+# The stated noise counts as this many degrees of freedom of residual.
+PRIOR_DOF = 2
+# Larger images are bootstrapped at this many pixels on their long side (the study's
+# 320 x 240 scale): the shadow-region MAE barely depends on the resolution, the time does.
+BOOTSTRAP_SIDE = 320
+
+
+@dataclass(frozen=True)
+class Spread:
+    """The bootstrap's verdict.
+
+    Attributes:
+        predicted_mae: mean over draws of the visibility change over the shadow region.
+        noise_px: the per-point noise that was simulated.
+        failed: the fraction of draws whose geometry could not be solved.
+        draws: how many draws were made.
+    """
+
+    predicted_mae: float
+    noise_px: float
+    failed: float
+    draws: int
+
+
+def noise_estimate_px(geom: ViewGeometry, corr: Correspondences, sigma_px: float) -> float:
+    """The residuals' noise shrunk towards the stated ``sigma_px``.
+
+    The posterior mean of a scaled inverse chi-square whose prior is the stated noise
+    worth :data:`PRIOR_DOF` degrees of freedom: many residuals speak for themselves, a
+    handful barely move the prior.
+    """
+    s, dof = residual_noise_px(geom.plane_residuals_px, geom.epipole.residuals_px)
+    return float(np.sqrt((dof * s**2 + PRIOR_DOF * sigma_px**2) / (dof + PRIOR_DOF)))
+
+
+def _perturbed(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
+    def n(x):
+        return x + rng.normal(0.0, sigma, x.shape)
+
+    planes = tuple(replace(p, points_a=n(p.points_a), points_b=n(p.points_b)) for p in corr.planes)
+    objects = tuple(replace(o, x_a=n(o.x_a), x_b=n(o.x_b)) for o in corr.objects)
+    return Correspondences(planes, objects)
+
+
+def _scaled(corr: Correspondences, s: float) -> Correspondences:
+    """Pixel coordinates of an image resized by ``s`` (pixel centres at integers)."""
+    if s == 1.0:
+        return corr
+
+    def f(x):
+        return None if x is None else (x + 0.5) * s - 0.5
+
+    planes = tuple(replace(p, points_a=f(p.points_a), points_b=f(p.points_b), region_a=f(p.region_a),
+                           region_b=f(p.region_b)) for p in corr.planes)
+    objects = tuple(replace(o, x_a=f(o.x_a), x_b=f(o.x_b)) for o in corr.objects)
+    return Correspondences(planes, objects)
+
+
+def _exact(corr: Correspondences, rho: float, shape, mu_range) -> np.ndarray:
+    geom = solve_view(corr, rho)
+    objects, _ = lift_objects(geom, corr)
+    return view_visibility(geom, corr, objects, shape, mu_range, "exact").visibility
+
+
+def _shadow_mae(pred: np.ndarray, ref: np.ndarray) -> float:
+    region = (pred < SHADOW_LEVEL) | (ref < SHADOW_LEVEL)
+    return float(np.abs(pred[region] - ref[region]).mean()) if region.any() else 0.0
+
+
+def shadow_spread(corr: Correspondences, geom: ViewGeometry, rho: float, sigma_px: float, shape: tuple[int, int],
+                  mu_range: tuple[float, float] = (0.0, 1.0), draws: int = 8, seed: int = 0, *,
+                  reference: Correspondences | None = None,
+                  prepare: Callable[[list[Correspondences]], list[Correspondences | None]] | None = None) -> Spread:
+    """Bootstrap the exact visibility of view A under the data's own noise.
+
+    Args:
+        corr: the correspondences as measured.
+        geom: ``solve_view(corr, rho)`` (its residuals give the noise).
+        rho: the height ratio used.
+        sigma_px: the detectors' stated per-point noise (px).
+        shape: (H, W) of image A.
+        mu_range: the light range, from camera A (0) to B (1).
+        draws: bootstrap draws (each one exact visibility at :data:`BOOTSTRAP_SIDE`, 2-4 ms).
+        reference: the correspondences the run drew its shadow from, when it changed
+            them (the refined ones); default ``corr``.
+        prepare: what the run did to the measured points before drawing (the
+            refinement), applied to all perturbed draws at once so that the spread
+            is the run's own; ``None`` for a draw it could not handle.
+    """
+    noise = noise_estimate_px(geom, corr, sigma_px)
+    s = min(1.0, BOOTSTRAP_SIDE / max(shape))
+    small = (max(1, round(shape[0] * s)), max(1, round(shape[1] * s)))
+    ref = _exact(_scaled(reference or corr, s), rho, small, mu_range)
+    rng = np.random.default_rng(seed)
+    drawn = [_perturbed(corr, rng, noise) for _ in range(draws)]
+    drawn = prepare(drawn) if prepare else drawn
+    maes, failed = [], 0
+    for d in drawn:
+        try:
+            if d is None:
+                raise GeometryError("the run's preparation failed")
+            maes.append(_shadow_mae(_exact(_scaled(d, s), rho, small, mu_range), ref))
+        except GeometryError:
+            failed += 1
+    predicted = float(np.mean(maes)) if maes else float("inf")
+    return Spread(predicted, noise, failed / draws if draws else 0.0, draws)
+
+
+def spread_warnings(spread: Spread) -> list[str]:
+    """The warning when the shadow is unstable under the data's own noise."""
+    if spread.failed > 0.25:
+        return [f"geometry unstable: {spread.failed:.0%} of re-solves with {spread.noise_px:.1f} px of point noise fail; "
+                "the shadow is not reliable"]
+    if not spread.predicted_mae <= SPREAD_WARNING:
+        return [f"shadow unstable: {spread.noise_px:.1f} px of point noise changes the shadow by "
+                f"{spread.predicted_mae:.2f} on average (limit {SPREAD_WARNING:g}); check the reference points' "
+                "spread, their number and the baseline"]
+    return []
