@@ -184,8 +184,9 @@ PRESETS: dict[str, Config] = {
     # at half resolution would save another 1-2 s per pair, but box_markers A falls
     # 0.96 -> 0.88 IoU and hard B 0.94 -> 0.80, §7b, so it stays at full resolution);
     # "accurate" allows 200
-    # refinement iterations and detects at up to 2400 px with 8000 keypoints.
-    "fast": Config(preset="fast", refine=RefineConfig(enabled=False),
+    # refinement iterations and detects at up to 2400 px with 8000 keypoints. The stability
+    # check (§8) costs 0.2-0.5 s per run; "fast" redraws 4 times instead of 8.
+    "fast": Config(preset="fast", refine=RefineConfig(enabled=False), shadow=ShadowConfig(stability_draws=4),
                    detect=DetectConfig(max_side=1000, max_keypoints=2000)),
     "balanced": Config(preset="balanced"),
     "accurate": Config(preset="accurate", refine=RefineConfig(max_iter=200),
