@@ -38,12 +38,12 @@ def _epipole_error_deg(report: dict, scene) -> float:
     return float(np.degrees(np.arccos(min(1.0, abs(d1 @ d2) / np.linalg.norm(d1) / np.linalg.norm(d2)))))
 
 
-def score(name: str, preset: str, out_root: Path) -> dict:
+def score(name: str, preset: str, out_root: Path, assignments: list[str] = ()) -> dict:
     sc = load_scene(name)
     out = out_root / name
     start = time.perf_counter()
     try:
-        result = run_auto(sc.image_a_path, sc.image_b_path, out, resolve(preset))
+        result = run_auto(sc.image_a_path, sc.image_b_path, out, resolve(preset, assignments=list(assignments)))
     except AutoFailure as exc:
         return {"scene": name, "failed": str(exc), "seconds": time.perf_counter() - start}
     row = {"scene": name, "seconds": time.perf_counter() - start, "stages": result.report.get("timings_s", {}),
@@ -60,13 +60,15 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="*", default=list_scenes())
     ap.add_argument("--preset", default="balanced")
     ap.add_argument("--json", help="also write the rows here")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override, as shadowpair run's (e.g. refine.enabled=false)")
     args = ap.parse_args()
     rows = []
     print("| scene | any-shadow IoU a / b | shadow MAE a / b | epipole (source, error deg) | s total | s per stage |")
     print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
-            r = score(name, args.preset, Path(tmp))
+            r = score(name, args.preset, Path(tmp), args.set)
             rows.append(r)
             if "failed" in r:
                 print(f"| {name} | failed: {r['failed'][:100]} | | | {r['seconds']:.1f} | |")
