@@ -180,14 +180,15 @@ PRESETS: dict[str, Config] = {
     # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md §4), so
     # every preset uses it. "fast" skips the refinement (about 17 ms per pair on the
     # bundled scenes, at the cost of the accuracy it buys on noisy points, §6) and
-    # detects on images of at most 1000 px and 2000 keypoints (the object step's graph cut
+    # detects on images of at most 1000 px, with the same 4000 keypoints (with 2000 the
+    # ground of room_corner loses its plane and the shadow goes wrong, §4b; the object step's graph cut
     # at half resolution would save another 1-2 s per pair, but box_markers A falls
     # 0.96 -> 0.88 IoU and hard B 0.94 -> 0.80, §7b, so it stays at full resolution);
     # "accurate" allows 200
     # refinement iterations and detects at up to 2400 px with 8000 keypoints. The stability
     # check (§8) costs 0.2-0.5 s per run; "fast" redraws 4 times instead of 8.
     "fast": Config(preset="fast", refine=RefineConfig(enabled=False), shadow=ShadowConfig(stability_draws=4),
-                   detect=DetectConfig(max_side=1000, max_keypoints=2000)),
+                   detect=DetectConfig(max_side=1000)),
     "balanced": Config(preset="balanced"),
     "accurate": Config(preset="accurate", refine=RefineConfig(max_iter=200),
                        detect=DetectConfig(max_side=2400, max_keypoints=8000)),
