@@ -18,7 +18,6 @@ import tempfile
 from pathlib import Path
 
 import cv2
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -26,6 +25,7 @@ from pipeline.auto import AutoFailure, run_auto  # noqa: E402
 from pipeline.config import resolve  # noqa: E402
 from pipeline.evaluate import evaluate_run  # noqa: E402
 from pipeline.scenes import load_scene  # noqa: E402
+from pipeline.stability import degrade  # noqa: E402
 
 LEVELS = {
     "blur_sigma_px": (0.0, 1.0, 2.0, 3.0),
@@ -34,22 +34,15 @@ LEVELS = {
 }
 
 
-def degrade(img: np.ndarray, kind: str, level: float, seed: int) -> np.ndarray:
-    """A degraded copy of an 8-bit BGR image."""
-    if kind == "blur_sigma_px":
-        return cv2.GaussianBlur(img, (0, 0), level) if level > 0 else img.copy()
-    if kind == "jpeg_quality":
-        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(level)])
-        return cv2.imdecode(buf, cv2.IMREAD_COLOR)
-    noise = np.random.default_rng(seed).normal(0.0, level, img.shape)
-    return np.clip(img.astype(np.float64) + noise, 0, 255).astype(np.uint8)
+# This bench's names for pipeline.stability.degrade's kinds.
+KINDS = {"blur_sigma_px": "blur", "jpeg_quality": "jpeg", "noise_sigma": "noise"}
 
 
 def run_one(scene, kind: str, level: float, tmp: Path) -> dict:
     paths = []
     for k, src in enumerate((scene.image_a_path, scene.image_b_path)):
         p = tmp / f"{'ab'[k]}.png"
-        cv2.imwrite(str(p), degrade(cv2.imread(str(src)), kind, level, seed=k))
+        cv2.imwrite(str(p), degrade(cv2.imread(str(src)), KINDS[kind], level, seed=k))
         paths.append(p)
     out = tmp / "out"
     row = {"scene": scene.name, "kind": kind, "level": level}

@@ -44,7 +44,6 @@ import platform
 import statistics
 import sys
 import time
-from dataclasses import replace
 from multiprocessing import Pool
 from pathlib import Path
 
@@ -56,6 +55,7 @@ sys.path.insert(0, str(ROOT))
 from pipeline import synthetic as syn  # noqa: E402
 from pipeline.config import apply_overrides, resolve  # noqa: E402
 from pipeline.run import solve_pair  # noqa: E402
+from pipeline.stability import add_noise  # noqa: E402
 from shadow.refine import refine_correspondences  # noqa: E402
 from shadow.scene import Correspondences, GeometryError  # noqa: E402
 
@@ -66,19 +66,6 @@ KINDS = ("box", "wall")
 METHODS = ("closed-form", "refined", "paper", "paper-refined")
 SHADOW_LEVEL = 0.98
 CHARTS = ROOT / "bench" / "charts"
-
-
-def add_noise(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
-    """Gaussian noise on every 2D point of both views (as ``synthetic.correspondences`` does)."""
-    if sigma == 0:
-        return corr
-
-    def n(x):
-        return x + rng.normal(0.0, sigma, x.shape)
-
-    planes = tuple(replace(p, points_a=n(p.points_a), points_b=n(p.points_b)) for p in corr.planes)
-    objects = tuple(replace(o, x_a=n(o.x_a), x_b=n(o.x_b)) for o in corr.objects)
-    return Correspondences(planes, objects)
 
 
 def cached_truth(scene: syn.Scene3D, kind: str, seed: int, cache: Path) -> tuple[np.ndarray, np.ndarray]:

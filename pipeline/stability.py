@@ -39,7 +39,8 @@ from typing import Callable
 
 import numpy as np
 
-from shadow.scene import Correspondences, GeometryError, Plane
+from shadow.scene import Correspondences, GeometryError
+from shadow.uncertainty import perturbed
 
 from . import synthetic as syn
 from .config import Config, apply_overrides, resolve
@@ -255,16 +256,8 @@ SYNTHETIC_AXES = ("noise", "points", "collinear", "close_pair", "baseline", "epi
 
 
 def add_noise(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
-    """Gaussian noise of sigma px on every 2D point of both views."""
-    if sigma <= 0:
-        return corr
-
-    def n(x):
-        return x + rng.normal(0.0, sigma, x.shape)
-
-    planes = tuple(replace(p, points_a=n(p.points_a), points_b=n(p.points_b)) for p in corr.planes)
-    objects = tuple(replace(o, x_a=n(o.x_a), x_b=n(o.x_b)) for o in corr.objects)
-    return Correspondences(planes, objects)
+    """Gaussian noise of sigma px on every 2D point of both views (none for sigma <= 0)."""
+    return perturbed(corr, rng, sigma) if sigma > 0 else corr
 
 
 def method_configs(base: Config | None = None) -> dict[str, Config]:

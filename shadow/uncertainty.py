@@ -27,7 +27,7 @@ import numpy as np
 from .render import view_visibility
 from .scene import Correspondences, GeometryError, ViewGeometry, lift_objects, residual_noise_px, solve_view
 
-__all__ = ["Spread", "noise_estimate_px", "shadow_spread", "spread_warnings",
+__all__ = ["Spread", "noise_estimate_px", "perturbed", "shadow_spread", "spread_warnings",
            "SPREAD_WARNING", "SHADOW_LEVEL"]
 
 # Predicted shadow-region MAE that earns a warning; the stability study's breakdown
@@ -70,7 +70,9 @@ def noise_estimate_px(geom: ViewGeometry, corr: Correspondences, sigma_px: float
     return float(np.sqrt((dof * s**2 + PRIOR_DOF * sigma_px**2) / (dof + PRIOR_DOF)))
 
 
-def _perturbed(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
+def perturbed(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
+    """A copy with Gaussian noise of ``sigma`` px on every 2D point of both views."""
+
     def n(x):
         return x + rng.normal(0.0, sigma, x.shape)
 
@@ -129,7 +131,7 @@ def shadow_spread(corr: Correspondences, geom: ViewGeometry, rho: float, sigma_p
     small = (max(1, round(shape[0] * s)), max(1, round(shape[1] * s)))
     ref = _exact(_scaled(reference or corr, s), rho, small, mu_range)
     rng = np.random.default_rng(seed)
-    drawn = [_perturbed(corr, rng, noise) for _ in range(draws)]
+    drawn = [perturbed(corr, rng, noise) for _ in range(draws)]
     drawn = prepare(drawn) if prepare else drawn
     maes, failed = [], 0
     for d in drawn:

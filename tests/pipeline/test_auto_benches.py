@@ -30,13 +30,13 @@ def test_degradations_keep_the_image_format_and_grow_with_the_level(degradation)
     for kind, levels in degradation.LEVELS.items():
         errs = []
         for level in levels:
-            out = degradation.degrade(img, kind, level, seed=1)
+            out = degradation.degrade(img, degradation.KINDS[kind], level, seed=1)
             assert out.shape == img.shape and out.dtype == np.uint8
             errs.append(np.abs(out.astype(float) - img).mean())
         # ordered from mild to strong (JPEG quality falls as the damage grows)
         assert errs == sorted(errs), (kind, errs)
-    assert np.array_equal(degradation.degrade(img, "blur_sigma_px", 0.0, 0), img)
-    assert np.array_equal(degradation.degrade(img, "noise_sigma", 0.0, 0), img)
+    assert np.array_equal(degradation.degrade(img, "blur", 0.0, 0), img)
+    assert np.array_equal(degradation.degrade(img, "noise", 0.0, 0), img)
 
 
 def test_epipole_error_is_zero_for_the_true_epipole_and_90_for_a_turned_one():

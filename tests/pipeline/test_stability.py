@@ -8,7 +8,7 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import apply_overrides, resolve
 from pipeline.run import solve_pair
-from pipeline.stability import AXES, BREAK_MAE, DetectionFailed, SYNTHETIC_AXES, add_noise, breakdowns, run_study
+from pipeline.stability import AXES, BREAK_MAE, DetectionFailed, add_noise, breakdowns, run_study
 from shadow.scene import GeometryError
 
 
