@@ -35,6 +35,8 @@ __all__ = ["Spread", "noise_estimate_px", "perturbed", "shadow_spread", "spread_
 SPREAD_WARNING = 0.3
 # Visibility below which a pixel belongs to the shadow region (as pipeline.evaluate scores it).
 SHADOW_LEVEL = 0.98
+# After half the draws, a predicted MAE below this fraction of the limit ends the check.
+EARLY_STOP_FRACTION = 1 / 3
 # The stated noise counts as this many degrees of freedom of residual.
 PRIOR_DOF = 2
 # Larger images are bootstrapped at this many pixels on their long side (the study's
@@ -50,7 +52,8 @@ class Spread:
         predicted_mae: mean over draws of the visibility change over the shadow region.
         noise_px: the per-point noise that was simulated.
         failed: the fraction of draws whose geometry could not be solved.
-        draws: how many draws were made.
+        draws: how many draws were made (half of those asked when the first half
+            was far inside the limit).
     """
 
     predicted_mae: float
@@ -132,17 +135,22 @@ def shadow_spread(corr: Correspondences, geom: ViewGeometry, rho: float, sigma_p
     ref = _exact(_scaled(reference or corr, s), rho, small, mu_range)
     rng = np.random.default_rng(seed)
     drawn = [perturbed(corr, rng, noise) for _ in range(draws)]
-    drawn = prepare(drawn) if prepare else drawn
-    maes, failed = [], 0
-    for d in drawn:
-        try:
-            if d is None:
-                raise GeometryError("the run's preparation failed")
-            maes.append(_shadow_mae(_exact(_scaled(d, s), rho, small, mu_range), ref))
-        except GeometryError:
-            failed += 1
+    maes, failed, done = [], 0, 0
+    # Half the draws first; a shadow far inside the limit after them needs no more
+    # (the other half cannot move the mean past the limit unless they are ~5x worse).
+    for batch in (drawn[: (draws + 1) // 2], drawn[(draws + 1) // 2:]):
+        if done and not failed and maes and np.mean(maes) < SPREAD_WARNING * EARLY_STOP_FRACTION:
+            break
+        for d in (prepare(batch) if prepare and batch else batch):
+            done += 1
+            try:
+                if d is None:
+                    raise GeometryError("the run's preparation failed")
+                maes.append(_shadow_mae(_exact(_scaled(d, s), rho, small, mu_range), ref))
+            except GeometryError:
+                failed += 1
     predicted = float(np.mean(maes)) if maes else float("inf")
-    return Spread(predicted, noise, failed / draws if draws else 0.0, draws)
+    return Spread(predicted, noise, failed / done if done else 0.0, done)
 
 
 def spread_warnings(spread: Spread) -> list[str]:

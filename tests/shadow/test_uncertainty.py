@@ -38,8 +38,9 @@ def test_few_residuals_barely_move_the_stated_noise():
 def test_well_spread_points_give_a_stable_shadow_and_no_warning():
     corr = _noisy(1, 0.3, 20)
     spread = shadow_spread(corr, solve_view(corr, 1.0), 1.0, 0.3, SHAPE, draws=6)
-    assert spread.failed == 0 and spread.draws == 6
-    assert 0 < spread.predicted_mae < SPREAD_WARNING / 2
+    # Far inside the limit after half the draws: the check stops there.
+    assert spread.failed == 0 and spread.draws == 3
+    assert 0 < spread.predicted_mae < SPREAD_WARNING / 3
     assert spread_warnings(spread) == []
 
 
@@ -49,6 +50,8 @@ def test_the_spread_grows_with_the_noise():
     s_high = shadow_spread(high, solve_view(high, 1.0), 1.0, 0.3, SHAPE, draws=6)
     assert s_high.noise_px > 3 * s_low.noise_px
     assert s_high.predicted_mae > 2 * s_low.predicted_mae
+    if s_high.predicted_mae > SPREAD_WARNING / 3:
+        assert s_high.draws == 6  # not far inside the limit: every draw is made
 
 
 def test_warnings_name_the_instability():
