@@ -61,7 +61,8 @@ class Detection:
     markers: dict = field(default_factory=dict)
     inliers: list = field(default_factory=list)       # per plane (x_a, x_b)
     labels: tuple | None = None                        # object labels (A, B)
-    plane_labels: tuple | None = None
+    plane_labels: tuple | None = None                  # best-explaining plane per pixel (A, B)
+    confirmed_labels: tuple | None = None              # the same where a plane confirms the pixel, else -1
     epipole: dict = field(default_factory=dict)
     objects: list = field(default_factory=list)        # per object dicts with polygons
     warnings: list = field(default_factory=list)
@@ -222,6 +223,7 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config,
     la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, RegionOptions(grabcut_scale=config.detect.grabcut_scale))
     det.labels = (la, lb)
     det.plane_labels = (ev_a.label, ev_b.label)
+    det.confirmed_labels = tuple(np.where(ev.confirmed, ev.label, -1).astype(np.int8) for ev in (ev_a, ev_b))
     det.counts["objects_a"], det.counts["objects_b"] = int(la.max()), int(lb.max())
     if la.max() == 0 or lb.max() == 0:
         raise AutoFailure(f"no object: {int(la.max())} regions off the planes in A, {int(lb.max())} in B; "
@@ -329,6 +331,9 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
 CORNER_TOL_PX = 6.0
 TIE_MARGIN_PX = 1.0  # tangency (px) that must separate equally supported epipole directions
 MAX_TANGENCY_PX = 5.0  # mean miss per silhouette tangent; 0.4-1.5 px on the bundled scenes
+# A base point needs this fraction of the pixels outside its silhouette within the radius to be its plane's.
+TOUCH_RADIUS_PX = 6
+TOUCH_FRACTION = 0.25
 
 
 def onto_epipolar_lines(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
@@ -345,9 +350,40 @@ def onto_epipolar_lines(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b:
     return out
 
 
-def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndarray, config: Config) -> tuple:
+def touches_plane(points: np.ndarray, mask: np.ndarray, labels: np.ndarray | None, plane: int,
+                  radius: int = TOUCH_RADIUS_PX) -> np.ndarray:
+    """(N,) bool: is plane ``plane`` what the image shows just outside the silhouette near each point?
+
+    A contact point of an object with its plane has that plane beside it. A silhouette
+    vertex higher up can transfer onto the other view's outline by chance (the plane's
+    homography maps it to the plane point hidden behind the object); beside it is a
+    wall or another object. At least :data:`TOUCH_FRACTION` of the pixels outside the
+    mask within ``radius`` must be ones the plane explains (``labels``: the plane's
+    index where ``PlaneEvidence.confirmed``, else -1). A point with nothing outside
+    the mask around it, or off the image, is kept (nothing to judge by).
+    """
+    out = np.ones(len(points), bool)
+    if labels is None:
+        return out
+    h, w = mask.shape
+    for i, (x, y) in enumerate(np.rint(points)):
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        x0, x1, y0, y1 = max(int(x) - radius, 0), min(int(x) + radius + 1, w), max(int(y) - radius, 0), min(int(y) + radius + 1, h)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        outside = ~mask[y0:y1, x0:x1]
+        if outside.any():
+            out[i] = (labels[y0:y1, x0:x1][outside] == plane).mean() >= TOUCH_FRACTION
+    return out
+
+
+def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndarray, config: Config,
+                           labels: tuple | None = None, plane: int = 0) -> tuple:
     """Silhouette polygon vertices on the plane: a vertex of A whose transfer lies on B's outline, and
-    the other way round. Returns matching (N, 2) points in A and B, and the two polygon fits."""
+    the other way round, where the plane is seen beside them in both views (:func:`touches_plane`,
+    with ``labels`` the views' plane labels). Returns matching (N, 2) points in A and B, and the
+    two polygon fits."""
     tol = config.detect.polygon_tol_px
     polys = [fit_polygon(m, tol, max_vertices=24) for m in (mask_a, mask_b)]
     if any(isinstance(p, Failed) for p in polys):
@@ -359,6 +395,8 @@ def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndar
     xa = np.vstack([pa[on_b], transfer(H_ba, pb[on_a])])
     xb = np.vstack([transfer(H_ab, pa[on_b]), pb[on_a]])
     keep = _distinct(xa, 3.0)
+    if labels is not None:
+        keep &= touches_plane(xa, mask_a, labels[0], plane) & touches_plane(xb, mask_b, labels[1], plane)
     return xa[keep], xb[keep], polys
 
 
@@ -372,7 +410,7 @@ def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:
 
 
 def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray,
-                        e_b: np.ndarray, config: Config, det: Detection) -> SceneObject | None:
+                        e_b: np.ndarray, config: Config, det: Detection, base: int = 0) -> SceneObject | None:
     """One object: its face corners that agree with the epipole, and its silhouette's base points.
 
     The base points are the silhouette polygon's vertices on the plane. The silhouette's
@@ -388,7 +426,7 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     ca, cb = merge_corners(chosen)
     cb = onto_epipolar_lines(H_ab, e_b, ca, cb)
     off = parallax_px(H_ab, ca, cb) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
-    ba, bb, polys = silhouette_base_points(*regions, H_ab, config)
+    ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base)
     record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
     xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
     is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
@@ -421,7 +459,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with timer.stage("epipole"):
         e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
     with timer.stage("vertices"):
-        objects = [o for k, r in enumerate(regions) if (o := object_from_corners(k, r, pairings, H0, e_b, config, det))]
+        objects = [o for k, r in enumerate(regions) if (o := object_from_corners(k, r, pairings, H0, e_b, config, det, base))]
         if not objects:
             raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched "
                               "vertices and one off the plane (see the report's detection.objects)")

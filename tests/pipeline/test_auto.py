@@ -144,3 +144,19 @@ def test_blurred_pair_fails_clearly_instead_of_a_wrong_shadow(tmp_path, capsys):
     assert "unreliable epipole" in err
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "failed" and not (out / "visibility_a.npy").exists()
+
+
+def test_a_base_point_needs_its_plane_beside_it():
+    from pipeline.auto import touches_plane
+
+    mask = np.zeros((60, 60), bool)
+    mask[10:40, 20:40] = True  # an object standing on plane 0 (below it), against plane 1 (above)
+    labels = np.full((60, 60), -1, np.int8)
+    labels[40:, :] = 0
+    labels[:25, :] = 1
+    points = np.array([[30.0, 40.0], [39.5, 12.0], [30.0, 25.0], [np.nan, np.nan]])
+    # the foot touches plane 0; a top corner has plane 1 beside it; inside the mask there is
+    # nothing outside it to judge by, and neither for a point that is not there
+    np.testing.assert_array_equal(touches_plane(points, mask, labels, 0), [True, False, True, True])
+    assert touches_plane(points, mask, labels, 1)[1]
+    assert touches_plane(points, mask, None, 0).all()
