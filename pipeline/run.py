@@ -25,8 +25,8 @@ from shadow.homography import fit_homography, height_ratio_from_intrinsics, tran
 from shadow.render import ViewResult, view_visibility
 from shadow.refine import RefineResult, refine_batch, refine_correspondences
 from shadow.scene import (Correspondences, GeometryError, ViewGeometry, base_point_warnings, check_plane_consistency,
-                          lift_objects, residual_noise_px, solve_view)
-from shadow.uncertainty import Spread, shadow_spread, spread_warnings
+                          lift_objects, shrunk_noise_px, solve_view)
+from shadow.uncertainty import Spread, refined_noise_px, shadow_spread, spread_warnings
 
 from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype, write_image
@@ -118,7 +118,7 @@ def solve_pair(
         with timer.stage("refine"):
             # Refinement puts base points on their plane; a wrong base flag must be
             # reported from the raw data, before it is made consistent.
-            raw_warnings = _raw_base_point_warnings(corr)
+            raw_warnings = _raw_base_point_warnings(corr, config.refine.sigma_px)
             refinement = refine_correspondences(corr, config.refine.sigma_px, config.refine.max_iter, config.refine.loss)
         corr = refinement.correspondences
     rho, source, warnings = _height_ratio(config, corr, intrinsics)
@@ -131,7 +131,7 @@ def solve_pair(
     ):
         name = "ab"[view]
         with timer.stage("geometry"):
-            geom = solve_view(c, r)
+            geom = solve_view(c, r, config.refine.sigma_px)
             lifted, lift_warnings = lift_objects(geom, c)
         with timer.stage(f"visibility_{name}"):
             result = view_visibility(geom, c, lifted, shape, mus, method, config.shadow.lights)
@@ -142,33 +142,39 @@ def solve_pair(
         geoms.append(geom)
         views.append(result)
     with timer.stage("stability"):
-        spread = _stability(raw, corr, geoms[0], rho, shapes[0], config)
-    warnings += spread_warnings(spread) if spread else []
+        spread, unchecked = _stability(raw, corr, geoms[0], rho, shapes[0], config, refinement)
+    warnings += (spread_warnings(spread) if spread else []) + unchecked
     return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)), refinement, corr, spread)
 
 
-def _raw_base_point_warnings(corr: Correspondences) -> list[str]:
+def _raw_base_point_warnings(corr: Correspondences, sigma_px: float) -> list[str]:
     """The base-point check on the data as measured, with a tolerance from their own plane residuals."""
     homographies = [fit_homography(p.points_a, p.points_b) for p in corr.planes]
     residuals = [transfer_error(H, p.points_a, p.points_b) for H, p in zip(homographies, corr.planes) if not isinstance(H, Failed)]
-    return base_point_warnings(corr, homographies, residual_noise_px(residuals)[0])
+    return base_point_warnings(corr, homographies, shrunk_noise_px(residuals, (), sigma_px))
 
 
 def _stability(raw: Correspondences, used: Correspondences, geom: ViewGeometry, rho: float, shape: tuple[int, int],
-               config: Config) -> Spread | None:
+               config: Config, refinement: RefineResult | None) -> tuple[Spread | None, list[str]]:
     """The shadow's spread when the measured points are drawn again with their own noise and run the same way."""
     if config.shadow.stability_draws == 0:
-        return None
+        return None, []
     common = (rho, config.refine.sigma_px, shape, config.shadow.light_range, config.shadow.stability_draws)
-    if raw is used:
-        return shadow_spread(used, geom, *common)
     try:
-        raw_geom = solve_view(raw, rho)
-    except GeometryError:  # only the refined data can be solved: bootstrap those
-        return shadow_spread(used, geom, *common)
-    r = config.refine
-    return shadow_spread(raw, raw_geom, *common, reference=used,
-                         prepare=lambda cs: refine_batch(cs, r.sigma_px, r.max_iter, r.loss))
+        if raw is used:
+            return shadow_spread(used, geom, *common), []
+        # The refinement's corrections give the noise robustly (a mismatch it down-weighted
+        # is not noise); the refined points' own residuals are zero by design.
+        noise = refined_noise_px(refinement, raw, config.refine.sigma_px)
+        try:
+            raw_geom = solve_view(raw, rho, config.refine.sigma_px)
+        except GeometryError:  # only the refined data can be solved: bootstrap those
+            return shadow_spread(used, geom, *common, noise_px=noise), []
+        r = config.refine
+        return shadow_spread(raw, raw_geom, *common, reference=used, noise_px=noise,
+                             prepare=lambda cs: refine_batch(cs, r.sigma_px, r.max_iter, r.loss)), []
+    except GeometryError as exc:
+        return None, [f"stability not checked: {exc}"]
 
 
 def composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:
@@ -230,8 +236,11 @@ def _stats(values) -> dict:
 def _stability_report(spread: Spread | None) -> dict:
     if spread is None:
         return {"checked": False}
-    predicted = spread.predicted_mae if np.isfinite(spread.predicted_mae) else None
-    return {"checked": True, "predicted_mae_shadow": predicted, "noise_px": spread.noise_px,
+
+    def finite(v):
+        return float(v) if np.isfinite(v) else None
+
+    return {"checked": True, "predicted_mae_shadow": finite(spread.predicted_mae), "noise_px": finite(spread.noise_px),
             "failed_fraction": spread.failed, "draws": spread.draws}
 
 

@@ -671,8 +671,8 @@ def refine_batch(corrs: list[Correspondences], sigma_px: float = 1.0, max_iter: 
     if not corrs:
         return []
     lays = [_layout(c) for c in corrs]
-    if any(len(lay.source) != len(lays[0].source) for lay in lays):
-        raise ValueError("refine_batch needs correspondences with one layout")
+    if any(lay.source != lays[0].source or not np.array_equal(lay.plane, lays[0].plane) for lay in lays):
+        raise ValueError("refine_batch needs correspondences with one layout (the same points seen in both views)")
     Ta, Tb = _similarity(lays[0].xa), _similarity(lays[0].xb)
     starts, owner = [], []
     for i, (c, lay) in enumerate(zip(corrs, lays)):
@@ -698,7 +698,7 @@ def refine_batch(corrs: list[Correspondences], sigma_px: float = 1.0, max_iter: 
                torch.tensor(np.stack([st[3] for st in starts]), **opts))
     with _single_thread(opts["device"]):
         m, _, _, _, norms = _levenberg_marquardt(m0, obs, loss, max_iter)
-    cost = robust_cost(norms, loss).cpu().numpy()
+    cost = np.nan_to_num(robust_cost(norms, loss).cpu().numpy(), nan=np.inf)
     p = predict_b(m.H, m.e, m.V, m.xa, m.gamma, obs.plane).cpu().numpy()
     xa_n = m.xa.cpu().numpy()
     Ta_inv, Tb_inv = np.linalg.inv(Ta), np.linalg.inv(Tb)

@@ -31,6 +31,7 @@ __all__ = [
     "check_plane_consistency",
     "base_point_warnings",
     "residual_noise_px",
+    "shrunk_noise_px",
 ]
 
 
@@ -38,6 +39,12 @@ __all__ = [
 EPIPOLE_CONDITIONING_WARNING = 0.6
 BASE_TOLERANCE_PX = 2.0
 BASE_TOLERANCE_SIGMA = 5.3
+# Medians of chi-square with 2 and 1 degrees of freedom; the stated noise's weight in degrees of freedom.
+CHI2_2_MEDIAN = 1.3863
+CHI2_1_MEDIAN = 0.4549
+PRIOR_DOF = 2
+# The detectors' noise the geometry assumes when not told (px); shadowpair passes refine.sigma_px.
+DEFAULT_NOISE_PX = 1.0
 
 
 class GeometryError(ValueError):
@@ -190,7 +197,7 @@ def _support_gamma(corr: Correspondences, H0: np.ndarray, e_other: np.ndarray, v
     return np.concatenate(out) if out else np.empty(0)
 
 
-def solve_view(corr: Correspondences, rho: float) -> ViewGeometry:
+def solve_view(corr: Correspondences, rho: float, noise_px: float = DEFAULT_NOISE_PX) -> ViewGeometry:
     """Fit the homographies, the epipole and the oriented frame of view A of ``corr``.
 
     For view B call it on ``corr.swapped()`` with ``1 / rho``.
@@ -198,6 +205,7 @@ def solve_view(corr: Correspondences, rho: float) -> ViewGeometry:
     Args:
         corr: correspondences; plane 0 is the frame's base plane.
         rho: ``h_other / h_own`` measured from plane 0 (1 for equal heights).
+        noise_px: the detectors' stated per-point noise, the prior of the base-point check.
 
     Raises:
         GeometryError: with a one-line reason when the data cannot fix the geometry.
@@ -224,7 +232,7 @@ def solve_view(corr: Correspondences, rho: float) -> ViewGeometry:
     e_own = -np.linalg.solve(H0, e_other)
     frame = ViewFrame(H=H0, e_other=e_other, e_own=e_own, plane_v=v, rho=float(rho))
     warnings += _frame_warnings(frame, corr, epipole)
-    warnings += base_point_warnings(corr, homographies, residual_noise_px(residuals)[0])
+    warnings += base_point_warnings(corr, homographies, shrunk_noise_px(residuals, (), noise_px))
     return ViewGeometry(frame, tuple(homographies), tuple(residuals), epipole, tuple(warnings))
 
 
@@ -233,16 +241,35 @@ def residual_noise_px(plane_residuals, epipole_residuals=()) -> tuple[float, int
 
     H&Z §4.2.7: a homography fitted to n points leaves ``2n - 8`` degrees of freedom of
     residual, and a transfer residual carries the noise of both views in two
-    coordinates; the epipole's V parallax lines leave ``V - 2``.
+    coordinates (``|r|^2 ~ 2 sigma^2 chi2_2``); the epipole's V parallax lines leave
+    ``V - 2`` (a distance to a line: ``d^2 ~ 2 sigma^2 chi2_1``). Robust: each set's
+    scale comes from its median square (one mismatch must not read as noise), then the
+    sets are pooled by their degrees of freedom.
     """
     sq, dof = 0.0, 0
     for res in plane_residuals:
-        if len(res) > 4:
-            sq, dof = sq + float(np.sum(np.square(res))) / 2.0, dof + 2 * len(res) - 8
+        n = len(res)
+        if n > 4:
+            d = 2 * n - 8
+            var = float(np.median(np.square(res))) / (2.0 * CHI2_2_MEDIAN) * (2 * n) / d
+            sq, dof = sq + d * var, dof + d
     res = np.asarray(epipole_residuals, dtype=np.float64)
     if len(res) > 2:
-        sq, dof = sq + float(np.sum(res**2)) / 2.0, dof + len(res) - 2
+        d = len(res) - 2
+        var = float(np.median(res**2)) / (2.0 * CHI2_1_MEDIAN) * len(res) / d
+        sq, dof = sq + d * var, dof + d
     return (float(np.sqrt(sq / dof)) if dof > 0 else 0.0), dof
+
+
+def shrunk_noise_px(plane_residuals, epipole_residuals, prior_px: float) -> float:
+    """The residuals' noise shrunk towards a stated ``prior_px``.
+
+    The posterior mean of a scaled inverse chi-square whose prior is the stated noise
+    worth :data:`PRIOR_DOF` degrees of freedom: many residuals speak for themselves, a
+    handful barely move the prior, none leave it.
+    """
+    s, dof = residual_noise_px(plane_residuals, epipole_residuals)
+    return float(np.sqrt((dof * s**2 + PRIOR_DOF * prior_px**2) / (dof + PRIOR_DOF)))
 
 
 def _frame_warnings(frame: ViewFrame, corr: Correspondences, epipole: Epipole) -> list[str]:
@@ -280,7 +307,8 @@ def base_point_warnings(corr: Correspondences, homographies: list[np.ndarray], n
             if err[worst] > tol_px[worst]:
                 name = np.array(obj.vertex_ids)[both][worst]
                 plane = corr.planes[obj.plane].id
-                out.append(f"object '{obj.id}': base vertex {name} is {err[worst]:.1f} px off plane '{plane}' in view B; is it really on the plane?")
+                out.append(f"object '{obj.id}': base vertex {name} is {err[worst]:.1f} px off plane '{plane}' in the "
+                           "other view; is it really on the plane?")
     return out
 
 

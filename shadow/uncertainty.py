@@ -9,8 +9,8 @@ geometry and the exact visibility again, and reports the mean difference from th
 run's own visibility over the shadow region: the same score the benchmarks use
 against the truth, predicted without the truth.
 
-The noise is the residuals' estimate (H&Z §4.2.7: a homography fitted to n points
-leaves ``2n - 8`` degrees of freedom of residual, the epipole's lines ``V - 2``),
+The noise is the residuals' robust estimate (H&Z §4.2.7: a homography fitted to n
+points leaves ``2n - 8`` degrees of freedom of residual, the epipole's lines ``V - 2``),
 shrunk towards the detectors' stated noise. A parametric bootstrap rather than
 first-order propagation, because the instability to be caught is where the
 first-order terms fail (a homography that flips near its horizon, a lifted vertex
@@ -25,9 +25,11 @@ from typing import Callable
 import numpy as np
 
 from .render import view_visibility
-from .scene import Correspondences, GeometryError, ViewGeometry, lift_objects, residual_noise_px, solve_view
+from .refine import RefineResult
+from .scene import (CHI2_1_MEDIAN, CHI2_2_MEDIAN, PRIOR_DOF, Correspondences, GeometryError, ViewGeometry, lift_objects,
+                    shrunk_noise_px, solve_view)
 
-__all__ = ["Spread", "noise_estimate_px", "perturbed", "shadow_spread", "spread_warnings",
+__all__ = ["Spread", "noise_estimate_px", "refined_noise_px", "perturbed", "shadow_spread", "spread_warnings",
            "SPREAD_WARNING", "SHADOW_LEVEL"]
 
 # Predicted shadow-region MAE that earns a warning; the stability study's breakdown
@@ -37,8 +39,6 @@ SPREAD_WARNING = 0.3
 SHADOW_LEVEL = 0.98
 # After half the draws, a predicted MAE below this fraction of the limit ends the check.
 EARLY_STOP_FRACTION = 1 / 3
-# The stated noise counts as this many degrees of freedom of residual.
-PRIOR_DOF = 2
 # Larger images are bootstrapped at this many pixels on their long side (the study's
 # 320 x 240 scale): the shadow-region MAE barely depends on the resolution, the time does.
 BOOTSTRAP_SIDE = 320
@@ -62,15 +62,35 @@ class Spread:
     draws: int
 
 
-def noise_estimate_px(geom: ViewGeometry, corr: Correspondences, sigma_px: float) -> float:
-    """The residuals' noise shrunk towards the stated ``sigma_px``.
+def noise_estimate_px(geom: ViewGeometry, sigma_px: float) -> float:
+    """The noise the geometry's residuals show, shrunk towards the stated ``sigma_px``
+    (:func:`shadow.scene.shrunk_noise_px`)."""
+    return shrunk_noise_px(geom.plane_residuals_px, geom.epipole.residuals_px, sigma_px)
 
-    The posterior mean of a scaled inverse chi-square whose prior is the stated noise
-    worth :data:`PRIOR_DOF` degrees of freedom: many residuals speak for themselves, a
-    handful barely move the prior.
+
+def refined_noise_px(result: RefineResult, corr: Correspondences, sigma_px: float) -> float:
+    """The noise the refinement's corrections show (robust), shrunk towards ``sigma_px``.
+
+    A plane point's correction (``|d_a|^2 + |d_b|^2``, both views) spans the two
+    dimensions the model does not explain: ``sigma^2 chi2_2``; a free vertex's the one
+    (its epipolar distance): ``sigma^2 chi2_1``. Medians, so that the points the robust
+    loss down-weighted (mismatches) do not read as noise; unlike the residuals of a
+    plain fit, which a mismatch drags everywhere.
     """
-    s, dof = residual_noise_px(geom.plane_residuals_px, geom.epipole.residuals_px)
-    return float(np.sqrt((dof * s**2 + PRIOR_DOF * sigma_px**2) / (dof + PRIOR_DOF)))
+    sq, dof = 0.0, 0
+    plane_sq = [np.sum(np.square(c), axis=1) for c in result.plane_corrections_px]
+    plane_sq = np.concatenate([v[np.isfinite(v)] for v in plane_sq]) if plane_sq else np.empty(0)
+    n_planes = len(result.plane_corrections_px)
+    if plane_sq.size > 4 * n_planes:
+        d = plane_sq.size * 2 - 8 * n_planes
+        sq, dof = sq + d * float(np.median(plane_sq)) / CHI2_2_MEDIAN * (2 * plane_sq.size) / d, dof + d
+    free = [np.sum(np.square(c[~o.base]), axis=1) for c, o in zip(result.object_corrections_px, corr.objects)]
+    free = np.concatenate([v[np.isfinite(v)] for v in free]) if free else np.empty(0)
+    if free.size > 2:
+        d = free.size - 2
+        sq, dof = sq + d * float(np.median(free)) / CHI2_1_MEDIAN * free.size / d, dof + d
+    s2 = sq / dof if dof else 0.0
+    return float(np.sqrt((dof * s2 + PRIOR_DOF * sigma_px**2) / (dof + PRIOR_DOF)))
 
 
 def perturbed(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
@@ -104,6 +124,36 @@ def _exact(corr: Correspondences, rho: float, shape, mu_range) -> np.ndarray:
     return view_visibility(geom, corr, objects, shape, mu_range, "exact").visibility
 
 
+def _small_visibility(corr: Correspondences, rho: float, shape, small, s: float, mu_range) -> np.ndarray:
+    """The exact visibility at the bootstrap's size ``small`` (H, W).
+
+    Solvability is judged at the run's own scale: the geometry's tolerances are in
+    pixels (collinearity, the smallest parallax), so data that shrink below them are
+    not degenerate. Where only the shrunk copy fails, the visibility is rendered at
+    full size and averaged down.
+    """
+    if s == 1.0:
+        return _exact(corr, rho, shape, mu_range)
+    solve_view(corr, rho)  # raises when the draw itself is degenerate
+    try:
+        return _exact(_scaled(corr, s), rho, small, mu_range)
+    except GeometryError:
+        full = _exact(corr, rho, shape, mu_range)
+        return _area_resize(full, small)
+
+
+def _area_resize(image: np.ndarray, small: tuple[int, int]) -> np.ndarray:
+    """Mean over the source pixels whose centres fall in each target pixel (numpy; shadow has no cv2)."""
+    h, w = image.shape
+    rows = np.minimum((np.arange(h) * small[0]) // h, small[0] - 1)
+    cols = np.minimum((np.arange(w) * small[1]) // w, small[1] - 1)
+    total = np.zeros(small)
+    count = np.zeros(small)
+    np.add.at(total, (rows[:, None], cols[None, :]), image)
+    np.add.at(count, (rows[:, None], cols[None, :]), 1.0)
+    return (total / count).astype(np.float32)
+
+
 def _shadow_mae(pred: np.ndarray, ref: np.ndarray) -> float:
     region = (pred < SHADOW_LEVEL) | (ref < SHADOW_LEVEL)
     return float(np.abs(pred[region] - ref[region]).mean()) if region.any() else 0.0
@@ -112,7 +162,8 @@ def _shadow_mae(pred: np.ndarray, ref: np.ndarray) -> float:
 def shadow_spread(corr: Correspondences, geom: ViewGeometry, rho: float, sigma_px: float, shape: tuple[int, int],
                   mu_range: tuple[float, float] = (0.0, 1.0), draws: int = 8, seed: int = 0, *,
                   reference: Correspondences | None = None,
-                  prepare: Callable[[list[Correspondences]], list[Correspondences | None]] | None = None) -> Spread:
+                  prepare: Callable[[list[Correspondences]], list[Correspondences | None]] | None = None,
+                  noise_px: float | None = None) -> Spread:
     """Bootstrap the exact visibility of view A under the data's own noise.
 
     Args:
@@ -128,25 +179,30 @@ def shadow_spread(corr: Correspondences, geom: ViewGeometry, rho: float, sigma_p
         prepare: what the run did to the measured points before drawing (the
             refinement), applied to all perturbed draws at once so that the spread
             is the run's own; ``None`` for a draw it could not handle.
+        noise_px: the per-point noise to simulate, when ``geom``'s residuals do not show it
+            (default: :func:`noise_estimate_px`).
+
+    Raises:
+        GeometryError: ``reference`` itself cannot be solved.
     """
-    noise = noise_estimate_px(geom, corr, sigma_px)
+    noise = noise_estimate_px(geom, sigma_px) if noise_px is None else noise_px
     s = min(1.0, BOOTSTRAP_SIDE / max(shape))
     small = (max(1, round(shape[0] * s)), max(1, round(shape[1] * s)))
-    ref = _exact(_scaled(reference or corr, s), rho, small, mu_range)
+    ref = _small_visibility(reference or corr, rho, shape, small, s, mu_range)
     rng = np.random.default_rng(seed)
     drawn = [perturbed(corr, rng, noise) for _ in range(draws)]
     maes, failed, done = [], 0, 0
     # Half the draws first; a shadow far inside the limit after them needs no more
     # (the other half cannot move the mean past the limit unless they are ~5x worse).
     for batch in (drawn[: (draws + 1) // 2], drawn[(draws + 1) // 2:]):
-        if done and not failed and maes and np.mean(maes) < SPREAD_WARNING * EARLY_STOP_FRACTION:
+        if maes and not failed and np.mean(maes) < SPREAD_WARNING * EARLY_STOP_FRACTION:
             break
         for d in (prepare(batch) if prepare and batch else batch):
             done += 1
             try:
                 if d is None:
                     raise GeometryError("the run's preparation failed")
-                maes.append(_shadow_mae(_exact(_scaled(d, s), rho, small, mu_range), ref))
+                maes.append(_shadow_mae(_small_visibility(d, rho, shape, small, s, mu_range), ref))
             except GeometryError:
                 failed += 1
     predicted = float(np.mean(maes)) if maes else float("inf")

@@ -1,12 +1,15 @@
 """The bootstrap that warns when the shadow is unstable under the points' own noise."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from pipeline import synthetic as syn
 from pipeline.stability import add_noise
-from shadow.scene import residual_noise_px, solve_view
-from shadow.uncertainty import SPREAD_WARNING, Spread, noise_estimate_px, shadow_spread, spread_warnings
+from shadow.scene import Correspondences, residual_noise_px, solve_view
+from shadow.refine import refine_correspondences
+from shadow.uncertainty import SPREAD_WARNING, Spread, noise_estimate_px, refined_noise_px, shadow_spread, spread_warnings
 
 SIZE = (320, 240)
 SHAPE = (SIZE[1], SIZE[0])
@@ -32,7 +35,42 @@ def test_few_residuals_barely_move_the_stated_noise():
     geom = solve_view(corr, 1.0)
     _, dof = residual_noise_px(geom.plane_residuals_px, geom.epipole.residuals_px)
     # Exact data: the estimate is the prior shrunk by the data's few degrees of freedom.
-    assert noise_estimate_px(geom, corr, 1.0) == pytest.approx(np.sqrt(2 / (dof + 2)), rel=1e-6)
+    assert noise_estimate_px(geom, 1.0) == pytest.approx(np.sqrt(2 / (dof + 2)), rel=1e-6)
+
+
+def test_one_mismatch_does_not_read_as_noise_after_the_refinement():
+    corr = _noisy(0, 0.5, 20)
+    ground = corr.planes[0]
+    moved = ground.points_b.copy()
+    moved[3] += 50.0
+    bad = replace(corr, planes=(replace(ground, points_b=moved),))
+    clean = refined_noise_px(refine_correspondences(corr, 0.5), corr, 0.5)
+    mismatched = refined_noise_px(refine_correspondences(bad, 0.5), bad, 0.5)
+    assert clean == pytest.approx(0.5, rel=0.3)
+    assert mismatched < 1.3 * clean
+    # The plain fit's residuals, by contrast, are dragged by it everywhere.
+    assert residual_noise_px(solve_view(bad, 1.0).plane_residuals_px)[0] > 4 * clean
+
+
+def test_a_large_photo_is_judged_at_its_own_scale():
+    """Shrinking to the bootstrap's 320 px must not make solvable data degenerate (the
+    geometry's tolerances are in the run's pixels)."""
+    from pipeline.stability import AXES
+
+    case = AXES["collinear"].build(0.004, 0)
+    big = _scale(case.corr, 4.0)
+    geom = solve_view(big, 1.0)
+    spread = shadow_spread(big, geom, 1.0, 1.0, (960, 1280), draws=4)
+    assert spread.failed < 1.0
+
+
+def _scale(corr, s):
+    def f(x):
+        return None if x is None else (x + 0.5) * s - 0.5
+
+    return Correspondences(tuple(replace(p, points_a=f(p.points_a), points_b=f(p.points_b), region_a=f(p.region_a),
+                                         region_b=f(p.region_b)) for p in corr.planes),
+                           tuple(replace(o, x_a=f(o.x_a), x_b=f(o.x_b)) for o in corr.objects))
 
 
 def test_well_spread_points_give_a_stable_shadow_and_no_warning():
