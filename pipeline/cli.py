@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="feature backends of the automatic part (default opencv_sift,opencv_orb,kornia_dog)")
     bench.add_argument("--presets", default=None, metavar="A,B",
                        help=f"presets of the automatic part (default {','.join(PRESETS)})")
+    bench.add_argument("--stability", default=None, metavar="DIR",
+                       help="also run the stability study (shadowpair stability, every axis) into DIR, so that one "
+                            "command regenerates every chart")
 
     stab = sub.add_parser("stability", help="where each shadow method breaks under noise, few or degenerate points, "
                           "short baselines and degraded photos, and whether it warns")
@@ -219,7 +222,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     presets = _names(args.presets, ["balanced"] if args.quick else list(PRESETS), PRESETS, "preset")
     if args.repeats < 1:
         raise CliError(f"--repeats must be at least 1, got {args.repeats}")
-    if not (args.oracle or args.auto):
+    if not (args.oracle or args.auto or args.stability):
         raise CliError("--no-oracle and --no-auto leave nothing to run")
     repeats = 1 if args.quick else args.repeats
     if args.oracle:
@@ -232,20 +235,26 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(f"wrote {path} and {path.parent / 'chart_auto_pipeline.png'}")
         with open(path, newline="") as fh:
             print(auto_table(list(csv.DictReader(fh))))
+    if args.stability:
+        _run_stability(args.stability, None, 3, 2, args.quick)
     return 0
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
-    from .stability import AXES, breakdown_table, run_study
-
-    axes = _names(args.axes, list(AXES), AXES, "axis")
     if args.seeds < 1 or args.draws < 1:
         raise CliError(f"--seeds and --draws must be at least 1, got {args.seeds} and {args.draws}")
-    paths = run_study(args.out, axes, args.seeds, args.draws, args.quick,
+    _run_stability(args.out, args.axes, args.seeds, args.draws, args.quick)
+    return 0
+
+
+def _run_stability(out: str, axes_arg: str | None, seeds: int, draws: int, quick: bool) -> None:
+    from .stability import AXES, breakdown_table, run_study
+
+    axes = _names(axes_arg, list(AXES), AXES, "axis")
+    paths = run_study(out, axes, seeds, draws, quick,
                       progress=lambda line: print(f"stability: {line}", file=sys.stderr, flush=True))
     print(breakdown_table(paths[1]))
     print(f"wrote {', '.join(str(p) for p in paths)}")
-    return 0
 
 
 def _cmd_config(args: argparse.Namespace) -> int:

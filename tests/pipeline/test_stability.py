@@ -85,3 +85,23 @@ def test_each_breakdown_is_reported(axis, level, seed, method, expected):
 def test_a_photo_blurred_past_the_face_corners_stops_with_a_reason():
     with pytest.raises(DetectionFailed, match="no receiving plane: .* needs 30"):
         AXES["blur"].build(3.0, 0)
+
+
+def test_bench_can_regenerate_the_stability_chart_too(tmp_path, monkeypatch, capsys):
+    """``shadowpair bench --stability DIR``: one command for every chart; the study itself
+    is tested above, so its run is recorded here, not repeated."""
+    import pipeline.stability as stability
+
+    calls = []
+
+    def fake_study(out, axes, seeds, draws, quick, progress=None):
+        calls.append((out, tuple(axes), seeds, draws, quick))
+        table = tmp_path / "breakdown.csv"
+        table.write_text("axis,method,breakdown,breakdown_x,broken_draws,silent,unbroken_draws,false_alarms\n"
+                         "noise,exact,4.0,4,1,0,1,0\n")
+        return tmp_path / "stability.csv", table, tmp_path / "stability.png"
+
+    monkeypatch.setattr(stability, "run_study", fake_study)
+    assert main(["bench", "--no-oracle", "--no-auto", "--stability", str(tmp_path / "st"), "--quick"]) == 0
+    assert calls == [(str(tmp_path / "st"), tuple(AXES), 3, 2, True)]
+    assert "| noise | exact | 4.0; 4 |" in capsys.readouterr().out
