@@ -306,23 +306,32 @@ def run_axis(axis: Axis, seeds: int, draws: int, configs: dict[str, Config], lev
     return rows
 
 
+def _levels(cells: list[dict]):
+    """Per level of one axis and method, in order: the level, its rows, and each row's error
+    (a failed draw counts 1.0, the worst score)."""
+    for level in dict.fromkeys(r["level"] for r in cells):
+        rs = [r for r in cells if r["level"] == level]
+        yield level, rs, [1.0 if r["status"] != "ok" else float(r["mae_shadow"]) for r in rs]
+
+
+def _median_measured(rows: list[dict]) -> float:
+    return statistics.median(float(r["measured"]) for r in rows)
+
+
 def breakdowns(rows: list[dict]) -> list[dict]:
     """Per axis and method: the breakdown level, and the silent failures and false alarms."""
     out = []
     keys = dict.fromkeys((r["axis"], r["method"]) for r in rows)
     for axis, method in keys:
         cells = [r for r in rows if r["axis"] == axis and r["method"] == method]
-        levels = list(dict.fromkeys(r["level"] for r in cells))
         first, first_x, curve = None, "", []
         broken_draws = silent = alarms = unbroken = 0
-        for level in levels:
-            rs = [r for r in cells if r["level"] == level]
-            failed = [r["status"] != "ok" for r in rs]
-            errs = [1.0 if f else float(r["mae_shadow"]) for r, f in zip(rs, failed)]
+        for level, rs, errs in _levels(cells):
             median = statistics.median(errs)
-            curve.append(median)
-            if first is None and (median > BREAK_MAE or sum(failed) > len(rs) / 2):
-                first, first_x = level, f"{statistics.median(float(r['measured']) for r in rs):.3g}"
+            curve.append((level, median))
+            failed = sum(r["status"] != "ok" for r in rs)
+            if first is None and (median > BREAK_MAE or failed > len(rs) / 2):
+                first, first_x = level, f"{_median_measured(rs):.3g}"
             for r, e in zip(rs, errs):
                 if e > BREAK_MAE:
                     broken_draws += 1
@@ -332,7 +341,7 @@ def breakdowns(rows: list[dict]) -> list[dict]:
                     alarms += _flag(r["warned"])
         out.append({"axis": axis, "method": method, "breakdown": "" if first is None else first, "breakdown_x": first_x,
                     "broken_draws": broken_draws, "silent": silent, "unbroken_draws": unbroken, "false_alarms": alarms,
-                    "median_mae_by_level": " ".join(f"{lv:g}:{m:.3f}" for lv, m in zip(levels, curve))})
+                    "median_mae_by_level": " ".join(f"{lv:g}:{m:.3f}" for lv, m in curve)})
     return out
 
 
@@ -414,12 +423,10 @@ def _log_x(name: str) -> bool:
 def _curve(cells: list[dict]) -> tuple[list[float], list[float], list[float]]:
     """Per level: the median measured stress, the median error (failures = 1), the failure fraction."""
     xs, ys, fails = [], [], []
-    for level in dict.fromkeys(r["level"] for r in cells):
-        rs = [r for r in cells if r["level"] == level]
-        failed = [r["status"] != "ok" for r in rs]
-        xs.append(statistics.median(float(r["measured"]) for r in rs))
-        ys.append(max(statistics.median(1.0 if f else float(r["mae_shadow"]) for r, f in zip(rs, failed)), 1e-3))
-        fails.append(sum(failed) / len(rs))
+    for _, rs, errs in _levels(cells):
+        xs.append(_median_measured(rs))
+        ys.append(max(statistics.median(errs), 1e-3))
+        fails.append(sum(r["status"] != "ok" for r in rs) / len(rs))
     return xs, ys, fails
 
 

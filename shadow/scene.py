@@ -30,6 +30,8 @@ __all__ = [
     "lift_objects",
     "check_plane_consistency",
     "base_point_warnings",
+    "pooled_noise_px",
+    "shrink_noise_px",
     "residual_noise_px",
     "shrunk_noise_px",
 ]
@@ -236,40 +238,55 @@ def solve_view(corr: Correspondences, rho: float, noise_px: float = DEFAULT_NOIS
     return ViewGeometry(frame, tuple(homographies), tuple(residuals), epipole, tuple(warnings))
 
 
+def pooled_noise_px(groups) -> tuple[float, int]:
+    """Per-point noise from sets of squared residuals, each ``(squares, chi2_median, components, dof)``.
+
+    A set's squares are ``sigma^2`` times chi-square draws whose median is
+    ``chi2_median``; each square sums ``components`` residual coordinates, and the
+    fit left ``dof`` degrees of freedom of them. Its scale comes from its median
+    square (robust: one mismatch must not read as noise), corrected by the share of
+    residual freedom ``components * len / dof``, and the sets are pooled by their
+    degrees of freedom. Returns the noise (0 without any degree of freedom) and the
+    pooled degrees of freedom.
+    """
+    sq, dof = 0.0, 0
+    for squares, chi2_median, components, d in groups:
+        squares = np.asarray(squares, dtype=np.float64)
+        if d > 0 and squares.size:
+            var = float(np.median(squares)) / chi2_median * components * squares.size / d
+            sq, dof = sq + d * var, dof + d
+    return (float(np.sqrt(sq / dof)) if dof > 0 else 0.0), dof
+
+
+def shrink_noise_px(noise_px: float, dof: int, prior_px: float) -> float:
+    """A noise estimate with ``dof`` degrees of freedom shrunk towards a stated ``prior_px``.
+
+    The posterior mean of a scaled inverse chi-square whose prior is the stated noise
+    worth :data:`PRIOR_DOF` degrees of freedom: many residuals speak for themselves, a
+    handful barely move the prior, none leave it.
+    """
+    return float(np.sqrt((dof * noise_px**2 + PRIOR_DOF * prior_px**2) / (dof + PRIOR_DOF)))
+
+
 def residual_noise_px(plane_residuals, epipole_residuals=()) -> tuple[float, int]:
     """Per-point noise (px, one coordinate, one view) that the fits' residuals imply, and its degrees of freedom.
 
     H&Z §4.2.7: a homography fitted to n points leaves ``2n - 8`` degrees of freedom of
     residual, and a transfer residual carries the noise of both views in two
     coordinates (``|r|^2 ~ 2 sigma^2 chi2_2``); the epipole's V parallax lines leave
-    ``V - 2`` (a distance to a line: ``d^2 ~ 2 sigma^2 chi2_1``). Robust: each set's
-    scale comes from its median square (one mismatch must not read as noise), then the
-    sets are pooled by their degrees of freedom.
+    ``V - 2`` (a distance to a line: ``d^2 ~ 2 sigma^2 chi2_1``). Pooled robustly by
+    :func:`pooled_noise_px`.
     """
-    sq, dof = 0.0, 0
-    for res in plane_residuals:
-        n = len(res)
-        if n > 4:
-            d = 2 * n - 8
-            var = float(np.median(np.square(res))) / (2.0 * CHI2_2_MEDIAN) * (2 * n) / d
-            sq, dof = sq + d * var, dof + d
-    res = np.asarray(epipole_residuals, dtype=np.float64)
-    if len(res) > 2:
-        d = len(res) - 2
-        var = float(np.median(res**2)) / (2.0 * CHI2_1_MEDIAN) * len(res) / d
-        sq, dof = sq + d * var, dof + d
-    return (float(np.sqrt(sq / dof)) if dof > 0 else 0.0), dof
+    groups = [(np.square(res), 2.0 * CHI2_2_MEDIAN, 2, 2 * len(res) - 8) for res in plane_residuals if len(res) > 4]
+    epi = np.asarray(epipole_residuals, dtype=np.float64)
+    if len(epi) > 2:
+        groups.append((epi**2, 2.0 * CHI2_1_MEDIAN, 1, len(epi) - 2))
+    return pooled_noise_px(groups)
 
 
 def shrunk_noise_px(plane_residuals, epipole_residuals, prior_px: float) -> float:
-    """The residuals' noise shrunk towards a stated ``prior_px``.
-
-    The posterior mean of a scaled inverse chi-square whose prior is the stated noise
-    worth :data:`PRIOR_DOF` degrees of freedom: many residuals speak for themselves, a
-    handful barely move the prior, none leave it.
-    """
-    s, dof = residual_noise_px(plane_residuals, epipole_residuals)
-    return float(np.sqrt((dof * s**2 + PRIOR_DOF * prior_px**2) / (dof + PRIOR_DOF)))
+    """The residuals' noise (:func:`residual_noise_px`) shrunk towards a stated ``prior_px``."""
+    return shrink_noise_px(*residual_noise_px(plane_residuals, epipole_residuals), prior_px)
 
 
 def _frame_warnings(frame: ViewFrame, corr: Correspondences, epipole: Epipole) -> list[str]:

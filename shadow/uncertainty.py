@@ -26,10 +26,10 @@ import numpy as np
 
 from .render import view_visibility
 from .refine import RefineResult
-from .scene import (CHI2_1_MEDIAN, CHI2_2_MEDIAN, PRIOR_DOF, Correspondences, GeometryError, ViewGeometry, lift_objects,
-                    shrunk_noise_px, solve_view)
+from .scene import (CHI2_1_MEDIAN, CHI2_2_MEDIAN, Correspondences, GeometryError, ViewGeometry, lift_objects,
+                    pooled_noise_px, shrink_noise_px, shrunk_noise_px, solve_view)
 
-__all__ = ["Spread", "noise_estimate_px", "refined_noise_px", "perturbed", "shadow_spread", "spread_warnings",
+__all__ = ["Spread", "noise_estimate_px", "refined_noise_px", "perturbed", "scaled", "shadow_spread", "spread_warnings",
            "SPREAD_WARNING", "SHADOW_LEVEL"]
 
 # Predicted shadow-region MAE that earns a warning; the stability study's breakdown
@@ -77,20 +77,16 @@ def refined_noise_px(result: RefineResult, corr: Correspondences, sigma_px: floa
     loss down-weighted (mismatches) do not read as noise; unlike the residuals of a
     plain fit, which a mismatch drags everywhere.
     """
-    sq, dof = 0.0, 0
     plane_sq = [np.sum(np.square(c), axis=1) for c in result.plane_corrections_px]
     plane_sq = np.concatenate([v[np.isfinite(v)] for v in plane_sq]) if plane_sq else np.empty(0)
-    n_planes = len(result.plane_corrections_px)
-    if plane_sq.size > 4 * n_planes:
-        d = plane_sq.size * 2 - 8 * n_planes
-        sq, dof = sq + d * float(np.median(plane_sq)) / CHI2_2_MEDIAN * (2 * plane_sq.size) / d, dof + d
     free = [np.sum(np.square(c[~o.base]), axis=1) for c, o in zip(result.object_corrections_px, corr.objects)]
     free = np.concatenate([v[np.isfinite(v)] for v in free]) if free else np.empty(0)
+    groups = []
+    if plane_sq.size > 4 * len(result.plane_corrections_px):
+        groups.append((plane_sq, CHI2_2_MEDIAN, 2, 2 * plane_sq.size - 8 * len(result.plane_corrections_px)))
     if free.size > 2:
-        d = free.size - 2
-        sq, dof = sq + d * float(np.median(free)) / CHI2_1_MEDIAN * free.size / d, dof + d
-    s2 = sq / dof if dof else 0.0
-    return float(np.sqrt((dof * s2 + PRIOR_DOF * sigma_px**2) / (dof + PRIOR_DOF)))
+        groups.append((free, CHI2_1_MEDIAN, 1, free.size - 2))
+    return shrink_noise_px(*pooled_noise_px(groups), sigma_px)
 
 
 def perturbed(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
@@ -104,7 +100,7 @@ def perturbed(corr: Correspondences, rng: np.random.Generator, sigma: float) -> 
     return Correspondences(planes, objects)
 
 
-def _scaled(corr: Correspondences, s: float) -> Correspondences:
+def scaled(corr: Correspondences, s: float) -> Correspondences:
     """Pixel coordinates of an image resized by ``s`` (pixel centres at integers)."""
     if s == 1.0:
         return corr
@@ -136,7 +132,7 @@ def _small_visibility(corr: Correspondences, rho: float, shape, small, s: float,
         return _exact(corr, rho, shape, mu_range)
     solve_view(corr, rho)  # raises when the draw itself is degenerate
     try:
-        return _exact(_scaled(corr, s), rho, small, mu_range)
+        return _exact(scaled(corr, s), rho, small, mu_range)
     except GeometryError:
         full = _exact(corr, rho, shape, mu_range)
         return _area_resize(full, small)

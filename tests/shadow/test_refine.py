@@ -9,18 +9,9 @@ import torch
 from pipeline import synthetic as syn
 from shadow import refine as rf
 from shadow.scene import Correspondences
+from shadow.uncertainty import perturbed as noisy
 
 SIZE = (640, 480)
-
-
-def noisy(corr: Correspondences, rng: np.random.Generator, sigma: float) -> Correspondences:
-    def n(x):
-        return x + rng.normal(0.0, sigma, x.shape)
-
-    return Correspondences(
-        tuple(replace(p, points_a=n(p.points_a), points_b=n(p.points_b)) for p in corr.planes),
-        tuple(replace(o, x_a=n(o.x_a), x_b=n(o.x_b)) for o in corr.objects),
-    )
 
 
 def all_points(corr: Correspondences) -> np.ndarray:

@@ -7,9 +7,10 @@ import pytest
 
 from pipeline import synthetic as syn
 from pipeline.stability import add_noise
-from shadow.scene import Correspondences, residual_noise_px, solve_view
+from shadow.scene import residual_noise_px, solve_view
 from shadow.refine import refine_correspondences
-from shadow.uncertainty import SPREAD_WARNING, Spread, noise_estimate_px, refined_noise_px, shadow_spread, spread_warnings
+from shadow.uncertainty import (SPREAD_WARNING, Spread, noise_estimate_px, refined_noise_px, scaled, shadow_spread,
+                                spread_warnings)
 
 SIZE = (320, 240)
 SHAPE = (SIZE[1], SIZE[0])
@@ -58,19 +59,10 @@ def test_a_large_photo_is_judged_at_its_own_scale():
     from pipeline.stability import AXES
 
     case = AXES["collinear"].build(0.004, 0)
-    big = _scale(case.corr, 4.0)
+    big = scaled(case.corr, 4.0)
     geom = solve_view(big, 1.0)
     spread = shadow_spread(big, geom, 1.0, 1.0, (960, 1280), draws=4)
     assert spread.failed < 1.0
-
-
-def _scale(corr, s):
-    def f(x):
-        return None if x is None else (x + 0.5) * s - 0.5
-
-    return Correspondences(tuple(replace(p, points_a=f(p.points_a), points_b=f(p.points_b), region_a=f(p.region_a),
-                                         region_b=f(p.region_b)) for p in corr.planes),
-                           tuple(replace(o, x_a=f(o.x_a), x_b=f(o.x_b)) for o in corr.objects))
 
 
 def test_well_spread_points_give_a_stable_shadow_and_no_warning():
