@@ -23,7 +23,6 @@ It writes ``bench_auto.csv`` and ``chart_auto_pipeline.png``.
 
 from __future__ import annotations
 
-import csv
 import itertools
 import math
 import statistics
@@ -44,6 +43,7 @@ from .imageio import read_image
 from .points_io import read_points
 from .run import Timer, solve_pair
 from .scenes import load_scene
+from .stability import write_csv
 
 __all__ = ["Variant", "variants", "run_bench", "pareto_front", "write_charts", "FIELDS",
            "AutoCombo", "AutoSummary", "auto_combos", "run_auto_bench", "summarise_auto", "auto_table",
@@ -131,22 +131,13 @@ def _mean_scores(scores: list[dict]) -> dict[str, float]:
     return {key: float(np.mean([s[key] for s in scores])) for key in SCORES}
 
 
-def _write_csv(path: Path, fields: tuple[str, ...], rows: list[dict]) -> Path:
-    """``rows`` under the header ``fields`` (a missing key is an empty cell); returns ``path``."""
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
-
-
 def run_bench(out_dir: str | Path, scenes: list[str], chosen: list[Variant], repeats: int = 3, base: Config | None = None, charts: bool = True) -> Path:
     """Run the sweep, write ``bench.csv`` (and the charts) into ``out_dir``; return the CSV path."""
     base = base or resolve()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = [row for name in scenes for row in _bench_scene(name, chosen, repeats, base)]
-    path = _write_csv(out_dir / "bench.csv", FIELDS, rows)
+    path = write_csv(out_dir / "bench.csv", rows, FIELDS)
     if charts:
         write_charts(rows, out_dir)
     return path
@@ -363,7 +354,7 @@ def run_auto_bench(out_dir: str | Path, scenes: list[str], combos: list[AutoComb
             if log:
                 log(f"{scene.name}, {combo.label}: {row['status']} in {row['full_s']:.1f} s"
                     + (f" ({row['message']})" if row["message"] else ""))
-    path = _write_csv(out_dir / "bench_auto.csv", AUTO_FIELDS, rows)
+    path = write_csv(out_dir / "bench_auto.csv", rows, AUTO_FIELDS)
     if charts:
         write_auto_chart(rows, out_dir)
     return path

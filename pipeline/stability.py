@@ -363,6 +363,7 @@ def _flag(value) -> bool:
 
 
 def write_csv(path: Path, rows: list[dict], fields) -> Path:
+    """``rows`` under the header ``fields`` (a missing key is an empty cell); returns ``path``."""
     with open(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(fields))
         writer.writeheader()
