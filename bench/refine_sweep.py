@@ -7,7 +7,7 @@ several seeds) and every combination of
   points and object vertices, both views, independently);
 - n_points in {5, 8, 20, 100} reference points per plane,
 
-it scores three methods against the exact 3D truth (``truth_visibility``) over all
+it scores these methods against the exact 3D truth (``truth_visibility``) over all
 receiving-plane pixels of both views and over the shadow region (pixels where the
 truth or the prediction is below 0.98):
 
@@ -16,7 +16,11 @@ truth or the prediction is below 0.98):
 - ``refined``: the same after ``shadow.refine.refine_correspondences`` (sigma_px =
   the true sigma; 1 px for sigma = 0);
 - ``paper``: ``shadow.method = paper``, 30 lights, unrefined;
-- ``paper-refined`` (extra): the paper's method on the refined correspondences.
+- ``paper-refined`` (extra): the paper's method on the refined correspondences;
+- ``floor`` and ``paper-floor``: refined, and the paper's method, on the same noisy object
+  vertices with noise-free plane points. ``floor`` is the maximum-likelihood fit of the
+  vertices to the exact plane and epipole: the error that the vertices' own noise leaves,
+  which no method that sees one measurement of each vertex per view gets much below.
 
 The same reference points are used at every sigma of a (kind, seed, n_points) draw:
 the noise-free correspondences are drawn once and the noise is added on top, so the
@@ -63,7 +67,12 @@ SIZE = (640, 480)
 SIGMAS = (0.0, 0.5, 1.0, 2.0, 4.0)
 N_POINTS = (5, 8, 20, 100)
 KINDS = ("box", "wall")
-METHODS = ("closed-form", "refined", "paper", "paper-refined")
+METHODS = ("closed-form", "refined", "paper", "paper-refined", "floor", "paper-floor")
+# "floor" and "paper-floor" get the same noisy object vertices but noise-free plane points: what
+# refinement (or the paper's method) reaches when the plane is known exactly, so their errors are
+# the share of the error that the object vertices' own noise sets. No method that sees only these
+# vertices, one measurement per view, can do much better than "floor" (it is the maximum-likelihood
+# fit of the vertices to the exact plane and epipole).
 SHADOW_LEVEL = 0.98
 CHARTS = ROOT / "bench" / "charts"
 
@@ -97,7 +106,7 @@ def run_method(method: str, corr: Correspondences, sigma: float, configs, truth)
     start = time.perf_counter()
     row = {"status": "ok", "reason": "", "refine_ms": "", "refine_iters": ""}
     try:
-        if method in ("refined", "paper-refined"):
+        if method in ("refined", "paper-refined", "floor"):
             res = refine_correspondences(corr, sigma_px=sigma if sigma > 0 else 1.0)
             row["refine_ms"], row["refine_iters"] = round(res.seconds * 1e3, 2), res.iterations
             corr = res.correspondences
@@ -129,8 +138,10 @@ def scene_job(args: tuple[str, int, str]) -> list[dict]:
         clean = syn.correspondences(scene, np.random.default_rng(1000 * seed + n_points), 0.0, n_points)
         for sigma in SIGMAS:
             noisy = add_noise(clean, np.random.default_rng([seed, n_points, int(sigma * 10)]), sigma)
+            vertex_noise_only = Correspondences(clean.planes, noisy.objects)
             for method in METHODS:
-                row = run_method(method, noisy, sigma, configs, truth)
+                corr = vertex_noise_only if method in ("floor", "paper-floor") else noisy
+                row = run_method(method, corr, sigma, configs, truth)
                 rows.append({"kind": kind, "seed": seed, "n_points": n_points, "sigma": sigma, "method": method} | row)
     return rows
 
@@ -200,18 +211,20 @@ def markdown_tables(agg: list[dict], kind: str, stat: str = "mean") -> str:
     return "\n".join(lines)
 
 
-def comparison_table(agg: list[dict], kinds) -> str:
-    """Ratios of mean shadow-region MAE: how many times worse than refined each method is."""
-    lines = ["**Shadow-region MAE relative to refined** (closed-form / refined, paper / refined; > 1 means refined is better)", ""]
+def comparison_table(agg: list[dict], kinds, metric: str = "mae_shadow") -> str:
+    """Ratios of mean MAE: how many times worse than refined each method is, and refined against its floor."""
+    title = "MAE over the shadow region" if metric == "mae_shadow" else "MAE over all plane pixels"
+    lines = [f"**{title} relative to refined** (closed-form / refined, paper / refined, refined / floor; "
+             "> 1 in the first two means refined is better; the third is how far refined is above the vertex-noise floor)", ""]
     lines += ["| kind | n_points | " + " | ".join(f"sigma {s:g}" for s in SIGMAS if s > 0) + " |", "|" + "---|" * (2 + len(SIGMAS) - 1)]
     get = {(a["kind"], a["n_points"], a["sigma"], a["method"]): a for a in agg}
     for kind in (*kinds, "all"):
         for n in N_POINTS:
             cells = []
             for s in (s for s in SIGMAS if s > 0):
-                ref = get[(kind, n, s, "refined")]["mae_shadow"]
-                cf, pa = get[(kind, n, s, "closed-form")]["mae_shadow"], get[(kind, n, s, "paper")]["mae_shadow"]
-                cells.append(f"{cf / ref:.2f} / {pa / ref:.2f}")
+                ref = get[(kind, n, s, "refined")][metric]
+                cf, pa, fl = (get[(kind, n, s, m)][metric] for m in ("closed-form", "paper", "floor"))
+                cells.append(f"{cf / ref:.2f} / {pa / ref:.2f} / {ref / fl:.2f}")
             lines.append(f"| {kind} | {n} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -289,7 +302,8 @@ def main() -> None:
     sweep_s = time.perf_counter() - start
     agg = aggregate(rows)
     tables = "\n".join(markdown_tables(agg, k) for k in (*args.kinds, "all"))
-    tables += "\n" + markdown_tables(agg, "all", "median") + "\n" + comparison_table(agg, args.kinds)
+    tables += "\n" + markdown_tables(agg, "all", "median")
+    tables += "".join("\n" + comparison_table(agg, args.kinds, m) for m in ("mae", "mae_shadow"))
     (CHARTS / "refine_sweep_tables.md").write_text(tables)
     charts(agg, args.kinds)
     print(tables)
