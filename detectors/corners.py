@@ -219,14 +219,18 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
     index = _Boundary(boundary, step_px=0.25)  # outline-to-boundary overestimates by <= 0.125 px
     span = float(np.ptp(boundary, axis=0).max())
 
+    scored: dict[bytes, tuple[np.ndarray, float]] = {}  # the binary search meets one DP polygon many times
+
     def attempt(eps: float, start: int) -> tuple[np.ndarray, float] | None:
         poly = _dp(boundary, eps, start)
         if len(poly) < 3:
             return None
-        if refine:
-            poly = _refine_vertices(boundary, poly)
-        dist = index.hausdorff(poly)
-        return (poly, dist) if dist <= tol_px else None
+        key = poly.tobytes()
+        if key not in scored:
+            fitted = _refine_vertices(boundary, poly) if refine else poly
+            scored[key] = (fitted, index.hausdorff(fitted))
+        fitted, dist = scored[key]
+        return (fitted, dist) if dist <= tol_px else None
 
     best: tuple[np.ndarray, float] | None = None
     for start in np.linspace(0, len(boundary), starts, endpoint=False).astype(int):

@@ -39,7 +39,7 @@ from .corners import fit_polygon
 from .silhouettes import transfer
 
 __all__ = ["FaceOptions", "Face", "Pairing", "FaceEpipole", "face_polygons", "face_pairings", "epipole_from_faces",
-           "pairings_for_epipole", "merge_corners",
+           "pairings_for_epipole", "merge_corners", "without_flat_vertices",
            "tangent_residual_px"]
 
 
@@ -165,8 +165,27 @@ def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = Fa
         region = (cv2.dilate((markers == k + 2).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & grown_mask
         poly = fit_polygon(region, options.polygon_tol_px, max_vertices=12)
         if not isinstance(poly, Failed):
-            faces.append(Face(poly.vertices, lab[seeds == i].mean(axis=0)))
+            faces.append(Face(without_flat_vertices(poly.vertices, options.polygon_tol_px), lab[seeds == i].mean(axis=0)))
     return faces
+
+
+def without_flat_vertices(polygon: np.ndarray, tol_px: float) -> np.ndarray:
+    """The polygon less the vertices that lie within ``tol_px`` of the outline without them.
+
+    A face's outline fit (within ``tol_px`` of its region's boundary) keeps a vertex
+    wherever the region bulges, for example a watershed edge that wanders by a pixel
+    or two; such a vertex is no corner of the face, and a spurious vertex in both
+    views leaves no order-preserving matching of the true corners
+    (:func:`face_pairings` drops vertices from the longer outline only). Douglas-Peucker
+    on the polygon's own vertices (``cv2.approxPolyDP``, closed) removes them; a
+    polygon it would reduce below 3 vertices is kept as it is.
+    """
+    kept = cv2.approxPolyDP(np.asarray(polygon, np.float32).reshape(-1, 1, 2), tol_px, True).reshape(-1, 2)
+    if len(kept) < 3:
+        return polygon
+    # approxPolyDP returns a subset of the input vertices (float32 copies): take the originals.
+    index = [int(np.argmin(np.linalg.norm(polygon - v, axis=1))) for v in kept]
+    return polygon[sorted(set(index), key=index.index)]
 
 
 def face_pairings(faces_a: list[Face], faces_b: list[Face], H_ab: np.ndarray, face_offset: int = 0,

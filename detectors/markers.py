@@ -129,19 +129,31 @@ def _smallest_prefix(name: str, max_id: int) -> str:
     return name
 
 
-def _detect(gray: np.ndarray, name: str, refinement: str) -> tuple[np.ndarray, np.ndarray]:
-    """(M,) ids and (M, 4, 2) corners of dictionary ``name`` with an OpenCV refinement."""
+def _detect(gray: np.ndarray, names: tuple[str, ...], refinement: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per dictionary in ``names``: (M,) ids and (M, 4, 2) corners found with an OpenCV refinement.
+
+    One ``detectMarkersMultiDict`` call: the candidate squares (adaptive thresholds and
+    contours, most of the time) are found once and decoded against every dictionary,
+    about 5x faster than a detector per dictionary and the same markers and corners
+    (checked on every bundled view).
+    """
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = _CV_REFINE[refinement]
-    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)), params)
-    corners, ids, _ = detector.detectMarkers(gray)
-    if ids is None or len(ids) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 4, 2))
-    order = np.argsort(ids.ravel())
-    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)[order]
+    dictionaries = [cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)) for name in names]
+    detector = cv2.aruco.ArucoDetector(dictionaries[0], params)
+    detector.setDictionaries(dictionaries)
+    corners, ids, _, which = detector.detectMarkersMultiDict(gray)
+    ids = np.zeros(0, np.int64) if ids is None else np.asarray(ids).ravel().astype(np.int64)
+    which = np.zeros(0, np.int64) if which is None else np.asarray(which).ravel()
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
     if refinement == "apriltag":
         corners = corners + APRILTAG_OFFSET_PX
-    return ids.ravel()[order].astype(np.int64), corners
+    out = {}
+    for k, name in enumerate(names):
+        mine = np.nonzero(which == k)[0]
+        order = mine[np.argsort(ids[mine], kind="stable")]
+        out[name] = ids[order], corners[order]
+    return out
 
 
 def detect_markers(image: np.ndarray, options: MarkerOptions = MarkerOptions()) -> Markers | Failed:
@@ -158,8 +170,7 @@ def detect_markers(image: np.ndarray, options: MarkerOptions = MarkerOptions()) 
     names = options.candidates if options.dictionary == "auto" else (options.dictionary,)
     base = "subpix" if options.refinement == "lines" else options.refinement
     best_name, best_ids, best_corners = names[0], np.zeros(0, np.int64), np.zeros((0, 4, 2))
-    for name in names:
-        ids, corners = _detect(gray, name, base)
+    for name, (ids, corners) in _detect(gray, tuple(names), base).items():
         if len(ids) > len(best_ids):
             best_name, best_ids, best_corners = name, ids, corners
     if options.dictionary == "auto":

@@ -47,6 +47,8 @@ class RegionOptions:
             join an object (>= 1): parts whose colour agrees in both views.
         grabcut_scale: run the graph cut on the images resized by this, in (0, 1]
             (the cut is most of the object step's time; see BENCHMARKS.md).
+        grabcut_model_scale: at ``grabcut_scale`` 1, learn the cut's colour models on
+            the images resized by this, in (0, 1]; the cut itself stays at full size.
         unlike_below: an undecided pixel within ``grow_px`` of an object whose (blurred)
             plane likeness, a log-ratio, is below this is taken as object too. An
             untextured face warps onto itself under H when the parallax is smaller
@@ -65,6 +67,7 @@ class RegionOptions:
     grow_px: int = 40
     unlike_below: float = -1.0
     grabcut_scale: float = 1.0
+    grabcut_model_scale: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.blur_sigma > 0 or not self.diff_threshold > 0:
@@ -79,6 +82,8 @@ class RegionOptions:
             raise ValueError(f"min_object_fraction {self.min_object_fraction!r} must be in (0, 1)")
         if not 0 < self.grabcut_scale <= 1:
             raise ValueError(f"grabcut_scale {self.grabcut_scale!r} must be in (0, 1]")
+        if not 0 < self.grabcut_model_scale <= 1:
+            raise ValueError(f"grabcut_model_scale {self.grabcut_model_scale!r} must be in (0, 1]")
         if not isinstance(self.grabcut_iterations, int) or self.grabcut_iterations < 1:
             raise ValueError(f"grabcut_iterations {self.grabcut_iterations!r} must be an int >= 1")
 
@@ -200,13 +205,50 @@ def _seeded_grabcut(colour: np.ndarray, mask: np.ndarray, iterations: int) -> No
     cv2.grabCut(np.ascontiguousarray(colour), mask, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
 
 
+def _colour_models(colour: np.ndarray, mask: np.ndarray, iterations: int,
+                   scale: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """grabCut's background and object colour models, learned on the whole image resized by ``scale``.
+
+    ``iterations`` rounds of grabCut at that size (colour models and cut, alternately);
+    None if the resized labels lose every object or every background pixel.
+    """
+    h, w = mask.shape
+    small = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+    labels = cv2.resize(mask, small, interpolation=cv2.INTER_NEAREST) if scale < 1.0 else mask.copy()
+    fg_like = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    if fg_like.all() or not fg_like.any():
+        return None
+    image = cv2.resize(colour, small, interpolation=cv2.INTER_AREA) if scale < 1.0 else colour
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)
+    cv2.grabCut(np.ascontiguousarray(image), labels, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    return bgd, fgd
+
+
+def _window(region: np.ndarray, pad: int) -> tuple[slice, slice]:
+    """The bounding box of ``region``'s pixels, ``pad`` px larger on every side, clipped to the image."""
+    ys, xs = np.nonzero(region)
+    h, w = region.shape
+    return (slice(max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)),
+            slice(max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)))
+
+
 def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterations: int,
-             reach_px: int, scale: float = 1.0) -> np.ndarray:
+             reach_px: int, scale: float = 1.0, model_scale: float = 0.5) -> np.ndarray:
     """Objects grown from ``sure_fg`` over the undecided pixels within ``reach_px`` of it.
 
-    With ``scale`` < 1 the cut runs on a resized copy (``cv2.INTER_AREA``), its result
-    is resized back and its outline recut at full resolution (:func:`_refine_band`);
-    the seeds keep their full-resolution pixels.
+    At ``scale`` 1 the colour models are learned over the whole image resized by
+    ``model_scale`` (:func:`_colour_models`), and one graph cut with those models
+    frozen (``cv2.GC_EVAL_FREEZE_MODEL``) then labels the full-resolution pixels in
+    the window ``reach_px`` beyond the undecided band: the outline is cut at full
+    resolution, but learning runs on a quarter of the pixels and the cut on the
+    objects' window only. On the bundled scenes this is 3x faster than grabCut on the
+    whole full-size image, and its masks differ from that by 5-50 px per view
+    (BENCHMARKS.md §7e). Nothing beyond the window can join an object.
+
+    With ``scale`` < 1 the whole cut runs on a resized copy (``cv2.INTER_AREA``), its
+    result is resized back and its outline recut at full resolution
+    (:func:`_refine_band`); the seeds keep their full-resolution pixels.
     """
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     mask = np.full(sure_fg.shape, cv2.GC_PR_BGD, np.uint8)
@@ -222,12 +264,18 @@ def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterat
         small = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
         mask = cv2.resize(mask, small, interpolation=cv2.INTER_NEAREST)
         _seeded_grabcut(cv2.resize(colour, small, interpolation=cv2.INTER_AREA), mask, iterations)
-    else:
-        _seeded_grabcut(colour, mask, iterations)
-    fg = (mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)
-    if scale < 1.0:
+        fg = (mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)
         fg = cv2.resize(fg.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
         fg = _refine_band(colour, fg, sure_fg, sure_bg, band_px=int(np.ceil(2.0 / scale)))
+        return (fg | sure_fg) & ~sure_bg
+    models = _colour_models(colour, mask, iterations, model_scale)
+    if models is None:  # the seeds vanish at the models' size: learn at full size
+        models = _colour_models(colour, mask, iterations, 1.0)
+    rows, cols = _window(near, reach_px)
+    labels = np.ascontiguousarray(mask[rows, cols])
+    cv2.grabCut(np.ascontiguousarray(colour[rows, cols]), labels, None, *models, 1, cv2.GC_EVAL_FREEZE_MODEL)
+    fg = np.zeros((h, w), bool)
+    fg[rows, cols] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     return (fg | sure_fg) & ~sure_bg
 
 
@@ -247,16 +295,13 @@ def _refine_band(colour: np.ndarray, fg: np.ndarray, sure_fg: np.ndarray, sure_b
     mask = np.where(fg, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
     mask[inside | sure_fg] = cv2.GC_FGD
     mask[outside | sure_bg] = cv2.GC_BGD
-    ys, xs = np.nonzero(~outside)
-    pad = 4 * band_px
-    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, fg.shape[0])
-    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, fg.shape[1])
-    crop = np.ascontiguousarray(mask[y0:y1, x0:x1])
+    rows, cols = _window(~outside, 4 * band_px)
+    crop = np.ascontiguousarray(mask[rows, cols])
     if not (crop == cv2.GC_BGD).any() or not (crop == cv2.GC_FGD).any():
         return fg
-    _seeded_grabcut(colour[y0:y1, x0:x1], crop, iterations)
+    _seeded_grabcut(colour[rows, cols], crop, iterations)
     out = fg.copy()
-    out[y0:y1, x0:x1] = (crop == cv2.GC_FGD) | (crop == cv2.GC_PR_FGD)
+    out[rows, cols] = (crop == cv2.GC_FGD) | (crop == cv2.GC_PR_FGD)
     return out
 
 
@@ -309,6 +354,7 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
         unlike = near & ~ev.confirmed & ~occluded & (cv2.GaussianBlur(like, (0, 0), 2.0) < options.unlike_below)
         seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         sure_bg = (ev.confirmed | occluded) & ~seed
-        fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale)
+        fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale,
+                      options.grabcut_model_scale)
         labels.append(_components(fg, options.min_object_fraction * shape[0] * shape[1]))
     return labels[0], labels[1], ev_a, ev_b

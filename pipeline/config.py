@@ -128,6 +128,9 @@ class DetectConfig:
             (0, 1], and the outline is then recut at full resolution in a band. 0.5 makes
             the object step 2-3x faster for about 0.01 less mask IoU, but the face
             corners are sensitive to it (BENCHMARKS.md §7b), so every preset keeps 1.
+        grabcut_model_scale: at ``grabcut_scale`` 1, the cut's colour models are learned
+            on the whole images resized by this, in (0, 1], and the cut itself runs at
+            full resolution in the objects' window (BENCHMARKS.md §7e).
     """
 
     features: str = "opencv_sift"
@@ -141,6 +144,7 @@ class DetectConfig:
     polygon_tol_px: float = 1.5
     base_px: float = 2.0
     grabcut_scale: float = 1.0
+    grabcut_model_scale: float = 0.5
 
     def __post_init__(self) -> None:
         _choice("detect.features", self.features, FEATURES)
@@ -154,6 +158,7 @@ class DetectConfig:
         _in_range("detect.polygon_tol_px", self.polygon_tol_px, 0.1, 20.0)
         _in_range("detect.base_px", self.base_px, 0.1, 50.0)
         _in_range("detect.grabcut_scale", self.grabcut_scale, 0.1, 1.0)
+        _in_range("detect.grabcut_model_scale", self.grabcut_model_scale, 0.1, 1.0)
 
 
 @dataclass(frozen=True)

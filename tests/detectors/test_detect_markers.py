@@ -183,3 +183,23 @@ def test_markers_group_by_plane_on_bundled_scenes(name):
     for i in sorted(set(ma.ids) & set(mb.ids)):
         truth.setdefault(plane_of[int(i)], []).append(int(i))
     assert sorted(groups) == sorted(tuple(v) for v in truth.values())
+
+
+def test_one_multi_dictionary_pass_finds_what_a_detector_per_dictionary_finds():
+    from detectors.markers import _CV_REFINE, AUTO_DICTIONARIES, _detect
+    from detectors.features import to_gray
+    from pipeline.scenes import load_scene
+
+    gray = to_gray(load_scene("room_corner").load_images()[0])
+    together = _detect(gray, AUTO_DICTIONARIES, "subpix")
+    for name in ("DICT_4X4_1000", "DICT_5X5_1000"):
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = _CV_REFINE["subpix"]
+        alone = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)), params)
+        corners, ids, _ = alone.detectMarkers(gray)
+        ids = np.zeros(0, int) if ids is None else ids.ravel()
+        order = np.argsort(ids)
+        assert np.array_equal(together[name][0], ids[order])
+        if len(ids):
+            assert np.allclose(together[name][1], np.asarray(corners, float).reshape(-1, 4, 2)[order], atol=1e-4)
+    assert len(together["DICT_4X4_1000"][0]) >= 5

@@ -160,3 +160,17 @@ def test_a_tie_in_votes_goes_to_the_tighter_matching():
     loose = Pairing(0, 0, xa, xa + [30, 2.5], np.ones(3, bool))
     assert pairings_for_epipole(H, [loose, exact], e)[0] is exact
     assert pairings_for_epipole(H, [exact, loose], e)[0] is exact
+
+
+def test_flat_vertices_are_dropped_and_corners_kept():
+    from detectors.faces import without_flat_vertices
+
+    square = np.array([[0, 0], [50, 0], [50, 50], [0, 50]], float)
+    bumpy = np.array([[0, 0], [20, 1.5], [50, 0], [50, 50], [25, 49.2], [0, 50]], float)
+    assert np.array_equal(without_flat_vertices(bumpy, 3.0), square)
+    assert np.array_equal(without_flat_vertices(square, 3.0), square)
+    # a true corner, 8 px off the chord of its neighbours, stays
+    pentagon = np.array([[0, 0], [25, -8], [50, 0], [50, 50], [0, 50]], float)
+    assert np.array_equal(without_flat_vertices(pentagon, 3.0), pentagon)
+    sliver = np.array([[0, 0], [50, 0], [25, 1]], float)  # would fall below 3 vertices: kept whole
+    assert np.array_equal(without_flat_vertices(sliver, 3.0), sliver)

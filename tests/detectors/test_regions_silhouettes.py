@@ -100,3 +100,28 @@ def test_half_resolution_cut_keeps_the_outline(box_masks):
     assert _iou(ha > 0, la > 0) > 0.97
     with pytest.raises(ValueError, match="grabcut_scale"):
         RegionOptions(grabcut_scale=0.0)
+
+
+def test_windowed_cut_agrees_with_a_whole_image_cut(box_masks):
+    """Colour models learned at half size over the whole image, one frozen-model cut in the
+    objects' window: close to grabCut over the whole full-size image."""
+    from detectors.regions import _grabcut, _seeded_grabcut
+
+    sc, a, b, H, _ = box_masks
+    truth = sc.truth.object_id_a >= 0
+    sure_fg = cv2.erode(truth.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
+    sure_bg = ~(cv2.dilate(truth.astype(np.uint8), np.ones((31, 31), np.uint8)) > 0)
+    sure_bg[: sure_bg.shape[0] // 2] = False  # leave the upper half undecided, as real evidence does
+    windowed = _grabcut(a, sure_fg, sure_bg, 5, 40)
+    mask = np.full(truth.shape, cv2.GC_PR_BGD, np.uint8)
+    near = cv2.dilate(sure_fg.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (81, 81))) > 0
+    mask[near], mask[sure_bg], mask[sure_fg] = cv2.GC_PR_FGD, cv2.GC_BGD, cv2.GC_FGD
+    _seeded_grabcut(a, mask, 5)
+    whole = ((mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)) & ~sure_bg
+    assert _iou(windowed, whole) > 0.97
+    assert _iou(windowed, truth) > 0.9
+    # nothing beyond the window (40 px past the undecided band) joins an object
+    far = ~(cv2.dilate(near.astype(np.uint8), np.ones((81, 81), np.uint8)) > 0)
+    assert not (windowed & far).any()
+    with pytest.raises(ValueError, match="grabcut_model_scale"):
+        RegionOptions(grabcut_model_scale=1.5)
