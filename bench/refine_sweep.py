@@ -18,9 +18,9 @@ truth or the prediction is below 0.98):
 - ``paper``: ``shadow.method = paper``, 30 lights, unrefined;
 - ``paper-refined`` (extra): the paper's method on the refined correspondences;
 - ``floor`` and ``paper-floor``: refined, and the paper's method, on the same noisy object
-  vertices with noise-free plane points. ``floor`` is the maximum-likelihood fit of the
-  vertices to the exact plane and epipole: the error that the vertices' own noise leaves,
-  which no method that sees one measurement of each vertex per view gets much below.
+  vertices with noise-free plane points. ``floor`` is close to the maximum-likelihood fit
+  of the vertices to the exact plane and epipole (the exact plane points are still
+  treated as measured): an empirical floor for what the vertices' own noise leaves.
 
 The same reference points are used at every sigma of a (kind, seed, n_points) draw:
 the noise-free correspondences are drawn once and the noise is added on top, so the
@@ -69,10 +69,9 @@ N_POINTS = (5, 8, 20, 100)
 KINDS = ("box", "wall")
 METHODS = ("closed-form", "refined", "paper", "paper-refined", "floor", "paper-floor")
 # "floor" and "paper-floor" get the same noisy object vertices but noise-free plane points: what
-# refinement (or the paper's method) reaches when the plane is known exactly, so their errors are
-# the share of the error that the object vertices' own noise sets. No method that sees only these
-# vertices, one measurement per view, can do much better than "floor" (it is the maximum-likelihood
-# fit of the vertices to the exact plane and epipole).
+# refinement (or the paper's method) reaches when the plane points are exact, so their errors are
+# the share of the error that the object vertices' own noise sets (an empirical floor: the
+# refinement still treats the exact plane points as measured).
 SHADOW_LEVEL = 0.98
 CHARTS = ROOT / "bench" / "charts"
 

@@ -165,7 +165,8 @@ def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = Fa
         region = (cv2.dilate((markers == k + 2).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & grown_mask
         poly = fit_polygon(region, options.polygon_tol_px, max_vertices=12)
         if not isinstance(poly, Failed):
-            faces.append(Face(without_flat_vertices(poly.vertices, options.polygon_tol_px), lab[seeds == i].mean(axis=0)))
+            corners = without_flat_vertices(poly.vertices, options.polygon_tol_px)
+            faces.append(Face(corners, lab[seeds == i].mean(axis=0)))
     return faces
 
 
@@ -176,16 +177,23 @@ def without_flat_vertices(polygon: np.ndarray, tol_px: float) -> np.ndarray:
     wherever the region bulges, for example a watershed edge that wanders by a pixel
     or two; such a vertex is no corner of the face, and a spurious vertex in both
     views leaves no order-preserving matching of the true corners
-    (:func:`face_pairings` drops vertices from the longer outline only). Douglas-Peucker
-    on the polygon's own vertices (``cv2.approxPolyDP``, closed) removes them; a
-    polygon it would reduce below 3 vertices is kept as it is.
+    (:func:`face_pairings` drops vertices from the longer outline only). The flattest
+    vertex (nearest the segment joining its neighbours) is removed while it is within
+    ``tol_px`` and more than 3 vertices are left. Written here rather than with
+    ``cv2.approxPolyDP(closed=True)``: that keeps the end points of its first split
+    whatever their flatness, and its last pass drops a vertex only within tol/sqrt(2).
     """
-    kept = cv2.approxPolyDP(np.asarray(polygon, np.float32).reshape(-1, 1, 2), tol_px, True).reshape(-1, 2)
-    if len(kept) < 3:
-        return polygon
-    # approxPolyDP returns a subset of the input vertices (float32 copies): take the originals.
-    index = [int(np.argmin(np.linalg.norm(polygon - v, axis=1))) for v in kept]
-    return polygon[sorted(set(index), key=index.index)]
+    out = np.asarray(polygon, dtype=np.float64)
+    while len(out) > 3:
+        before, after = np.roll(out, 1, axis=0), np.roll(out, -1, axis=0)
+        chord = after - before
+        t = np.clip(((out - before) * chord).sum(1) / np.maximum((chord * chord).sum(1), 1e-12), 0.0, 1.0)
+        flatness = np.linalg.norm(out - (before + t[:, None] * chord), axis=1)
+        k = int(np.argmin(flatness))
+        if flatness[k] > tol_px:
+            break
+        out = np.delete(out, k, axis=0)
+    return out
 
 
 def face_pairings(faces_a: list[Face], faces_b: list[Face], H_ab: np.ndarray, face_offset: int = 0,

@@ -141,8 +141,17 @@ def _detect(gray: np.ndarray, names: tuple[str, ...], refinement: str) -> dict[s
     params.cornerRefinementMethod = _CV_REFINE[refinement]
     dictionaries = [cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)) for name in names]
     detector = cv2.aruco.ArucoDetector(dictionaries[0], params)
-    detector.setDictionaries(dictionaries)
-    corners, ids, _, which = detector.detectMarkersMultiDict(gray)
+    if hasattr(detector, "detectMarkersMultiDict"):
+        detector.setDictionaries(dictionaries)
+        corners, ids, _, which = detector.detectMarkersMultiDict(gray)
+    else:  # OpenCV before 4.12: one detector per dictionary, the same result
+        corners, ids, which = [], [], []
+        for k, dictionary in enumerate(dictionaries):
+            found, found_ids, _ = cv2.aruco.ArucoDetector(dictionary, params).detectMarkers(gray)
+            if found_ids is not None:
+                corners += list(found)
+                ids += list(np.ravel(found_ids))
+                which += [k] * len(found)
     ids = np.zeros(0, np.int64) if ids is None else np.asarray(ids).ravel().astype(np.int64)
     which = np.zeros(0, np.int64) if which is None else np.asarray(which).ravel()
     corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)

@@ -235,16 +235,18 @@ def _window(region: np.ndarray, pad: int) -> tuple[slice, slice]:
 
 def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterations: int,
              reach_px: int, scale: float = 1.0, model_scale: float = 0.5) -> np.ndarray:
-    """Objects grown from ``sure_fg`` over the undecided pixels within ``reach_px`` of it.
+    """Objects grown from ``sure_fg``: the pixels within ``reach_px`` of it are probably object,
+    the others undecided (probably background) unless ``sure_bg``.
 
     At ``scale`` 1 the colour models are learned over the whole image resized by
     ``model_scale`` (:func:`_colour_models`), and one graph cut with those models
     frozen (``cv2.GC_EVAL_FREEZE_MODEL``) then labels the full-resolution pixels in
-    the window ``reach_px`` beyond the undecided band: the outline is cut at full
-    resolution, but learning runs on a quarter of the pixels and the cut on the
-    objects' window only. On the bundled scenes this is 3x faster than grabCut on the
-    whole full-size image, and its masks differ from that by 5-50 px per view
-    (BENCHMARKS.md §7e). Nothing beyond the window can join an object.
+    the window ``reach_px`` beyond the probable-object band: the outline is cut at
+    full resolution, but learning runs on ``model_scale**2`` of the pixels and the
+    cut on the objects' window only. On the bundled scenes this is 3x faster than
+    grabCut on the whole full-size image, and its masks differ from that by 5-100 px
+    per view (BENCHMARKS.md §7e). Nothing beyond the window (about ``2 * reach_px``
+    from the seeds) can join an object.
 
     With ``scale`` < 1 the whole cut runs on a resized copy (``cv2.INTER_AREA``), its
     result is resized back and its outline recut at full resolution

@@ -220,7 +220,8 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config,
         AutoFailure: no object is found, or none is seen in both views.
     """
     Hs = [p.H_ab for p in planes]
-    options = RegionOptions(grabcut_scale=config.detect.grabcut_scale, grabcut_model_scale=config.detect.grabcut_model_scale)
+    cfg = config.detect
+    options = RegionOptions(grabcut_scale=cfg.grabcut_scale, grabcut_model_scale=cfg.grabcut_model_scale)
     la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, options)
     det.labels = (la, lb)
     det.plane_labels = (ev_a.label, ev_b.label)

@@ -203,3 +203,28 @@ def test_one_multi_dictionary_pass_finds_what_a_detector_per_dictionary_finds():
         if len(ids):
             assert np.allclose(together[name][1], np.asarray(corners, float).reshape(-1, 4, 2)[order], atol=1e-4)
     assert len(together["DICT_4X4_1000"][0]) >= 5
+
+
+def test_markers_without_the_multi_dictionary_call(monkeypatch):
+    """OpenCV before 4.12 has no detectMarkersMultiDict: one detector per dictionary, the same result."""
+    from detectors import markers
+    from detectors.features import to_gray
+    from pipeline.scenes import load_scene
+
+    gray = to_gray(load_scene("room_corner").load_images()[0])
+    together = markers._detect(gray, markers.AUTO_DICTIONARIES, "subpix")
+    real = cv2.aruco.ArucoDetector
+
+    class OldDetector:  # only what OpenCV 4.9 has
+        def __init__(self, dictionary, params):
+            self._detector = real(dictionary, params)
+
+        def detectMarkers(self, image):
+            return self._detector.detectMarkers(image)
+
+    monkeypatch.setattr(cv2.aruco, "ArucoDetector", OldDetector)
+    alone = markers._detect(gray, markers.AUTO_DICTIONARIES, "subpix")
+    assert together.keys() == alone.keys()
+    for name in together:
+        assert np.array_equal(together[name][0], alone[name][0])
+        assert np.allclose(together[name][1], alone[name][1])

@@ -174,3 +174,14 @@ def test_flat_vertices_are_dropped_and_corners_kept():
     assert np.array_equal(without_flat_vertices(pentagon, 3.0), pentagon)
     sliver = np.array([[0, 0], [50, 0], [25, 1]], float)  # would fall below 3 vertices: kept whole
     assert np.array_equal(without_flat_vertices(sliver, 3.0), sliver)
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.5])
+def test_a_flat_vertex_on_a_short_side_is_dropped(angle):
+    """A bulge 2.5 px off a 20 px side: cv2.approxPolyDP(closed) would keep it as its first split's end."""
+    from detectors.faces import without_flat_vertices
+
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    bulge = np.array([[0, 0], [100, 0], [102.5, 10], [100, 20], [0, 20]], float) @ rot.T
+    assert np.allclose(without_flat_vertices(bulge, 3.0), np.delete(bulge, 2, axis=0))
