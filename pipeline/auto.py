@@ -399,7 +399,39 @@ def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndar
     keep = _distinct(xa, 3.0)
     if labels is not None:
         keep &= touches_plane(xa, mask_a, labels[0], plane) & touches_plane(xb, mask_b, labels[1], plane)
-    return xa[keep], xb[keep], polys
+    xa, xb = xa[keep], xb[keep]
+    if labels is not None:
+        # contact corners hidden in the other view: their transfer falls inside its silhouette
+        hid_a = hidden_contacts(pa, mask_a, pb, mask_b, H_ab, labels[0], plane, config.detect.base_px)
+        hid_b = hidden_contacts(pb, mask_b, pa, mask_a, H_ba, labels[1], plane, config.detect.base_px)
+        xa = np.vstack([xa, pa[hid_a], transfer(H_ba, pb[hid_b])])
+        xb = np.vstack([xb, transfer(H_ab, pa[hid_a]), pb[hid_b]])
+        keep = _distinct(xa, 3.0)
+        xa, xb = xa[keep], xb[keep]
+    return xa, xb, polys
+
+
+def hidden_contacts(poly: np.ndarray, mask: np.ndarray, other_poly: np.ndarray, other_mask: np.ndarray,
+                    H: np.ndarray, labels: np.ndarray | None, plane: int, depth_px: float) -> np.ndarray:
+    """(V,) bool: silhouette vertices that look like contact corners hidden in the other view.
+
+    A contact corner is on the plane, so the plane's homography ``H`` maps it to its
+    own image in the other view; where that view's silhouette covers the image by
+    more than ``depth_px``, the object hides the corner there and no outline
+    matching can find it. The vertex must also have its plane beside it
+    (:func:`touches_plane`). A vertex higher up maps to the plane point behind it,
+    which lies further from the other view's epipole and so usually outside that
+    silhouette (BENCHMARKS.md §7b measures what this adds).
+    """
+    if labels is None or not len(poly):
+        return np.zeros(len(poly), bool)
+    q = transfer(H, poly)
+    h, w = other_mask.shape
+    xi, yi = np.rint(q[:, 0]).astype(int), np.rint(q[:, 1]).astype(int)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    inside[inside] = other_mask[yi[inside], xi[inside]]
+    deep = outline_distance(q, other_poly) >= depth_px
+    return inside & deep & touches_plane(poly, mask, labels, plane)
 
 
 def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:

@@ -160,3 +160,26 @@ def test_a_base_point_needs_its_plane_beside_it():
     np.testing.assert_array_equal(touches_plane(points, mask, labels, 0), [True, False, True, True])
     assert touches_plane(points, mask, labels, 1)[1]
     assert touches_plane(points, mask, None, 0).all()
+
+
+def test_a_contact_corner_hidden_in_the_other_view_is_found():
+    """A silhouette corner whose plane transfer falls deep inside the other view's silhouette,
+    with its plane beside it, is a contact corner the object hides there."""
+    from pipeline.auto import hidden_contacts
+
+    mask_a = np.zeros((100, 100), bool)
+    mask_a[20:60, 30:60] = True  # the object in A, standing on plane 0 below y = 60
+    poly_a = np.array([[30.0, 20.0], [59.0, 20.0], [59.0, 59.0], [30.0, 59.0]])
+    mask_b = np.zeros((100, 100), bool)
+    mask_b[10:70, 20:55] = True  # in B it covers A's bottom-left corner, not the bottom-right one
+    poly_b = np.array([[20.0, 10.0], [54.0, 10.0], [54.0, 69.0], [20.0, 69.0]])
+    labels = np.full((100, 100), -1, np.int8)
+    labels[60:, :] = 0  # plane 0 is confirmed below the object only
+    H = np.eye(3)
+    found = hidden_contacts(poly_a, mask_a, poly_b, mask_b, H, labels, 0, 2.0)
+    # top corners: inside B's silhouette but with no plane beside them; bottom right: its
+    # transfer is outside B's silhouette (B sees it, or sees past it); bottom left: hidden in B
+    np.testing.assert_array_equal(found, [False, False, False, True])
+    assert not hidden_contacts(poly_a, mask_a, poly_b, mask_b, H, None, 0, 2.0).any()
+    # shallow: within depth_px of B's outline, the outline matching's job, not this one's
+    assert not hidden_contacts(poly_a, mask_a, poly_b, mask_b, H, labels, 0, 15.0)[3]
