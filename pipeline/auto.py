@@ -336,6 +336,9 @@ MAX_TANGENCY_PX = 5.0  # mean miss per silhouette tangent; 0.4-1.5 px on the bun
 # A base point needs this fraction of the pixels outside its silhouette within the radius to be its plane's.
 TOUCH_RADIUS_PX = 6
 TOUCH_FRACTION = 0.25
+# A hidden contact corner is judged over a wider ring: the dark, untextured contact band beside
+# it is rarely confirmed as plane (6 px found 4 true corners on the bundled scenes, 9 px 9 of 10).
+HIDDEN_TOUCH_RADIUS_PX = 9
 
 
 def onto_epipolar_lines(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
@@ -419,7 +422,7 @@ def hidden_contacts(poly: np.ndarray, mask: np.ndarray, other_poly: np.ndarray, 
     own image in the other view; where that view's silhouette covers the image by
     more than ``depth_px``, the object hides the corner there and no outline
     matching can find it. The vertex must also have its plane beside it
-    (:func:`touches_plane`). A vertex higher up maps to the plane point behind it,
+    (:func:`touches_plane`, within :data:`HIDDEN_TOUCH_RADIUS_PX`). A vertex higher up maps to the plane point behind it,
     which lies further from the other view's epipole and so usually outside that
     silhouette (BENCHMARKS.md §7b measures what this adds).
     """
@@ -431,7 +434,7 @@ def hidden_contacts(poly: np.ndarray, mask: np.ndarray, other_poly: np.ndarray, 
     inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
     inside[inside] = other_mask[yi[inside], xi[inside]]
     deep = outline_distance(q, other_poly) >= depth_px
-    return inside & deep & touches_plane(poly, mask, labels, plane)
+    return inside & deep & touches_plane(poly, mask, labels, plane, radius=HIDDEN_TOUCH_RADIUS_PX)
 
 
 def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:
