@@ -194,15 +194,16 @@ def plane_likeness(image: np.ndarray, plane: np.ndarray, other: np.ndarray) -> n
     return ratio[idx].astype(np.float32)
 
 
-def _seeded_grabcut(colour: np.ndarray, mask: np.ndarray, iterations: int) -> None:
+def _seeded_grabcut(colour: np.ndarray, mask: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
     """``cv2.grabCut`` from a label mask (updated in place), independent of what ran before.
 
     grabCut seeds its colour models by k-means on OpenCV's global RNG, so every cut
-    reseeds it first.
+    reseeds it first. Returns the learned background and object colour models.
     """
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
     cv2.setRNGSeed(0)
     cv2.grabCut(np.ascontiguousarray(colour), mask, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    return bgd, fgd
 
 
 def _colour_models(colour: np.ndarray, mask: np.ndarray, iterations: int,
@@ -219,10 +220,7 @@ def _colour_models(colour: np.ndarray, mask: np.ndarray, iterations: int,
     if fg_like.all() or not fg_like.any():
         return None
     image = cv2.resize(colour, small, interpolation=cv2.INTER_AREA) if scale < 1.0 else colour
-    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
-    cv2.setRNGSeed(0)
-    cv2.grabCut(np.ascontiguousarray(image), labels, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
-    return bgd, fgd
+    return _seeded_grabcut(image, labels, iterations)
 
 
 def _window(region: np.ndarray, pad: int) -> tuple[slice, slice]:

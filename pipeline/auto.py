@@ -395,45 +395,43 @@ def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndar
         return np.zeros((0, 2)), np.zeros((0, 2)), polys
     pa, pb = polys[0].vertices, polys[1].vertices
     H_ba = np.linalg.inv(H_ab)
-    on_b = outline_distance(transfer(H_ab, pa), pb) < config.detect.base_px
-    on_a = outline_distance(transfer(H_ba, pb), pa) < config.detect.base_px
-    xa = np.vstack([pa[on_b], transfer(H_ba, pb[on_a])])
-    xb = np.vstack([transfer(H_ab, pa[on_b]), pb[on_a]])
+    ta, tb = transfer(H_ab, pa), transfer(H_ba, pb)  # each view's vertices in the other view
+    da, db = outline_distance(ta, pb), outline_distance(tb, pa)  # ... and how far off its outline
+    on_b, on_a = da < config.detect.base_px, db < config.detect.base_px
+    xa, xb = np.vstack([pa[on_b], tb[on_a]]), np.vstack([ta[on_b], pb[on_a]])
     keep = _distinct(xa, 3.0)
-    if labels is not None:
-        keep &= touches_plane(xa, mask_a, labels[0], plane) & touches_plane(xb, mask_b, labels[1], plane)
-    xa, xb = xa[keep], xb[keep]
-    if labels is not None:
-        # contact corners hidden in the other view: their transfer falls inside its silhouette
-        hid_a = hidden_contacts(pa, mask_a, pb, mask_b, H_ab, labels[0], plane, config.detect.base_px)
-        hid_b = hidden_contacts(pb, mask_b, pa, mask_a, H_ba, labels[1], plane, config.detect.base_px)
-        xa = np.vstack([xa, pa[hid_a], transfer(H_ba, pb[hid_b])])
-        xb = np.vstack([xb, transfer(H_ab, pa[hid_a]), pb[hid_b]])
-        keep = _distinct(xa, 3.0)
-        xa, xb = xa[keep], xb[keep]
-    return xa, xb, polys
+    if labels is None:
+        return xa[keep], xb[keep], polys
+    keep &= touches_plane(xa, mask_a, labels[0], plane) & touches_plane(xb, mask_b, labels[1], plane)
+    # contact corners hidden in the other view: their transfer falls inside its silhouette
+    hid_a = hidden_contacts(pa, mask_a, ta, da, mask_b, labels[0], plane, config.detect.base_px)
+    hid_b = hidden_contacts(pb, mask_b, tb, db, mask_a, labels[1], plane, config.detect.base_px)
+    xa = np.vstack([xa[keep], pa[hid_a], tb[hid_b]])
+    xb = np.vstack([xb[keep], ta[hid_a], pb[hid_b]])
+    keep = _distinct(xa, 3.0)
+    return xa[keep], xb[keep], polys
 
 
-def hidden_contacts(poly: np.ndarray, mask: np.ndarray, other_poly: np.ndarray, other_mask: np.ndarray,
-                    H: np.ndarray, labels: np.ndarray | None, plane: int, depth_px: float) -> np.ndarray:
+def hidden_contacts(poly: np.ndarray, mask: np.ndarray, transferred: np.ndarray, off_outline_px: np.ndarray,
+                    other_mask: np.ndarray, labels: np.ndarray | None, plane: int, depth_px: float) -> np.ndarray:
     """(V,) bool: silhouette vertices that look like contact corners hidden in the other view.
 
-    A contact corner is on the plane, so the plane's homography ``H`` maps it to its
-    own image in the other view; where that view's silhouette covers the image by
-    more than ``depth_px``, the object hides the corner there and no outline
-    matching can find it. The vertex must also have its plane beside it
-    (:func:`touches_plane`, within :data:`HIDDEN_TOUCH_RADIUS_PX`). A vertex higher up maps to the plane point behind it,
-    which lies further from the other view's epipole and so usually outside that
-    silhouette (BENCHMARKS.md §7b measures what this adds).
+    A contact corner is on the plane, so the plane's homography maps it to its own
+    image in the other view (``transferred``, ``off_outline_px`` from that view's
+    silhouette outline); where that view's silhouette covers the image by more than
+    ``depth_px``, the object hides the corner there and no outline matching can find
+    it. The vertex must also have its plane beside it (:func:`touches_plane`, within
+    :data:`HIDDEN_TOUCH_RADIUS_PX`). A vertex higher up maps to the plane point
+    behind it, which lies further from the other view's epipole and so usually
+    outside that silhouette (BENCHMARKS.md §7b measures what this adds).
     """
     if labels is None or not len(poly):
         return np.zeros(len(poly), bool)
-    q = transfer(H, poly)
     h, w = other_mask.shape
-    xi, yi = np.rint(q[:, 0]).astype(int), np.rint(q[:, 1]).astype(int)
+    xi, yi = np.rint(transferred[:, 0]).astype(int), np.rint(transferred[:, 1]).astype(int)
     inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
     inside[inside] = other_mask[yi[inside], xi[inside]]
-    deep = outline_distance(q, other_poly) >= depth_px
+    deep = np.asarray(off_outline_px) >= depth_px
     return inside & deep & touches_plane(poly, mask, labels, plane, radius=HIDDEN_TOUCH_RADIUS_PX)
 
 

@@ -165,6 +165,7 @@ def test_a_base_point_needs_its_plane_beside_it():
 def test_a_contact_corner_hidden_in_the_other_view_is_found():
     """A silhouette corner whose plane transfer falls deep inside the other view's silhouette,
     with its plane beside it, is a contact corner the object hides there."""
+    from detectors.corners import outline_distance
     from pipeline.auto import hidden_contacts
 
     mask_a = np.zeros((100, 100), bool)
@@ -175,11 +176,12 @@ def test_a_contact_corner_hidden_in_the_other_view_is_found():
     poly_b = np.array([[20.0, 10.0], [54.0, 10.0], [54.0, 69.0], [20.0, 69.0]])
     labels = np.full((100, 100), -1, np.int8)
     labels[60:, :] = 0  # plane 0 is confirmed below the object only
-    H = np.eye(3)
-    found = hidden_contacts(poly_a, mask_a, poly_b, mask_b, H, labels, 0, 2.0)
+    in_b = poly_a.copy()  # the plane's homography is the identity here
+    off = outline_distance(in_b, poly_b)
+    found = hidden_contacts(poly_a, mask_a, in_b, off, mask_b, labels, 0, 2.0)
     # top corners: inside B's silhouette but with no plane beside them; bottom right: its
     # transfer is outside B's silhouette (B sees it, or sees past it); bottom left: hidden in B
     np.testing.assert_array_equal(found, [False, False, False, True])
-    assert not hidden_contacts(poly_a, mask_a, poly_b, mask_b, H, None, 0, 2.0).any()
+    assert not hidden_contacts(poly_a, mask_a, in_b, off, mask_b, None, 0, 2.0).any()
     # shallow: within depth_px of B's outline, the outline matching's job, not this one's
-    assert not hidden_contacts(poly_a, mask_a, poly_b, mask_b, H, labels, 0, 15.0)[3]
+    assert not hidden_contacts(poly_a, mask_a, in_b, off, mask_b, labels, 0, 15.0)[3]
