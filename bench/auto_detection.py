@@ -42,11 +42,11 @@ def evaluate(name: str) -> dict:
     cfg, det, row, t = resolve(), Detection(), {"scene": name}, {}
     try:
         s = time.perf_counter()
-        planes = find_planes(a, b, cfg, det)
+        planes, layers = find_planes(a, b, cfg, det)
         t["planes"] = time.perf_counter() - s
         row["planes"] = len(planes)
         s = time.perf_counter()
-        la, lb, ev = find_objects(a, b, planes, cfg, det)
+        la, lb, ev = find_objects(a, b, planes, cfg, det, layers)
         t["objects"] = time.perf_counter() - s
         base = base_plane(la, ev, len(planes))
         mask = sc.truth.plane_id_a == 0

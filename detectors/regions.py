@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import binary_fill_holes
 
-__all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "object_masks"]
+__all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "merge_layer_components", "object_masks"]
 
 
 @dataclass(frozen=True)
@@ -317,14 +317,66 @@ def _components(mask: np.ndarray, min_area: float) -> np.ndarray:
     return out
 
 
+def layer_seeds(image_a: np.ndarray, image_b: np.ndarray, layers: list[np.ndarray], planes: PlaneEvidence,
+                options: RegionOptions = RegionOptions()) -> np.ndarray:
+    """(H, W) int8: the object layer that explains each pixel of A better than every plane, else -1.
+
+    A layer is a homography fitted to an object seen over a small range of depths
+    (``pipeline.auto.split_layers``): where it warps B onto A (confirmed, textured) and
+    no plane does as well, the pixel is on that object, even where the planes'
+    differences alone leave it undecided.
+    """
+    if not len(layers):
+        return np.full(image_a.shape[:2], -1, np.int8)
+    ev = plane_evidence(image_a, image_b, list(layers), options)
+    return np.where(ev.confirmed & (ev.diff < planes.diff) & ~planes.confirmed, ev.label, -1).astype(np.int8)
+
+
+# A component is a layer's object when at least this fraction of it is that layer's seeds
+# (0.34-0.53 for the three pieces of Middlebury's motorcycle, 0.13-0.14 for shelf boxes
+# behind it); all components of one layer are one object.
+LAYER_FRACTION = 0.25
+
+
+def merge_layer_components(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
+    """Object labels with every component that is mostly one layer's seeds (:data:`LAYER_FRACTION`)
+    merged into one object per layer; labels renumbered 1..K, largest first."""
+    out = labels.copy()
+    for k in range(int(layer.max()) + 1):
+        n = np.bincount(labels[layer == k].ravel(), minlength=labels.max() + 1)[1:]
+        size = np.bincount(labels.ravel(), minlength=labels.max() + 1)[1:]
+        mine = np.flatnonzero(n >= LAYER_FRACTION * np.maximum(size, 1)) + 1
+        if len(mine) > 1:
+            out[np.isin(labels, mine)] = mine[0]
+    ids, counts = np.unique(out[out > 0], return_counts=True)
+    lut = np.zeros(out.max() + 1, np.int32)
+    lut[ids[np.argsort(-counts, kind="stable")]] = np.arange(1, len(ids) + 1)
+    return lut[out]
+
+
+# A layer's seeds cover its object densely but in strands (each is where the layer's depth
+# is within a pixel of the object's); closing joins them into the object's silhouette.
+LAYER_CLOSE_PX = 15
+
+
+def _closed(mask: np.ndarray, size: int) -> np.ndarray:
+    """``mask`` closed with a ``size`` px ellipse (``cv2.morphologyEx``)."""
+    if not mask.any():
+        return mask
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+
+
 def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np.ndarray],
-                 options: RegionOptions = RegionOptions()) -> tuple[np.ndarray, np.ndarray, PlaneEvidence, PlaneEvidence]:
+                 options: RegionOptions = RegionOptions(),
+                 layers: list[np.ndarray] = ()) -> tuple[np.ndarray, np.ndarray, PlaneEvidence, PlaneEvidence]:
     """Object silhouettes in both views: what no plane explains, less the occlusion regions.
 
     Args:
         image_a, image_b: uint8 images.
         homographies: per plane, (3, 3) A -> B.
         options: see :class:`RegionOptions`.
+        layers: per object layer, (3, 3) A -> B: its pixels seed objects too (:func:`layer_seeds`).
 
     Returns:
         ``(labels_a, labels_b, evidence_a, evidence_b)``: (H, W) int32 object labels
@@ -336,11 +388,13 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
     ev_b = plane_evidence(image_b, image_a, inverse, options)
     like_a = plane_likeness(image_a, ev_a.confirmed, ev_a.unexplained)
     like_b = plane_likeness(image_b, ev_b.confirmed, ev_b.unexplained)
+    layered = (layer_seeds(image_a, image_b, layers, ev_a, options),
+               layer_seeds(image_b, image_a, [np.linalg.inv(L) for L in layers], ev_b, options))
     labels = []
-    for image, ev, like, other_like, other_ev, Hs in ((image_a, ev_a, like_a, like_b, ev_b, homographies),
-                                                      (image_b, ev_b, like_b, like_a, ev_a, inverse)):
+    for image, ev, like, other_like, layer, Hs in ((image_a, ev_a, like_a, like_b, layered[0], homographies),
+                                                   (image_b, ev_b, like_b, like_a, layered[1], inverse)):
         shape = image.shape[:2]
-        seed = np.zeros(shape, bool)
+        seed = layer >= 0
         occluded = np.zeros(shape, bool)
         for k, H in enumerate(Hs):
             mine = ev.unexplained & (ev.label == k)
@@ -355,6 +409,7 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
         seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         sure_bg = (ev.confirmed | occluded) & ~seed
         fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale,
-                      options.grabcut_model_scale)
-        labels.append(_components(fg, options.min_object_fraction * shape[0] * shape[1]))
+                      options.grabcut_model_scale) | _closed(layer >= 0, LAYER_CLOSE_PX)
+        found = _components(fg, options.min_object_fraction * shape[0] * shape[1])
+        labels.append(merge_layer_components(found, layer) if len(layers) else found)
     return labels[0], labels[1], ev_a, ev_b

@@ -21,7 +21,8 @@ from shadow.failure import Failed
 from shadow.projective import homogeneous
 
 
-__all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull"]
+__all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "outline_on_lines", "outline_polygons",
+           "triangulate_polygon"]
 
 
 def transfer(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -32,7 +33,7 @@ def transfer(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 def pair_objects(labels_a: np.ndarray, labels_b: np.ndarray, H_ab: np.ndarray,
                  min_overlap: float = 0.1) -> list[tuple[int, int]]:
-    """Mutually best (label in A, label in B) pairs by overlap of ``H S_A`` with ``S_B``.
+    """Mutually best (label in A, label in B) pairs by the IoU of ``H S_A`` with ``S_B``.
 
     Args:
         labels_a, labels_b: (H, W) int object labels (0: none).
@@ -51,10 +52,12 @@ def pair_objects(labels_a: np.ndarray, labels_b: np.ndarray, H_ab: np.ndarray,
     area_a = np.bincount(labels_a.ravel(), minlength=na + 1)[1:]
     area_b = np.bincount(labels_b.ravel(), minlength=nb + 1)[1:]
     frac = overlap / np.maximum(np.minimum.outer(area_a, area_b), 1)
+    # best by IoU: a small object inside a large one's transfer overlaps it entirely, but is not it
+    iou = overlap / np.maximum(np.add.outer(area_a, area_b) - overlap, 1)
     pairs = []
     for i in range(na):
-        j = int(np.argmax(frac[i]))
-        if frac[i, j] >= min_overlap and int(np.argmax(frac[:, j])) == i:
+        j = int(np.argmax(iou[i]))
+        if frac[i, j] >= min_overlap and int(np.argmax(iou[:, j])) == i:
             pairs.append((i + 1, j + 1))
     return pairs
 
@@ -101,3 +104,96 @@ def common_tangents(P: np.ndarray, Q: np.ndarray, tol_px: float = 0.5) -> np.nda
         return Failed("the silhouettes have only one common tangent")
     second = int(np.flatnonzero(apart)[np.argmax(length[apart])])
     return lines[[first, second]]
+
+
+def outline_on_lines(polygons, lines: np.ndarray, near: np.ndarray, reach_px: float) -> np.ndarray:
+    """(N, 2) for each line, the crossing of the closed ``polygons``' outlines nearest ``near``.
+
+    Guided matching of silhouette vertices: a silhouette vertex of one view lies, in
+    the other view, on its epipolar line (``lines``, (N, 3) homogeneous), near where an
+    approximate homography of the object puts it (``near``, (N, 2)); the other view's
+    outline crosses that line there. Where no crossing lies within ``reach_px`` of
+    ``near``, the result is ``near`` itself. ``polygons``: one (V, 2) array or a list of them.
+    """
+    if isinstance(polygons, np.ndarray):
+        polygons = [polygons]
+    P = np.concatenate([np.asarray(q, float).reshape(-1, 2) for q in polygons])
+    Q = np.concatenate([np.roll(np.asarray(q, float).reshape(-1, 2), -1, axis=0) for q in polygons])
+    lines = np.asarray(lines, float).reshape(-1, 3)
+    out = np.asarray(near, float).reshape(-1, 2).copy()
+    sp = homogeneous(P) @ lines.T           # (V, N) signed side of each vertex, per line
+    sq = homogeneous(Q) @ lines.T
+    cross = (sp * sq) <= 0
+    t = np.divide(sp, sp - sq, out=np.zeros_like(sp), where=cross & (sp != sq))
+    pts = P[:, None, :] + t[..., None] * (Q - P)[:, None, :]          # (V, N, 2)
+    dist = np.where(cross, np.linalg.norm(pts - out[None], axis=2), np.inf)
+    best = np.argmin(dist, axis=0)
+    n = np.arange(len(out))
+    ok = dist[best, n] <= reach_px
+    out[ok] = pts[best[ok], n[ok]]
+    return out
+
+
+def outline_polygons(mask: np.ndarray, tol_px: float, min_area: float = 0.0) -> list[np.ndarray]:
+    """Per region of ``mask`` of at least ``min_area`` px, largest first, its outer outline as
+    (V, 2) vertices simplified to ``tol_px`` (``cv2.approxPolyDP``) and ordered to a positive
+    signed area (:func:`triangulate_polygon`'s convention)."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    out = []
+    for c in sorted(contours, key=cv2.contourArea, reverse=True):
+        if cv2.contourArea(c) < max(min_area, 1.0):
+            break
+        poly = cv2.approxPolyDP(c, tol_px, True).reshape(-1, 2).astype(np.float64)
+        if len(poly) >= 3:
+            out.append(poly if _signed_area(poly) > 0 else poly[::-1].copy())
+    return out
+
+
+def _signed_area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
+    """(V - 2, 3) vertex indices of triangles covering the simple polygon ``poly`` exactly.
+
+    Ear clipping (Meisters 1975). Written here because nothing in the stack triangulates
+    a non-convex polygon with its own edges kept (``scipy.spatial.Delaunay`` and
+    ``cv2.Subdiv2D`` triangulate the points' hull and would bridge the outline's notches).
+    A polygon that is not simple (a self-touching outline) stops clipping early; the
+    triangles found so far are returned.
+    """
+    P = np.asarray(poly, float).reshape(-1, 2)
+    if _signed_area(P) < 0:
+        order = list(range(len(P)))[::-1]
+    else:
+        order = list(range(len(P)))
+    tris = []
+    while len(order) > 3:
+        n = len(order)
+        for i in range(n):
+            a, b, c = order[i - 1], order[i], order[(i + 1) % n]
+            if _cross(P[a], P[b], P[c]) <= 0:
+                continue  # reflex (or flat) corner: not an ear
+            others = [j for j in order if j not in (a, b, c)]
+            if others and _inside_triangle(P[others], P[a], P[b], P[c]).any():
+                continue
+            tris.append((a, b, c))
+            del order[i]
+            break
+        else:
+            break  # no ear: not a simple polygon
+    if len(order) == 3 and _cross(P[order[0]], P[order[1]], P[order[2]]) > 0:
+        tris.append(tuple(order))
+    return np.array(tris, np.int64).reshape(-1, 3)
+
+
+def _cross(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    return float((b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]))
+
+
+def _inside_triangle(pts: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(N,) bool: points inside or on the counter-clockwise triangle abc."""
+    def side(p, q):
+        return (q[0] - p[0]) * (pts[:, 1] - p[1]) - (q[1] - p[1]) * (pts[:, 0] - p[0])
+    return (side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)

@@ -30,7 +30,8 @@ from detectors.regions import PlaneEvidence, RegionOptions, object_masks
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
-from detectors.silhouettes import mask_hull, pair_objects, transfer
+from detectors.silhouettes import (mask_hull, outline_on_lines, outline_polygons, pair_objects, transfer,
+                                  triangulate_polygon)
 from detectors.types import Matches
 from shadow.epipolar import parallax_px
 from shadow.failure import Failed
@@ -64,11 +65,13 @@ class Detection:
     plane_labels: tuple | None = None                  # best-explaining plane per pixel (A, B)
     confirmed_labels: tuple | None = None              # the same where a plane confirms the pixel, else -1
     epipole: dict = field(default_factory=dict)
+    layers: list = field(default_factory=list)         # homographies that fit an object, not a plane
     objects: list = field(default_factory=list)        # per object dicts with polygons
     warnings: list = field(default_factory=list)
 
     def report(self) -> dict:
-        return {"scale": self.scale, "counts": self.counts, "planes": self.planes, "markers": self.markers,
+        return {"scale": self.scale, "counts": self.counts, "planes": self.planes, "layers": self.layers,
+                "markers": self.markers,
                 "epipole": self.epipole, "objects": [{k: v for k, v in o.items() if not k.startswith("_")}
                                                      for o in self.objects]}
 
@@ -142,6 +145,30 @@ class FoundPlane:
     markers: int
     matches: int
 
+    @property
+    def residual_px(self) -> float:
+        """Median transfer error of its reference points under its homography (detection px)."""
+        return float(np.median(transfer_error(self.H_ab, self.x_a, self.x_b)))
+
+
+# A homography's inliers are a plane when their residuals are at the noise level. A solid
+# seen over a small range of depths (Middlebury's motorcycle, nearly parallel to the image)
+# also fits one within MAGSAC's threshold, but its residuals fill that band: median 0.78-0.87
+# px there, against 0.18-0.45 px for every true plane of the bundled scenes and 0.21 px for
+# Middlebury's floor (BENCHMARKS.md §7d). Such a fit is an object layer, not a plane.
+LAYER_SPREAD = 2.5   # median residual at least this many times the tightest plane's ...
+LAYER_MIN_PX = 0.5   # ... and at least this (detection px)
+
+
+def split_layers(planes: list[FoundPlane]) -> tuple[list[FoundPlane], list[FoundPlane]]:
+    """(planes, layers): the fits whose residuals are far wider than the tightest plane's are
+    object layers (:data:`LAYER_SPREAD`); marker planes and the tightest fit are always planes."""
+    if len(planes) < 2:
+        return planes, []
+    tight = min(p.residual_px for p in planes)
+    loose = [p.markers == 0 and p.residual_px > max(LAYER_SPREAD * tight, LAYER_MIN_PX) for p in planes]
+    return [p for p, l in zip(planes, loose) if not l], [p for p, l in zip(planes, loose) if l]
+
 
 def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: float) -> tuple[FoundPlane, np.ndarray] | None:
     """A marker group's plane refitted with the unclaimed matches it explains, and those matches (a mask)."""
@@ -158,8 +185,10 @@ def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: 
     return FoundPlane(name, H, names, all_a, all_b, len(ids) // 4, int(near.sum())), near
 
 
-def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detection) -> list[FoundPlane]:
-    """Planes: marker groups first (each refitted with the matches it explains), then MAGSAC planes.
+def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
+                det: Detection) -> tuple[list[FoundPlane], list[FoundPlane]]:
+    """Planes: marker groups first (each refitted with the matches it explains), then MAGSAC planes;
+    and the object layers among those fits (:func:`split_layers`).
 
     Raises:
         AutoFailure: no plane has enough support.
@@ -200,21 +229,24 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detec
                                          matches.xy_a[sel], matches.xy_b[sel], 0, len(idx)))
         else:
             fit_reason = fits.reason
-    det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches} for p in planes]
+    planes, layers = split_layers(planes)
+    det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches, "residual_px": round(p.residual_px, 3)}
+                  for p in planes]
+    det.layers = [{"id": p.id, "matches": p.matches, "residual_px": round(p.residual_px, 3)} for p in layers]
     if not planes:
         raise AutoFailure(
             f"no receiving plane: {det.markers.get('a', 0)} markers in A, {det.markers.get('b', 0)} in B; "
             f"best homography: {fit_reason}")
     for p in planes:
         det.inliers.append((p.x_a, p.x_b))
-    return planes
+    return planes, layers
 
 
 # --- objects ----------------------------------------------------------------------------------
 
-def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config,
-                 det: Detection) -> tuple[np.ndarray, np.ndarray, PlaneEvidence]:
-    """Object silhouettes of both views and their pairing across views.
+def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: Detection,
+                 layers: list[FoundPlane] = ()) -> tuple[np.ndarray, np.ndarray, PlaneEvidence]:
+    """Object silhouettes of both views (what the planes do not explain, and the object layers).
 
     Raises:
         AutoFailure: no object is found, or none is seen in both views.
@@ -222,7 +254,7 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config,
     Hs = [p.H_ab for p in planes]
     cfg = config.detect
     options = RegionOptions(grabcut_scale=cfg.grabcut_scale, grabcut_model_scale=cfg.grabcut_model_scale)
-    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, options)
+    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, options, [p.H_ab for p in layers])
     det.labels = (la, lb)
     det.plane_labels = (ev_a.label, ev_b.label)
     det.confirmed_labels = tuple(np.where(ev.confirmed, ev.label, -1).astype(np.int8) for ev in (ev_a, ev_b))
@@ -258,11 +290,16 @@ def fill_convex(mask: np.ndarray) -> np.ndarray:
     return out > 0
 
 
-def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detection) -> list[Pairing]:
+def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detection,
+               skip: tuple[bool, ...] = ()) -> list[Pairing]:
     """The flat faces of every object in both views, and their corner matchings (``detectors.faces``);
-    each matching's ``group`` is its object's index."""
+    each matching's ``group`` is its object's index. Objects flagged in ``skip`` (layer objects,
+    modelled by :func:`object_from_layer`) are not searched for faces."""
     pairings: list[Pairing] = []
     for k, (ma, mb) in enumerate(regions):
+        if k < len(skip) and skip[k]:
+            det.objects.append({"id": f"object{k}", "faces": [0, 0], "face_pairs": 0})
+            continue
         fa, fb = face_polygons(img_a, ma), face_polygons(img_b, mb)
         found = face_pairings(fa, fb, H_ab, face_offset=pairings[-1].face + 1 if pairings else 0, group=k)
         det.objects.append({"id": f"object{k}", "faces": [len(fa), len(fb)], "face_pairs": len({p.face for p in found}),
@@ -293,27 +330,16 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     ys, xs = np.nonzero(lb > 0)
     hulls = [tuple(mask_hull(m) for m in r) for r in regions]
     faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]), hulls=hulls)
+    unreliable = None
     if not isinstance(faces, Failed):
         det.epipole = {"source": "object face corners", "support": faces.support, "rival_support": faces.rival_support,
                        "hypotheses": faces.hypotheses, "tangency_px": round(faces.tangency_px, 3),
                        "tie_margin_px": None if not np.isfinite(faces.tie_margin_px) else round(faces.tie_margin_px, 3)}
-        per_tangent = faces.tangency_px / (2 * len(hulls))
-        if per_tangent > MAX_TANGENCY_PX:
-            raise AutoFailure(f"unreliable epipole: {faces.support} face corners agree on it, but the objects' "
-                              f"silhouettes miss its epipolar tangents by {per_tangent:.1f} px on average (allows "
-                              f"{MAX_TANGENCY_PX}); see overlay_a.png and overlay_b.png")
-        if faces.tie_margin_px < TIE_MARGIN_PX:
-            raise AutoFailure(f"unreliable epipole: two directions more than 5 degrees apart are each supported by "
-                              f"{faces.support} face corners, and the silhouettes' tangency tells them apart by only "
-                              f"{faces.tie_margin_px:.2f} px (needs {TIE_MARGIN_PX}); see overlay_a.png and overlay_b.png")
-        if len({p.face for p in faces.chosen}) == 1:
-            det.warnings.append(f"epipole: its {faces.support} agreeing corners all come from one face seen in both "
-                                "views; with one face a wrong corner matching cannot be outvoted")
-        if faces.rival_support >= faces.support:
-            det.warnings.append(f"epipole: a direction more than 5 degrees away is supported by {faces.rival_support} "
-                                f"face corners, as many as the chosen one ({faces.support}); the silhouettes' tangency "
-                                f"chose, by {faces.tie_margin_px:.2f} px")
-        return faces.e_b
+        unreliable = _unreliable_faces(faces, len(hulls))
+        if unreliable is None:
+            det.warnings.extend(_face_epipole_warnings(faces))
+            return faces.e_b
+    face_reason = unreliable or faces.reason
     near_a = cv2.dilate((la > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     near_b = cv2.dilate((lb > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     _, _, m = detect_and_match(img_a, img_b, config.detect.features,
@@ -323,11 +349,40 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     fit = fit_epipole_robust(H0, m.xy_a, m.xy_b, EpipoleOptions(min_inliers=need)) if len(m) else Failed("no matches")
     det.counts["object_matches"] = len(m)
     if isinstance(fit, Failed):
+        if unreliable is not None:
+            raise AutoFailure(f"unreliable epipole: {unreliable}; {len(m)} descriptor matches on the objects, {fit.reason}")
         raise AutoFailure(f"unreliable epipole: no second plane gives a homology ({len(planes)} plane(s) found); "
-                          f"face corners: {faces.reason}; {len(m)} descriptor matches on the objects, {fit.reason}")
+                          f"face corners: {face_reason}; {len(m)} descriptor matches on the objects, {fit.reason}")
+    if unreliable is not None:
+        det.warnings.append(f"epipole: the face corners' was unreliable ({unreliable}); off-plane matches used")
     det.epipole = {"source": "off-plane matches", "inliers": int(fit.inliers.sum()), "matches": len(m),
                    "median_residual_px": float(np.median(fit.residuals_px[fit.inliers]))}
     return fit.e_b
+
+
+def _unreliable_faces(faces, n_objects: int) -> str | None:
+    """Why the face corners' epipole cannot be trusted, or None."""
+    per_tangent = faces.tangency_px / (2 * n_objects)
+    if per_tangent > MAX_TANGENCY_PX:
+        return (f"{faces.support} face corners agree on it, but the objects' silhouettes miss its epipolar tangents "
+                f"by {per_tangent:.1f} px on average (allows {MAX_TANGENCY_PX}); see overlay_a.png and overlay_b.png")
+    if faces.tie_margin_px < TIE_MARGIN_PX:
+        return (f"two directions more than 5 degrees apart are each supported by {faces.support} face corners, and "
+                f"the silhouettes' tangency tells them apart by only {faces.tie_margin_px:.2f} px (needs "
+                f"{TIE_MARGIN_PX}); see overlay_a.png and overlay_b.png")
+    return None
+
+
+def _face_epipole_warnings(faces) -> list[str]:
+    out = []
+    if len({p.face for p in faces.chosen}) == 1:
+        out.append(f"epipole: its {faces.support} agreeing corners all come from one face seen in both "
+                   "views; with one face a wrong corner matching cannot be outvoted")
+    if faces.rival_support >= faces.support:
+        out.append(f"epipole: a direction more than 5 degrees away is supported by {faces.rival_support} "
+                   f"face corners, as many as the chosen one ({faces.support}); the silhouettes' tangency "
+                   f"chose, by {faces.tie_margin_px:.2f} px")
+    return out
 
 
 CORNER_TOL_PX = 6.0
@@ -444,6 +499,82 @@ def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:
     return keep
 
 
+# An object layer maps A's silhouette onto B's with at least this IoU to be the object's.
+LAYER_MIN_IOU = 0.5
+# A silhouette vertex the layer puts within this of B's outline (along its epipolar line)
+# takes the outline's point; the layer's own fit is good to about 2 px on its inliers.
+LAYER_REACH_PX = 12.0
+
+
+def object_layer(mask_a: np.ndarray, mask_b: np.ndarray, layers: list[FoundPlane]) -> FoundPlane | None:
+    """The object layer that maps the object's A silhouette best onto its B silhouette
+    (IoU at least :data:`LAYER_MIN_IOU`), else None."""
+    best, best_iou = None, LAYER_MIN_IOU
+    h, w = mask_b.shape
+    for layer in layers:
+        warped = cv2.warpPerspective(mask_a.astype(np.uint8), layer.H_ab, (w, h), flags=cv2.INTER_NEAREST) > 0
+        iou = (warped & mask_b).sum() / max((warped | mask_b).sum(), 1)
+        if iou >= best_iou:
+            best, best_iou = layer, iou
+    return best
+
+
+# A layer object's outline is simplified to this (detection px) before it is triangulated, and
+# each of its pieces (a motorcycle's front wheel apart from the rest) of at least this fraction
+# of its area is a sheet of its own.
+LAYER_OUTLINE_TOL_PX = 3.0
+LAYER_PIECE_FRACTION = 0.02
+
+
+def object_from_layer(k: int, silhouettes: tuple, layer: FoundPlane, H_ab: np.ndarray, e_b: np.ndarray,
+                      config: Config, det: Detection) -> SceneObject | None:
+    """An object of no flat faces, seen over a small range of depths (a layer), as a sheet.
+
+    Its "face corners" would be corners of colour patches, and its convex hull would
+    cover the floor seen through it (between a motorcycle's wheels). So it is modelled
+    by its own silhouette in A, not filled: the outline's vertices, matched along their
+    epipolar lines onto B's outline (:func:`layer_vertices`), triangulated as a sheet
+    (:func:`detectors.silhouettes.triangulate_polygon`); vertices with less parallax than
+    ``detect.base_px`` are its base points. A light between the camera centres sees the
+    object much as the cameras do, so its silhouette is what casts the shadow.
+    """
+    name = f"object{k}"
+    record = det.objects[k]
+    min_area = LAYER_PIECE_FRACTION * silhouettes[0].sum()
+    pieces_a = outline_polygons(silhouettes[0], LAYER_OUTLINE_TOL_PX, min_area)
+    pieces_b = outline_polygons(silhouettes[1], LAYER_OUTLINE_TOL_PX, LAYER_PIECE_FRACTION * silhouettes[1].sum())
+    faces, start = [], 0
+    for piece in pieces_a:
+        faces += [tuple(int(i) + start for i in f) for f in triangulate_polygon(piece)]
+        start += len(piece)
+    if not faces or not pieces_b:
+        det.warnings.append(f"object {name}: its layer {layer.id} matches it, but its outline cannot be triangulated; left out")
+        return None
+    pa = np.vstack(pieces_a)
+    xb = layer_vertices(pa, pieces_b, layer, H_ab, e_b)
+    is_base = parallax_px(H_ab, pa, xb) < config.detect.base_px
+    record.update(layer=layer.id, pieces=len(pieces_a), vertices=len(pa), base=int(is_base.sum()),
+                  off_plane=int((~is_base).sum()), triangles=len(faces), _x_a=pa, _x_b=xb, _base=is_base)
+    if is_base.all():
+        det.warnings.append(f"object {name}: no vertex of its outline has parallax; left out")
+        return None
+    return SceneObject(name, 0, tuple(f"v{i}" for i in range(len(pa))), pa, xb, is_base, tuple(faces))
+
+
+def layer_vertices(poly_a: np.ndarray, poly_b, layer: FoundPlane, H_ab: np.ndarray,
+                   e_b: np.ndarray) -> np.ndarray:
+    """(V, 2) B's points of A's silhouette vertices ``poly_a``, matched along their epipolar lines
+    onto B's outline(s) ``poly_b``.
+
+    An object with no flat faces has no corners to match, but its silhouette's vertices
+    lie on their epipolar lines in B, near where the object's layer maps them, on
+    B's outline ``poly_b`` (:func:`detectors.silhouettes.outline_on_lines`).
+    """
+    near = onto_epipolar_lines(H_ab, e_b, poly_a, transfer(layer.H_ab, poly_a))
+    lines = np.cross(np.c_[transfer(H_ab, poly_a), np.ones(len(poly_a))], e_b)
+    return outline_on_lines(poly_b, lines, near, LAYER_REACH_PX)
+
+
 def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray,
                         e_b: np.ndarray, config: Config, det: Detection, base: int = 0) -> SceneObject | None:
     """One object: its face corners that agree with the epipole, and its silhouette's base points.
@@ -463,7 +594,8 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     off = parallax_px(H_ab, ca, cb) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
     ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base)
     record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
-    xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
+    ca, cb = ca[off], cb[off]
+    xa, xb = np.vstack([ca, ba]), np.vstack([cb, bb])
     is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
     record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()), _x_a=xa, _x_b=xb, _base=is_base)
     if off.sum() < 1 or len(xa) < 4:
@@ -474,13 +606,23 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     return SceneObject(name, 0, ids, xa, xb, is_base)
 
 
+def model_object(k: int, regions: tuple, silhouettes: tuple, pairings: list[Pairing], H_ab: np.ndarray,
+                 e_b: np.ndarray, config: Config, det: Detection, base: int,
+                 layer: FoundPlane | None) -> SceneObject | None:
+    """Object ``k`` from its layer if one relates its silhouettes (:func:`object_layer`;
+    :func:`object_from_layer`), else from its face corners (:func:`object_from_corners`)."""
+    if layer is not None:
+        return object_from_layer(k, silhouettes, layer, H_ab, e_b, config, det)
+    return object_from_corners(k, regions, pairings, H_ab, e_b, config, det, base)
+
+
 def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detection,
                            timer: Timer) -> Correspondences:
     """All steps from the two detection images to :class:`Correspondences` (detection pixels)."""
     with timer.stage("planes"):
-        planes = find_planes(img_a, img_b, config, det)
+        planes, layers = find_planes(img_a, img_b, config, det)
     with timer.stage("objects"):
-        la, lb, ev_a = find_objects(img_a, img_b, planes, config, det)
+        la, lb, ev_a = find_objects(img_a, img_b, planes, config, det, layers)
         base = base_plane(la, ev_a, len(planes))
         H0 = planes[base].H_ab
         pairs = pair_objects(la, lb, H0)
@@ -489,12 +631,15 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             raise AutoFailure(f"no object seen in both views: {int(la.max())} in A, {int(lb.max())} in B, none overlap "
                               "under the plane homography")
         regions = object_regions(la, lb, pairs)
+        layer_of = [object_layer(*r, layers) for r in regions]
     with timer.stage("faces"):
-        pairings = face_pairs(img_a, img_b, regions, H0, det)
+        pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(l is not None for l in layer_of))
     with timer.stage("epipole"):
         e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
     with timer.stage("vertices"):
-        objects = [o for k, r in enumerate(regions) if (o := object_from_corners(k, r, pairings, H0, e_b, config, det, base))]
+        objects = [o for k, r in enumerate(regions)
+                   if (o := model_object(k, r, (la == pairs[k][0], lb == pairs[k][1]), pairings, H0, e_b, config,
+                                         det, base, layer_of[k]))]
         if not objects:
             raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched "
                               "vertices and one off the plane (see the report's detection.objects)")
@@ -582,6 +727,8 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
     corr = _rescale(corr, scale)
     shapes = (orig_a.shape[:2], orig_b.shape[:2])
     solution = solve_pair(corr, shapes, config, None, timer)
+    solution = replace(solution, views=tuple(replace(v, visibility=lit_on_objects(v.visibility, lab))
+                                             for v, lab in zip(solution.views, det.labels)))
     with timer.stage("composite"):
         shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((orig_a, orig_b), solution.views)]
     warnings = (*det.warnings, *solution.warnings)
@@ -597,6 +744,23 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
         report["detection"] = det.report()
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
     return RunResult(out_dir, report, tuple(warnings))
+
+
+def lit_on_objects(visibility: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """``visibility`` with 1 on every object detection found (``labels`` > 0, detection pixels).
+
+    The shadow core shades every pixel that is not one of its modelled objects as the
+    plane's. Detection knows better: what it found off the planes, modelled or not
+    (clutter behind a motorcycle, an object left out for too few corners), does not
+    receive the shadow.
+    """
+    mask = labels > 0
+    h, w = visibility.shape
+    if mask.shape != (h, w):
+        mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    out = visibility.copy()
+    out[mask] = 1.0
+    return out
 
 
 def _to_detection(e: np.ndarray, scale: float) -> np.ndarray:

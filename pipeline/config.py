@@ -116,6 +116,8 @@ class DetectConfig:
         features: keypoint backend (``detectors.registry.FEATURE_BACKENDS``).
         max_keypoints: keypoints per image at most.
         contrast_threshold: SIFT-style contrast threshold (lower finds more on plain floors).
+            0.01, not OpenCV's 0.04: Middlebury's concrete floor needs it to give a plane,
+            and the bundled scenes score the same (BENCHMARKS.md §7b, §7d).
         max_side: images whose longer side exceeds this are downscaled for detection
             (the shadow is still computed at full size); 0 never downscales.
         markers: use ArUco/AprilTag markers when present.
@@ -135,7 +137,7 @@ class DetectConfig:
 
     features: str = "opencv_sift"
     max_keypoints: int = 4000
-    contrast_threshold: float = 0.04
+    contrast_threshold: float = 0.01
     max_side: int = 1600
     markers: bool = True
     min_plane_inliers: int = 30

@@ -52,6 +52,22 @@ def test_epipole_error_is_zero_for_the_true_epipole_and_90_for_a_turned_one():
 
 
 def test_degradation_run_one_reports_a_failure_line(tmp_path, degradation):
-    """Blur of 3 px: no plane is found, and the row carries the failure, not a score."""
-    row = degradation.run_one(load_scene("box_markers"), "blur_sigma_px", 3.0, tmp_path)
+    """Blur of 6 px: no plane is found, and the row carries the failure, not a score (at 3 px the
+    default contrast threshold of 0.01 still finds the ground)."""
+    row = degradation.run_one(load_scene("box_markers"), "blur_sigma_px", 6.0, tmp_path)
     assert row["status"] == "failed" and "no receiving plane" in row["message"]
+
+
+def test_disparity_visibility_shades_the_background_beside_a_nearer_block():
+    """bench/middlebury.py's truth: a block of disparity 10 on a background of 2. Lights along the
+    baseline (mu in [0, 1]) see the background right of the block's left edge... hidden from
+    mu d_block - mu d_bg = 8 mu columns to the block's left, so the background pixel k columns left
+    of the block is lit for mu < k / 8 (to a pixel), and the block itself and far pixels are always lit."""
+    mb = _load("middlebury")
+    disp = np.full((3, 40), 2.0)
+    disp[:, 20:30] = 10.0
+    vis = mb.disparity_visibility(disp, lights=81)
+    assert np.allclose(vis[:, 20:30], 1.0) and np.allclose(vis[:, :10], 1.0) and np.allclose(vis[:, 30:], 1.0)
+    for k in (2, 4, 6):   # the z-buffer's columns are whole pixels: one pixel of parallax in 8
+        assert abs(vis[1, 20 - k] - k / 8) < 1 / 8, (k, vis[1, 20 - k])
+    assert vis[1, 19] < vis[1, 17] < vis[1, 13]

@@ -83,8 +83,9 @@ def test_each_breakdown_is_reported(axis, level, seed, method, expected):
 
 
 def test_a_photo_blurred_past_the_face_corners_stops_with_a_reason():
+    """6 px of blur (at 3 px the default contrast threshold, 0.01, still finds the ground)."""
     with pytest.raises(DetectionFailed, match="no receiving plane: .* needs 30"):
-        AXES["blur"].build(3.0, 0)
+        AXES["blur"].build(6.0, 0)
 
 
 def test_bench_can_regenerate_the_stability_chart_too(tmp_path, monkeypatch, capsys):
