@@ -12,7 +12,7 @@ both alike, it times (median of ``--repeats``):
 Then the cold CLI time: ``shadowpair run A B --out DIR`` in a fresh interpreter
 (imports included), median of three.
 
-    python bench/auto_speed.py [--preset balanced] [--repeats 5]
+    python bench/auto_speed.py [--preset balanced] [--repeats 5] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -47,6 +47,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="balanced")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for run_auto (the baseline keeps OpenCV's defaults)")
     args = ap.parse_args()
     sc = load_scene("box_markers")
     with tempfile.TemporaryDirectory() as tmp:
@@ -57,7 +59,7 @@ def main() -> None:
             cv2.imwrite(str(p), cv2.resize(cv2.imread(str(src)), (800, 600), interpolation=cv2.INTER_CUBIC))
             paths.append(p)
         imgs = [cv2.imread(str(p)) for p in paths]
-        config = resolve(args.preset)
+        config = resolve(args.preset, assignments=args.set)
         run_auto(paths[0], paths[1], tmp / "warm", config)  # imports, caches
         base_t, auto_t, stages = [], [], []
         for k in range(args.repeats):
@@ -72,7 +74,8 @@ def main() -> None:
         for k in range(3):
             t = time.perf_counter()
             subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(paths[0]), str(paths[1]), "--out",
-                            str(tmp / f"cold{k}"), "--preset", args.preset], check=True, capture_output=True,
+                            str(tmp / f"cold{k}"), "--preset", args.preset, *[f"--set={a}" for a in args.set]],
+                           check=True, capture_output=True,
                            cwd=Path(__file__).resolve().parents[1])
             cold.append(time.perf_counter() - t)
     b, a = statistics.median(base_t), statistics.median(auto_t)

@@ -15,6 +15,7 @@ which the run does not, and its columns are whole pixels (one pixel of parallax)
 at 0.98, shadow-region MAE) over A's truth floor pixels.
 
     python bench/middlebury.py [--set KEY=VALUE ...] [--out DIR] [--lights 64]
+    python bench/middlebury.py --outline-sweep 1.5 3 5 8     # speed against accuracy, with a chart
 """
 
 from __future__ import annotations
@@ -87,12 +88,50 @@ def run(assignments: list[str], out: Path, lights: int) -> dict:
             "warnings": len(result.warnings), **{k: scores[k] for k in ("iou_shadow", "mae_shadow", "n_shadow")}}
 
 
+def outline_sweep(values: list[float], assignments: list[str], lights: int, chart: Path) -> list[dict]:
+    """Speed against accuracy of the layer object's outline tolerance (``detect.layer_outline_px``):
+    one run per value, its seconds (whole run, and visibility + stability) and its scores."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for v in values:
+            row = run([*assignments, f"detect.layer_outline_px={v}"], Path(tmp) / f"run{v}", lights)
+            stages = json.loads((Path(tmp) / f"run{v}" / "report.json").read_text())["timings_s"] if "failed" not in row else {}
+            row.update(tol_px=v, shadow_s=sum(stages.get(k, 0.0) for k in ("visibility_a", "visibility_b", "stability")),
+                       vertices=max((o["vertices"] for o in row.get("objects", [])), default=0))
+            rows.append(row)
+            print(f"| {v} | {row['vertices']} | {row['seconds']:.1f} | {row['shadow_s']:.1f} | "
+                  f"{row.get('iou_shadow', float('nan')):.3f} | {row.get('mae_shadow', float('nan')):.3f} |", flush=True)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    ok = [r for r in rows if "failed" not in r]
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.plot([r["seconds"] for r in ok], [r["iou_shadow"] for r in ok], "o-")
+    for r in ok:
+        ax.annotate(f"{r['tol_px']:g} px, {r['vertices']} v", (r["seconds"], r["iou_shadow"]), fontsize=8)
+    ax.set_xlabel("run seconds (2-core CPU)")
+    ax.set_ylabel("any-shadow IoU on the floor (disparity truth)")
+    ax.set_title("Middlebury motorcycle: layer outline tolerance")
+    fig.tight_layout()
+    chart.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(chart, dpi=120)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     ap.add_argument("--out", type=Path, default=None, help="keep the run here (default: a temporary folder)")
     ap.add_argument("--lights", type=int, default=64, help="light positions of the disparity truth")
+    ap.add_argument("--outline-sweep", type=float, nargs="*", metavar="PX",
+                    help="instead: one run per detect.layer_outline_px value, a table and a chart")
+    ap.add_argument("--chart", type=Path, default=Path(__file__).parent / "charts" / "middlebury_outline.png")
     args = ap.parse_args()
+    if args.outline_sweep:
+        print("| outline tol px | vertices | run s | visibility + stability s | any-shadow IoU | shadow MAE |")
+        print("|---|---|---|---|---|---|")
+        outline_sweep(args.outline_sweep, args.set, args.lights, args.chart)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp) / "run"
         print(json.dumps(run(args.set, out, args.lights), indent=1, default=float))

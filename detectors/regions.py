@@ -49,6 +49,9 @@ class RegionOptions:
             (the cut is most of the object step's time; see BENCHMARKS.md).
         grabcut_model_scale: at ``grabcut_scale`` 1, learn the cut's colour models on
             the images resized by this, in (0, 1]; the cut itself stays at full size.
+        bg_margin_px: plane-confirmed pixels within this of the seeds are left to the cut
+            instead of being certain background (>= 0): an object's foot has too little
+            parallax to be told from its plane by the warp.
         unlike_below: an undecided pixel within ``grow_px`` of an object whose (blurred)
             plane likeness, a log-ratio, is below this is taken as object too. An
             untextured face warps onto itself under H when the parallax is smaller
@@ -68,6 +71,7 @@ class RegionOptions:
     unlike_below: float = -1.0
     grabcut_scale: float = 1.0
     grabcut_model_scale: float = 0.5
+    bg_margin_px: int = 0
 
     def __post_init__(self) -> None:
         if not self.blur_sigma > 0 or not self.diff_threshold > 0:
@@ -359,6 +363,12 @@ def merge_layer_components(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
 LAYER_CLOSE_PX = 15
 
 
+def _dilated(mask: np.ndarray, radius: int) -> np.ndarray:
+    """``mask`` grown by ``radius`` px (an ellipse, ``cv2.dilate``)."""
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    return cv2.dilate(mask.astype(np.uint8), kernel) > 0
+
+
 def _closed(mask: np.ndarray, size: int) -> np.ndarray:
     """``mask`` closed with a ``size`` px ellipse (``cv2.morphologyEx``)."""
     if not mask.any():
@@ -408,6 +418,8 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
         unlike = near & ~ev.confirmed & ~occluded & (cv2.GaussianBlur(like, (0, 0), 2.0) < options.unlike_below)
         seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         sure_bg = (ev.confirmed | occluded) & ~seed
+        if options.bg_margin_px:
+            sure_bg &= ~_dilated(seed, options.bg_margin_px)
         fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale,
                       options.grabcut_model_scale) | _closed(layer >= 0, LAYER_CLOSE_PX)
         found = _components(fg, options.min_object_fraction * shape[0] * shape[1])

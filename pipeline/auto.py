@@ -66,6 +66,7 @@ class Detection:
     confirmed_labels: tuple | None = None              # the same where a plane confirms the pixel, else -1
     epipole: dict = field(default_factory=dict)
     layers: list = field(default_factory=list)         # homographies that fit an object, not a plane
+    modelled: tuple = ((), ())                         # object labels (A, B) that the shadow core models
     objects: list = field(default_factory=list)        # per object dicts with polygons
     warnings: list = field(default_factory=list)
 
@@ -253,7 +254,8 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: De
     """
     Hs = [p.H_ab for p in planes]
     cfg = config.detect
-    options = RegionOptions(grabcut_scale=cfg.grabcut_scale, grabcut_model_scale=cfg.grabcut_model_scale)
+    options = RegionOptions(grabcut_scale=cfg.grabcut_scale, grabcut_model_scale=cfg.grabcut_model_scale,
+                            bg_margin_px=cfg.bg_margin_px)
     la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, options, [p.H_ab for p in layers])
     det.labels = (la, lb)
     det.plane_labels = (ev_a.label, ev_b.label)
@@ -519,10 +521,8 @@ def object_layer(mask_a: np.ndarray, mask_b: np.ndarray, layers: list[FoundPlane
     return best
 
 
-# A layer object's outline is simplified to this (detection px) before it is triangulated, and
-# each of its pieces (a motorcycle's front wheel apart from the rest) of at least this fraction
-# of its area is a sheet of its own.
-LAYER_OUTLINE_TOL_PX = 3.0
+# Each piece of a layer object (a motorcycle's front wheel apart from the rest) of at least
+# this fraction of its area is a sheet of its own.
 LAYER_PIECE_FRACTION = 0.02
 
 
@@ -532,7 +532,8 @@ def object_from_layer(k: int, silhouettes: tuple, layer: FoundPlane, H_ab: np.nd
 
     Its "face corners" would be corners of colour patches, and its convex hull would
     cover the floor seen through it (between a motorcycle's wheels). So it is modelled
-    by its own silhouette in A, not filled: the outline's vertices, matched along their
+    by its own silhouette in A, not filled: the outline's vertices (simplified to
+    ``detect.layer_outline_px``), matched along their
     epipolar lines onto B's outline (:func:`layer_vertices`), triangulated as a sheet
     (:func:`detectors.silhouettes.triangulate_polygon`); vertices with less parallax than
     ``detect.base_px`` are its base points. A light between the camera centres sees the
@@ -541,8 +542,9 @@ def object_from_layer(k: int, silhouettes: tuple, layer: FoundPlane, H_ab: np.nd
     name = f"object{k}"
     record = det.objects[k]
     min_area = LAYER_PIECE_FRACTION * silhouettes[0].sum()
-    pieces_a = outline_polygons(silhouettes[0], LAYER_OUTLINE_TOL_PX, min_area)
-    pieces_b = outline_polygons(silhouettes[1], LAYER_OUTLINE_TOL_PX, LAYER_PIECE_FRACTION * silhouettes[1].sum())
+    tol = config.detect.layer_outline_px
+    pieces_a = outline_polygons(silhouettes[0], tol, min_area)
+    pieces_b = outline_polygons(silhouettes[1], tol, LAYER_PIECE_FRACTION * silhouettes[1].sum())
     faces, start = [], 0
     for piece in pieces_a:
         faces += [tuple(int(i) + start for i in f) for f in triangulate_polygon(piece)]
@@ -637,9 +639,11 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with timer.stage("epipole"):
         e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
     with timer.stage("vertices"):
-        objects = [o for k, r in enumerate(regions)
-                   if (o := model_object(k, r, (la == pairs[k][0], lb == pairs[k][1]), pairings, H0, e_b, config,
-                                         det, base, layer_of[k]))]
+        modelled = [(k, o) for k, r in enumerate(regions)
+                    if (o := model_object(k, r, (la == pairs[k][0], lb == pairs[k][1]), pairings, H0, e_b, config,
+                                          det, base, layer_of[k]))]
+        objects = [o for _, o in modelled]
+        det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
         if not objects:
             raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched "
                               "vertices and one off the plane (see the report's detection.objects)")
@@ -727,8 +731,8 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
     corr = _rescale(corr, scale)
     shapes = (orig_a.shape[:2], orig_b.shape[:2])
     solution = solve_pair(corr, shapes, config, None, timer)
-    solution = replace(solution, views=tuple(replace(v, visibility=lit_on_objects(v.visibility, lab))
-                                             for v, lab in zip(solution.views, det.labels)))
+    solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
+                                             for v, lab, mine in zip(solution.views, det.labels, det.modelled)))
     with timer.stage("composite"):
         shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((orig_a, orig_b), solution.views)]
     warnings = (*det.warnings, *solution.warnings)
@@ -746,15 +750,15 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
     return RunResult(out_dir, report, tuple(warnings))
 
 
-def lit_on_objects(visibility: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """``visibility`` with 1 on every object detection found (``labels`` > 0, detection pixels).
+def lit_off_the_model(visibility: np.ndarray, labels: np.ndarray, modelled: tuple[int, ...]) -> np.ndarray:
+    """``visibility`` with 1 on every object detection found that the shadow core does not model.
 
-    The shadow core shades every pixel that is not one of its modelled objects as the
-    plane's. Detection knows better: what it found off the planes, modelled or not
-    (clutter behind a motorcycle, an object left out for too few corners), does not
-    receive the shadow.
+    The core shades every pixel outside its modelled objects as the plane's. Detection
+    knows better: what it found off the planes and could not model (clutter behind a
+    motorcycle, an object left out for too few corners) does not receive the shadow.
+    ``labels``: detection-pixel object labels; ``modelled``: the labels of modelled objects.
     """
-    mask = labels > 0
+    mask = (labels > 0) & ~np.isin(labels, modelled)
     h, w = visibility.shape
     if mask.shape != (h, w):
         mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0

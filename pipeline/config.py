@@ -133,6 +133,12 @@ class DetectConfig:
         grabcut_model_scale: at ``grabcut_scale`` 1, the cut's colour models are learned
             on the whole images resized by this, in (0, 1], and the cut itself runs at
             full resolution in the objects' window (BENCHMARKS.md §7e).
+        bg_margin_px: plane-confirmed pixels within this of an object's seeds are left to
+            the graph cut instead of being certain background (an object's foot has too
+            little parallax for the warp to tell it from the plane).
+        layer_outline_px: an object found as a layer (a solid of no flat faces) is modelled
+            by its outline simplified to this (detection px): fewer vertices are faster,
+            more follow the silhouette (BENCHMARKS.md §7d charts the trade).
     """
 
     features: str = "opencv_sift"
@@ -147,6 +153,8 @@ class DetectConfig:
     base_px: float = 2.0
     grabcut_scale: float = 1.0
     grabcut_model_scale: float = 0.5
+    bg_margin_px: int = 0
+    layer_outline_px: float = 3.0
 
     def __post_init__(self) -> None:
         _choice("detect.features", self.features, FEATURES)
@@ -161,6 +169,8 @@ class DetectConfig:
         _in_range("detect.base_px", self.base_px, 0.1, 50.0)
         _in_range("detect.grabcut_scale", self.grabcut_scale, 0.1, 1.0)
         _in_range("detect.grabcut_model_scale", self.grabcut_model_scale, 0.1, 1.0)
+        _in_range("detect.bg_margin_px", self.bg_margin_px, 0, 100)
+        _in_range("detect.layer_outline_px", self.layer_outline_px, 0.5, 50.0)
 
 
 @dataclass(frozen=True)

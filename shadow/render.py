@@ -24,7 +24,7 @@ from .projective import cofactor4, cross2, homogeneous, line_through
 from .raster import bbox_pixels, polygon_mask
 from .scene import Correspondences, LiftedObject, ViewGeometry
 from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
-from .visibility import exact_visibility, object_intervals, point_light_shadowed, triangle_set
+from .visibility import object_intervals, pair_intervals, point_light_shadowed, sparse_visibility, triangle_set
 
 __all__ = [
     "OBJECT",
@@ -386,29 +386,92 @@ def _exact_plane(frame, k, objects, lm, reaches, mu0, mu1, out) -> None:
             hit = point_light_shadowed(ts, homogeneous(pix), mu0)
             out.reshape(-1)[flat[hit]] = 0.0
             continue
-        lo, hi = object_intervals(ts, homogeneous(pix), mu0, mu1, convex)
-        parts.append((flat, lo, hi))
+        if convex:
+            lo, hi = object_intervals(ts, homogeneous(pix), mu0, mu1, convex)
+            parts.append((flat, lo[:, 0], hi[:, 0]))
+        else:
+            parts.append(_culled_intervals(frame, k, ts, tris, pix, flat, mu0, mu1))
     if parts:
         _merge_objects(parts, mu0, mu1, out)
 
 
+# (triangle, pixel) candidate pairs evaluated at once by the culled exact path
+PAIR_CHUNK = 1 << 20
+
+
+def _triangle_reach_boxes(frame: ViewFrame, k: int, tris: np.ndarray, mu0: float, mu1: float) -> np.ndarray:
+    """(T, 4) ``x0, y0, x1, y1`` bounding each triangle's shadow on plane k over the light range.
+
+    :func:`_shadow_reach`'s bound, per triangle: its vertices' shadows move along
+    segments between their shadows under the end lights, so the six end shadows'
+    box holds every shadow point. A triangle with a vertex at or above a light (a
+    shadow through infinity) gets an infinite box.
+    """
+    plane = frame.plane_vector(k)
+    pts = tris.reshape(-1, 4)
+    proj = np.stack([project_from_light(pts, plane, frame.light(mu)) for mu in (mu0, mu1)], axis=1)
+    proj = proj.reshape(len(tris), 6, 4)
+    w = proj[..., 2]
+    bounded = (w > 0).all(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = proj[..., :2] / w[..., None]
+    boxes = np.concatenate([xy.min(axis=1), xy.max(axis=1)], axis=1)
+    boxes[~bounded] = [-np.inf, -np.inf, np.inf, np.inf]
+    return boxes
+
+
+def _culled_intervals(frame, k, ts, tris, pix, flat, mu0, mu1):
+    """A non-convex object's occluded intervals as (flat index, lo, hi) triples, each triangle
+    evaluated only on the pixels inside its shadow's box (:func:`_triangle_reach_boxes`).
+
+    A sheet of hundreds of triangles (an object modelled from its outline) casts each
+    triangle's shadow on a small part of the window; the dense (P, T) evaluation spent
+    most of its time on pairs whose interval is empty. The result is the same: a pixel
+    outside a triangle's box is never hidden by it.
+    """
+    eps = 1e-6
+    boxes = _triangle_reach_boxes(frame, k, tris, mu0, mu1)
+    pixels_h = homogeneous(pix)
+    order = np.argsort(pix[:, 0], kind="stable")
+    xs = pix[order, 0]
+    out_p, out_lo, out_hi = [], [], []
+    tri_idx, pix_idx, pending = [], [], 0
+    for t, (x0, y0, x1, y1) in enumerate(boxes):
+        a, b = np.searchsorted(xs, x0 - eps, "left"), np.searchsorted(xs, x1 + eps, "right")
+        cand = order[a:b]
+        cand = cand[(pix[cand, 1] >= y0 - eps) & (pix[cand, 1] <= y1 + eps)]
+        if not len(cand):
+            continue
+        tri_idx.append(np.full(len(cand), t))
+        pix_idx.append(cand)
+        pending += len(cand)
+        if pending >= PAIR_CHUNK or t == len(boxes) - 1:
+            _flush_pairs(ts, pixels_h, tri_idx, pix_idx, mu0, mu1, out_p, out_lo, out_hi)
+            tri_idx, pix_idx, pending = [], [], 0
+    if tri_idx:
+        _flush_pairs(ts, pixels_h, tri_idx, pix_idx, mu0, mu1, out_p, out_lo, out_hi)
+    if not out_p:
+        return flat[:0], np.zeros(0), np.zeros(0)
+    p = np.concatenate(out_p)
+    return flat[p], np.concatenate(out_lo), np.concatenate(out_hi)
+
+
+def _flush_pairs(ts, pixels_h, tri_idx, pix_idx, mu0, mu1, out_p, out_lo, out_hi) -> None:
+    t, p = np.concatenate(tri_idx), np.concatenate(pix_idx)
+    lo, hi = pair_intervals(ts, pixels_h, t, p, mu0, mu1)
+    hit = hi > lo
+    out_p.append(p[hit])
+    out_lo.append(lo[hit])
+    out_hi.append(hi[hit])
+
+
 def _merge_objects(parts, mu0, mu1, out) -> None:
-    """Union the occluded intervals of several objects on their common pixels."""
-    if len(parts) == 1:
-        flat, lo, hi = parts[0]
-        out.reshape(-1)[flat] = exact_visibility([(lo, hi)], mu0, mu1)
-        return
-    all_flat = np.unique(np.concatenate([p[0] for p in parts]))
-    width = sum(p[1].shape[1] for p in parts)
-    lo = np.full((len(all_flat), width), mu0, dtype=np.float64)
-    hi = np.full((len(all_flat), width), mu0, dtype=np.float64)
-    col = 0
-    for flat, plo, phi in parts:
-        rows = np.searchsorted(all_flat, flat)
-        lo[rows, col : col + plo.shape[1]] = plo
-        hi[rows, col : col + plo.shape[1]] = phi
-        col += plo.shape[1]
-    out.reshape(-1)[all_flat] = exact_visibility([(lo, hi)], mu0, mu1)
+    """Union the occluded intervals, given per object as (flat index, lo, hi) triples, on their pixels."""
+    flat = np.concatenate([p[0] for p in parts])
+    pixels, local = np.unique(flat, return_inverse=True)
+    lo = np.concatenate([p[1] for p in parts])
+    hi = np.concatenate([p[2] for p in parts])
+    out.reshape(-1)[pixels] = sparse_visibility(local, lo, hi, len(pixels), mu0, mu1)
 
 
 def _sampled_plane(frame, k, objects, lm, reaches, mus, out) -> None:

@@ -38,6 +38,8 @@ __all__ = [
     "object_intervals",
     "union_length",
     "exact_visibility",
+    "pair_intervals",
+    "sparse_visibility",
     "point_light_shadowed",
 ]
 
@@ -104,17 +106,66 @@ def _constraint_values(ts: TriangleSet, pixels_h: np.ndarray) -> tuple[list[np.n
         ``u`` and ``d``: lists of four (T, P) arrays; ``sign``: (T, P).
     """
     n = len(ts.plane_light)
-    cov = np.concatenate([ts.edge0, ts.edge1, ts.plane_pix[:, None, :]], axis=1)  # (T, 7, 3)
-    flat = cov.reshape(-1, 3)
+    flat = _covectors(ts).reshape(-1, 3)
     # Broadcast multiply-adds, not a BLAS call: for these thin shapes a threaded
     # GEMM costs more in thread wake-ups than the arithmetic.
     vals = (flat[:, 0:1] * pixels_h[:, 0] + flat[:, 1:2] * pixels_h[:, 1] + flat[:, 2:3] * pixels_h[:, 2]).reshape(n, 7, -1)
-    sign = np.sign(vals[:, 6])
-    u = [vals[:, c] * sign for c in range(3)]
-    d = [vals[:, 3 + c] * sign - u[c] for c in range(3)]
-    u.append(-sign * ts.plane_light[:, 0:1])
-    d.append(-sign * ts.plane_light[:, 1:2] - u[3])
+    return _constraints(vals[:, 0], vals[:, 1], vals[:, 2], vals[:, 3], vals[:, 4], vals[:, 5], vals[:, 6],
+                        ts.plane_light[:, 0:1], ts.plane_light[:, 1:2])
+
+
+def _covectors(ts: TriangleSet) -> np.ndarray:
+    """(T, 7, 3): each triangle's three edge covectors at L_0, at L_1, and its plane's, on pixels."""
+    return np.concatenate([ts.edge0, ts.edge1, ts.plane_pix[:, None, :]], axis=1)
+
+
+def _constraints(e0, e1, e2, f0, f1, f2, side, light0, light1):
+    """The four constraints' values at mu = 0 and slopes, and the sign, from the covector values
+    (edges at L_0: ``e``, at L_1: ``f``; the triangle plane's ``side``; ``N . L_0``, ``N . L_1``)."""
+    sign = np.sign(side)
+    u = [e0 * sign, e1 * sign, e2 * sign]
+    d = [f0 * sign - u[0], f1 * sign - u[1], f2 * sign - u[2]]
+    u.append(-sign * light0)
+    d.append(-sign * light1 - u[3])
     return u, d, sign
+
+
+def pair_intervals(ts: TriangleSet, pixels_h: np.ndarray, tri: np.ndarray, pix: np.ndarray,
+                   mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`occlusion_intervals` for chosen (triangle, pixel) pairs only: (N,) ``lo`` and ``hi``.
+
+    Args:
+        tri, pix: (N,) indices into the triangles of ``ts`` and into ``pixels_h``.
+    """
+    cov = _covectors(ts)[tri]                     # (N, 7, 3)
+    vals = np.einsum("nij,nj->ni", cov, pixels_h[pix])
+    u, d, _ = _constraints(*(vals[:, c] for c in range(7)), ts.plane_light[tri, 0], ts.plane_light[tri, 1])
+    return _interval_from_constraints(u, d, mu0, mu1)
+
+
+def sparse_visibility(pixel: np.ndarray, lo: np.ndarray, hi: np.ndarray, n_pixels: int,
+                      mu0: float, mu1: float) -> np.ndarray:
+    """(n_pixels,) visible fraction of the light from intervals given as (pixel, lo, hi) triples.
+
+    The union per pixel is a sort by (pixel, lo) and a running maximum of ``hi``; the
+    running maximum is kept within each pixel's run by offsetting every value by twice
+    the pixel's index (all ends lie in [mu0, mu1] within [0, 1]).
+    """
+    vis = np.ones(n_pixels)
+    hit = hi > lo
+    pixel, lo, hi = pixel[hit], lo[hit], hi[hit]
+    if not len(pixel):
+        return vis
+    order = np.lexsort((lo, pixel))
+    pixel, lo, hi = pixel[order], lo[order], hi[order]
+    offset = 2.0 * pixel
+    reach = np.maximum.accumulate(hi + offset) - offset
+    before = np.empty_like(reach)
+    before[0] = -np.inf
+    before[1:] = np.where(pixel[1:] == pixel[:-1], reach[:-1], -np.inf)
+    extra = np.clip(hi - np.maximum(lo, before), 0.0, None)
+    covered = np.bincount(pixel, weights=extra, minlength=n_pixels)
+    return np.clip(1.0 - covered / (mu1 - mu0), 0.0, 1.0)
 
 
 def _interval_from_constraints(u: list[np.ndarray], d: list[np.ndarray], mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:

@@ -31,6 +31,32 @@ def test_exact_visibility_matches_3d_truth(kind, view):
     assert err[valid & edges].max() <= 1e-3  # reported separately; exact here too
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_culled_triangle_path_gives_the_convex_result(kind):
+    """Objects flagged non-convex take the per-triangle path (each triangle on the pixels of its
+    shadow's box, intervals united per pixel by a sort); on the same solids it must give what the
+    convex merge gives, and the 3D truth."""
+    from dataclasses import replace
+
+    geom, corr, lifted = view_inputs(kind, 0)
+    convex = view_visibility(geom, corr, lifted, SHAPE, (0.0, 1.0), "exact").visibility
+    culled = view_visibility(geom, corr, [replace(o, convex=False) for o in lifted], SHAPE, (0.0, 1.0), "exact").visibility
+    assert np.abs(culled.astype(np.float64) - convex).max() <= 1e-6
+    ref = truth(kind, 0)
+    valid = np.isfinite(ref)
+    assert np.abs(culled - np.where(valid, ref, 1.0))[valid].max() <= 1e-3
+
+
+def test_sparse_visibility_unites_intervals_per_pixel():
+    from shadow.visibility import sparse_visibility
+
+    pixel = np.array([0, 0, 0, 2, 2, 1])
+    lo = np.array([0.0, 0.2, 0.7, 0.1, 0.5, 0.3])
+    hi = np.array([0.3, 0.4, 0.8, 0.2, 0.5, 0.3])     # pixel 2's second and pixel 1's are empty
+    vis = sparse_visibility(pixel, lo, hi, 4, 0.0, 1.0)
+    np.testing.assert_allclose(vis, [1 - 0.5, 1.0, 1 - 0.1, 1.0])
+
+
 @pytest.mark.parametrize("kind", ["box", "wall", "slab"])
 def test_analytic_truth_agrees_with_dense_shadow_rays(kind):
     """The 3D truth itself against 2048 shadow rays per pixel (error bound 1/2048 per interval)."""
