@@ -33,7 +33,7 @@ import numpy as np
 
 from shadow.epipolar import epipolar_residuals_px, parallax_lines, parallax_px
 from shadow.failure import Failed
-from shadow.projective import homogeneous
+from shadow.projective import homogeneous, right_singular
 
 from .corners import fit_polygon
 from .silhouettes import transfer
@@ -232,7 +232,7 @@ def face_pairings(faces_a: list[Face], faces_b: list[Face], H_ab: np.ndarray, fa
 
 def _meet(lines: np.ndarray) -> np.ndarray:
     """(h, K, 3) stacks of lines (zero rows ignored) to their (h, 3) least-squares meets."""
-    e = np.linalg.svd(lines)[2][:, -1]
+    e = right_singular(lines)[1][:, -1]
     return e / np.linalg.norm(e, axis=1, keepdims=True)
 
 

@@ -342,9 +342,35 @@ def layer_seeds(image_a: np.ndarray, image_b: np.ndarray, layers: list[np.ndarra
 LAYER_FRACTION = 0.25
 
 
+def split_by_layer(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
+    """Object labels with each component that holds the seeds of several layers (each at least
+    :data:`LAYER_FRACTION` of its seeds) cut into one piece per layer, every pixel going to the
+    layer of its nearest seed (``cv2.distanceTransformWithLabels``). A motorcycle and the
+    shelves behind it touch in the image, and their closed seeds join; their layers do not."""
+    out = labels.copy()
+    seeded = layer >= 0
+    for c in range(1, int(labels.max()) + 1):
+        mine = labels == c
+        n = np.bincount(layer[mine & seeded].astype(np.int64), minlength=int(layer.max()) + 1)
+        if (n >= LAYER_FRACTION * max(n.sum(), 1)).sum() < 2:
+            continue
+        seeds = mine & seeded
+        _, nearest = cv2.distanceTransformWithLabels((~seeds).astype(np.uint8), cv2.DIST_L2, 5,
+                                                     labelType=cv2.DIST_LABEL_PIXEL)
+        ys, xs = np.nonzero(seeds)
+        by_seed = np.zeros(len(ys) + 1, np.int64)
+        by_seed[nearest[ys, xs]] = layer[ys, xs]
+        piece = by_seed[nearest[mine]]
+        next_label = out.max() + 1
+        out[mine] = np.where(piece == piece[0], c, next_label + piece)
+    return out
+
+
 def merge_layer_components(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
     """Object labels with every component that is mostly one layer's seeds (:data:`LAYER_FRACTION`)
-    merged into one object per layer; labels renumbered 1..K, largest first."""
+    merged into one object per layer, after :func:`split_by_layer`; labels renumbered 1..K,
+    largest first."""
+    labels = split_by_layer(labels, layer)
     out = labels.copy()
     for k in range(int(layer.max()) + 1):
         n = np.bincount(labels[layer == k].ravel(), minlength=labels.max() + 1)[1:]

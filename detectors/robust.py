@@ -22,7 +22,7 @@ import skimage.measure
 from shadow.epipolar import fit_epipole, fundamental_from_plane
 from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
-from shadow.projective import homogeneous
+from shadow.projective import homogeneous, right_singular
 
 from .types import EpipoleFit, Matches, PlaneFit, PlaneSet
 
@@ -96,6 +96,11 @@ class MultiPlaneOptions:
         max_pair_split: ``H_1^-1 H_k`` must be a homology: its two closest eigenvalues may
             differ by at most this fraction, in (0, 1). (Measured on SIFT + MAGSAC planes of
             the rendered room corner: 0.2 % for the two walls, 7 % for a tiled-texture copy.)
+        layer_spread, layer_min_px: a fit whose inliers' median residual exceeds both
+            ``layer_spread`` times the tightest fit's and ``layer_min_px`` is a *layer*
+            (:func:`is_layer`): a solid seen over a small range of depths, not a plane.
+        max_layers: layers found on the way do not count toward ``max_planes``; at most
+            this many more fits are made for them.
     """
 
     homography: HomographyOptions = HomographyOptions()
@@ -106,6 +111,9 @@ class MultiPlaneOptions:
     min_homology: float = 0.02
     max_vertex_angle_deg: float = 2.0
     max_pair_split: float = 0.03
+    layer_spread: float = 2.5
+    layer_min_px: float = 0.5
+    max_layers: int = 3
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_planes, int) or self.max_planes < 1:
@@ -122,6 +130,21 @@ class MultiPlaneOptions:
             raise ValueError(f"max_pair_split {self.max_pair_split!r} must be in (0, 1)")
         if not self.max_vertex_angle_deg > 0:
             raise ValueError(f"max_vertex_angle_deg {self.max_vertex_angle_deg!r} must be > 0")
+        if not self.layer_spread > 1 or not self.layer_min_px > 0:
+            raise ValueError("layer_spread must be > 1 and layer_min_px > 0")
+        if not isinstance(self.max_layers, int) or self.max_layers < 0:
+            raise ValueError(f"max_layers {self.max_layers!r} must be an int >= 0")
+
+
+def is_layer(spread_px: float, tightest_px: float, options: MultiPlaneOptions = MultiPlaneOptions()) -> bool:
+    """Whether a fit whose inliers' median residual is ``spread_px`` is a layer, not a plane.
+
+    A plane's inliers scatter at the noise level; a solid that one homography fits
+    within the threshold (Middlebury's motorcycle, nearly parallel to the image, or the
+    shelves behind it) fills the threshold's band: 0.64-0.97 px there against 0.21 px for
+    its floor and 0.18-0.45 px for every plane of the bundled scenes (BENCHMARKS.md §7d).
+    """
+    return spread_px > max(options.layer_spread * tightest_px, options.layer_min_px)
 
 
 def fit_plane_homography(matches: Matches, options: HomographyOptions = HomographyOptions()) -> PlaneFit | Failed:
@@ -226,6 +249,14 @@ def is_second_plane(H_1: np.ndarray, H_k: np.ndarray, options: MultiPlaneOptions
     return _is_rigid_plane(H_1, H_k, None, np.zeros(2), options)
 
 
+def _planes_among(fits: list[PlaneFit], options: MultiPlaneOptions) -> int:
+    """How many of the fits are planes, not layers (:func:`is_layer` against the tightest)."""
+    if not fits:
+        return 0
+    tightest = min(f.spread_px for f in fits)
+    return sum(not is_layer(f.spread_px, tightest, options) for f in fits)
+
+
 def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(),
                e_a: np.ndarray | None = None) -> PlaneSet | Failed:
     """Planes found one after another, each on the matches the previous ones left.
@@ -234,7 +265,7 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
     ``min_support`` of all matches and ``homography.min_inliers``, inliers spread over
     ``min_extent`` of the matched area, not explained (within ``min_separation_px``)
     by a plane already found, and related to each plane found as a plane of the same
-    rigid scene (:func:`homology_invariant`): ``H_1^-1 H_k`` must be a homology with
+    rigid scene (:func:`homology_invariant`; layers excepted, :func:`is_layer`): ``H_1^-1 H_k`` must be a homology with
     ``mu > 0``; with the epipole ``e_a`` (A's image of C_B, homogeneous) its vertex must be
     ``e_a``; without it, it must not be an elation (``|mu - 1| > min_homology``). A set failing only this test is a
     repeated texture matched to a shifted copy; its matches are discarded. Two views
@@ -260,7 +291,7 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
     repeated = np.zeros(len(matches), dtype=bool)
     total_area = _hull_area(matches.xy_a)
     centre = matches.xy_a.mean(axis=0)
-    while len(planes) < options.max_planes:
+    while _planes_among(planes, options) < options.max_planes and len(planes) < options.max_planes + options.max_layers:
         rest = np.flatnonzero(~claimed)
         need = max(options.homography.min_inliers, int(np.ceil(options.min_support * len(matches))))
         if len(rest) < need:
@@ -274,7 +305,10 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
         if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < options.min_separation_px
                for p in planes):
             break
-        if not all(_is_rigid_plane(p.H_ab, fit.H_ab, e_a, centre, options) for p in planes):
+        # A layer is no plane of the scene, so a plane need not be its homology's partner.
+        spread = float(np.median(fit.residuals_px[fit.inliers]))
+        peers = [p for p in planes if not is_layer(p.spread_px, spread, options)]
+        if not all(_is_rigid_plane(p.H_ab, fit.H_ab, e_a, centre, options) for p in peers):
             claimed[idx] = True  # a repeated-texture copy of a plane found: not a plane, drop its matches
             repeated[idx] = True
             continue
@@ -332,7 +366,7 @@ class _EpipoleModel:
         norms = np.linalg.norm(lines[:, :2], axis=1)
         if np.any(norms < 1e-9):
             return cls(None)
-        _, s, vt = np.linalg.svd(lines / norms[:, None])
+        s, vt = right_singular(lines / norms[:, None])
         if len(lines) == 2 and s[1] < 1e-9:  # parallel, identical lines
             return cls(None)
         return cls(vt[-1])

@@ -133,6 +133,11 @@ class PlaneFit:
     def n_inliers(self) -> int:
         return int(np.count_nonzero(self.inliers))
 
+    @property
+    def spread_px(self) -> float:
+        """Median residual of its inliers: the noise level for a plane, wider for a layer."""
+        return float(np.median(self.residuals_px[self.inliers])) if self.inliers.any() else float("inf")
+
 
 @dataclass(frozen=True)
 class PlaneSet:

@@ -28,7 +28,7 @@ from detectors.markers import detect_markers, group_markers_by_plane, marker_cor
 from detectors.registry import detect_and_match
 from detectors.regions import PlaneEvidence, RegionOptions, object_masks
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
-                              homology_invariant, is_second_plane)
+                              homology_invariant, is_layer, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
 from detectors.silhouettes import (mask_hull, outline_on_lines, outline_polygons, pair_objects, transfer,
                                   triangulate_polygon)
@@ -152,22 +152,14 @@ class FoundPlane:
         return float(np.median(transfer_error(self.H_ab, self.x_a, self.x_b)))
 
 
-# A homography's inliers are a plane when their residuals are at the noise level. A solid
-# seen over a small range of depths (Middlebury's motorcycle, nearly parallel to the image)
-# also fits one within MAGSAC's threshold, but its residuals fill that band: median 0.78-0.87
-# px there, against 0.18-0.45 px for every true plane of the bundled scenes and 0.21 px for
-# Middlebury's floor (BENCHMARKS.md §7d). Such a fit is an object layer, not a plane.
-LAYER_SPREAD = 2.5   # median residual at least this many times the tightest plane's ...
-LAYER_MIN_PX = 0.5   # ... and at least this (detection px)
-
-
 def split_layers(planes: list[FoundPlane]) -> tuple[list[FoundPlane], list[FoundPlane]]:
     """(planes, layers): the fits whose residuals are far wider than the tightest plane's are
-    object layers (:data:`LAYER_SPREAD`); marker planes and the tightest fit are always planes."""
+    object layers (:func:`detectors.robust.is_layer`); marker planes and the tightest fit are
+    always planes."""
     if len(planes) < 2:
         return planes, []
     tight = min(p.residual_px for p in planes)
-    loose = [p.markers == 0 and p.residual_px > max(LAYER_SPREAD * tight, LAYER_MIN_PX) for p in planes]
+    loose = [p.markers == 0 and is_layer(p.residual_px, tight) for p in planes]
     return [p for p, l in zip(planes, loose) if not l], [p for p, l in zip(planes, loose) if l]
 
 
@@ -220,10 +212,11 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                                     max_planes=cfg.max_planes - len(planes))
         fits = fit_planes(matches.subset(rest), options)
         if not isinstance(fits, Failed):
+            marker_planes = list(planes)  # fit_planes has vetted its own fits against each other
             for k, fit in enumerate(fits):
                 idx = rest[fit.inliers]
-                if planes and any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
-                                  or not is_second_plane(p.H_ab, fit.H_ab) for p in planes):
+                if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
+                       or not is_second_plane(p.H_ab, fit.H_ab) for p in marker_planes):
                     continue  # the same plane as a marker plane, or a repeated-texture copy of it
                 sel = idx[_spread(len(idx), 200)]
                 planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),

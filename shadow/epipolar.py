@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .failure import Failed
-from .projective import cross_matrix, homogeneous, normalize_line
+from .projective import cross_matrix, homogeneous, normalize_line, right_singular
 
 __all__ = [
     "Epipole",
@@ -93,7 +93,7 @@ def fit_epipole(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, weights: np.
     else:
         w = np.asarray(weights, dtype=np.float64)
     w = np.where(usable, w, 0.0)
-    _, s, vt = np.linalg.svd(lines * w[:, None])
+    s, vt = right_singular(lines * w[:, None])
     e = vt[-1]
     # How far the lines are from meeting in one point: 0 when they do; two lines always do.
     conditioning = s[2] / s[1] if len(s) == 3 and s[1] > 0 else 0.0

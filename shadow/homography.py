@@ -12,7 +12,7 @@ import itertools
 import numpy as np
 
 from .failure import Failed
-from .projective import hartley_normalization, homogeneous
+from .projective import hartley_normalization, homogeneous, right_singular
 
 __all__ = [
     "fit_homography",
@@ -96,7 +96,7 @@ def fit_homography(src: np.ndarray, dst: np.ndarray, tol_px: float = COLLINEAR_T
     zeros = np.zeros_like(a)
     rows_u = np.concatenate([zeros, -b[:, 2:3] * a, b[:, 1:2] * a], axis=1)
     rows_v = np.concatenate([b[:, 2:3] * a, zeros, -b[:, 0:1] * a], axis=1)
-    _, s, vt = np.linalg.svd(np.concatenate([rows_u, rows_v], axis=0))
+    s, vt = right_singular(np.concatenate([rows_u, rows_v], axis=0))
     if s[7] < 1e-10 * s[0]:
         return Failed("correspondences leave the homography underdetermined")
     h = np.linalg.inv(t_dst) @ vt[-1].reshape(3, 3) @ t_src

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "right_singular",
     "homogeneous",
     "euclidean",
     "line_through",
@@ -145,3 +146,17 @@ def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """z-component of the cross product of (..., 2) vectors: ``a_x b_y - a_y b_x``."""
     a, b = np.asarray(a), np.asarray(b)
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def right_singular(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Singular values and right singular vectors ``(s, vt)`` of ``a`` (..., M, N), with ``vt`` (..., N, N).
+
+    ``np.linalg.svd``'s default also builds the full (M, M) left factor, which for a
+    tall least-squares system (a homography from a thousand matches: M = 2000) costs
+    far more than the answer (BENCHMARKS.md §7e: 2.7 s of a 3.5 s run). The thin
+    factorisation gives the same ``vt`` when M >= N; for fewer rows than columns the
+    full one is needed, since the null vectors are then the rows thin SVD leaves out.
+    """
+    a = np.asarray(a)
+    _, s, vt = np.linalg.svd(a, full_matrices=a.shape[-2] < a.shape[-1])
+    return s, vt

@@ -40,7 +40,7 @@ import torch
 from .epipolar import fit_epipole, parallax_lines, parallax_px, relative_affine_structure
 from .failure import Failed
 from .homography import fit_homography
-from .projective import homogeneous
+from .projective import homogeneous, right_singular
 from .scene import Correspondences, GeometryError
 
 __all__ = [
@@ -428,7 +428,7 @@ def _start_epipoles(H_px: np.ndarray, lay: _Layout) -> list[np.ndarray]:
         starts.append(est.e)
     mapped = homogeneous(lay.xa[off]) @ H_px.T
     d = lay.xb[off] - mapped[:, :2] / mapped[:, 2:3]
-    _, _, vt = np.linalg.svd(d)
+    _, vt = right_singular(d)
     starts.append(np.append(vt[0], 0.0))
     return starts
 

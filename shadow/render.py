@@ -20,7 +20,7 @@ import numpy as np
 
 from . import cross_ratio
 from .frame import ViewFrame
-from .projective import cofactor4, cross2, homogeneous, line_through
+from .projective import cofactor4, cross2, homogeneous, line_through, right_singular
 from .raster import bbox_pixels, polygon_mask
 from .scene import Correspondences, LiftedObject, ViewGeometry
 from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
@@ -612,7 +612,7 @@ def _trajectory_epipole(x_own: np.ndarray, far: np.ndarray) -> np.ndarray:
     """Property i: the trajectories ``X X'`` meet at the epipole; least squares, homogeneous."""
     lines = line_through(homogeneous(x_own), homogeneous(far))
     lines = lines / np.linalg.norm(lines[:, :2], axis=1, keepdims=True)
-    return np.linalg.svd(lines)[2][-1]
+    return right_singular(lines)[1][-1]
 
 
 def _object_edges(obj: LiftedObject) -> np.ndarray:

@@ -4,9 +4,12 @@ and the objects modelled from them (Middlebury's motorcycle)."""
 import numpy as np
 import pytest
 
-from detectors.regions import merge_layer_components
+from detectors.regions import merge_layer_components, split_by_layer
 from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects, triangulate_polygon
-from pipeline.auto import LAYER_SPREAD, FoundPlane, split_layers
+from detectors.robust import MultiPlaneOptions
+from pipeline.auto import FoundPlane, split_layers
+
+LAYER_SPREAD = MultiPlaneOptions().layer_spread
 
 
 def _plane(name: str, noise_px: float, markers: int = 0, n: int = 200, seed: int = 0) -> FoundPlane:
@@ -31,7 +34,7 @@ def test_planes_of_similar_noise_markers_and_a_lone_fit_stay_planes():
     assert split_layers([a, loose_markers]) == ([a, loose_markers], [])
     lone = _plane("lone", 2.0)
     assert split_layers([lone]) == ([lone], [])
-    # below LAYER_MIN_PX a fit is a plane however tight the other is
+    # below layer_min_px a fit is a plane however tight the other is
     assert split_layers([_plane("t", 0.01), b])[1] == []
 
 
@@ -46,6 +49,20 @@ def test_components_mostly_of_one_layer_merge_into_one_object():
     assert len(np.unique(out[labels == 1])) == 1 and out[3, 3] == out[3, 25]
     assert out[14, 50] != out[3, 3] and out.max() == 2
     assert out[3, 3] == 1  # the merged object is the largest
+
+
+def test_a_component_holding_two_layers_is_cut_by_nearest_seed():
+    labels = np.zeros((20, 60), np.int32)
+    labels[2:18, 2:58] = 1                    # one component: two objects that touch
+    layer = np.full(labels.shape, -1, np.int8)
+    layer[5:15, 5:20] = 0
+    layer[5:15, 40:55] = 1
+    out = split_by_layer(labels, layer)
+    assert len(np.unique(out[labels == 1])) == 2
+    assert out[10, 10] != out[10, 50] and out[10, 25] == out[10, 10] and out[10, 35] == out[10, 50]
+    one = layer.copy()
+    one[5:15, 40:55] = 0
+    assert np.array_equal(split_by_layer(labels, one), labels)     # one layer: left whole
 
 
 def test_outline_on_lines_takes_the_crossing_nearest_the_prediction():
@@ -151,3 +168,59 @@ def test_the_motorcycle_run_models_it_as_a_sheet_and_shades_the_floor_beside_its
     bike = max(row["objects"], key=lambda o: o["vertices"])
     assert bike.get("layer") and bike["triangles"] >= bike["vertices"] - 2 * bike["pieces"]
     assert row["iou_shadow"] > 0.3
+
+
+def test_an_unreliable_face_corner_epipole_falls_back_to_the_off_plane_matches(motorcycle, monkeypatch):
+    """Face corners that agree on an epipole the silhouettes do not touch (as the motorcycle's
+    colour patches did) no longer stop the run when the objects' descriptor matches give one:
+    it is used with a warning. The pair is rectified, so the true epipole is at infinity along x."""
+    import types
+
+    from detectors.silhouettes import pair_objects
+    from pipeline import auto
+    from pipeline.config import resolve
+
+    a, b = (np.ascontiguousarray(im[..., ::-1]) for im in motorcycle.images)
+    cfg, det = resolve("balanced"), auto.Detection()
+    planes, layers = auto.find_planes(a, b, cfg, det)
+    la, lb, _ = auto.find_objects(a, b, planes, cfg, det, layers)
+    regions = auto.object_regions(la, lb, pair_objects(la, lb, planes[0].H_ab))
+    wrong = types.SimpleNamespace(support=19, rival_support=0, hypotheses=100, tangency_px=float("inf"),
+                                  tie_margin_px=float("inf"), chosen=[], e_b=np.array([0.0, 1.0, 0.0]), reason="")
+    monkeypatch.setattr(auto, "epipole_from_faces", lambda *args, **kw: wrong)
+    e_b = auto.find_epipole(a, b, planes, 0, (la, lb), regions, [], cfg, det)
+    assert det.epipole["source"] == "off-plane matches"
+    assert any("face corners' was unreliable" in w for w in det.warnings)
+    centre = np.array([a.shape[1] / 2, a.shape[0] / 2])
+    towards = e_b[:2] - centre * e_b[2]              # the epipolar direction at the image centre
+    assert np.degrees(np.arctan2(abs(towards[1]), abs(towards[0]))) < 2.0   # measured 0.8 degrees
+
+
+def test_a_plane_found_after_a_layer_is_not_judged_by_the_layers_homology():
+    """Sequential fitting: the largest set is a solid that one homography fits loosely (a layer);
+    the plane found after it is no homology partner of that homography, and used to be thrown
+    away as a repeated-texture copy. It is now kept, and the loose fit is flagged a layer."""
+    from detectors.robust import HomographyOptions, fit_planes, is_layer
+    from detectors.types import Matches
+
+    rng = np.random.default_rng(3)
+    layer_H = np.array([[1.0, 0.0, -45.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    # eigenvalues 1.15, 0.85 and 1 of layer_H^-1 plane_H: no homology (two would be equal)
+    plane_H = layer_H @ np.array([[1.15, 0.03, 10.0], [0.0, 0.85, 20.0], [0.0, 0.0, 1.0]])
+
+    def mapped(H, x):
+        y = np.c_[x, np.ones(len(x))] @ H.T
+        return y[:, :2] / y[:, 2:]
+
+    floor = rng.uniform([0, 300], [640, 480], (250, 2))
+    solid = rng.uniform([100, 50], [540, 300], (500, 2))
+    angle, radius = rng.uniform(0, 2 * np.pi, 500), 1.7 * np.sqrt(rng.uniform(0, 1, 500))
+    xb = np.vstack([mapped(plane_H, floor) + rng.normal(0, 0.2, (250, 2)),
+                    mapped(layer_H, solid) + np.c_[np.cos(angle), np.sin(angle)] * radius[:, None]])
+    xa = np.vstack([floor, solid])
+    m = Matches(xa, xb, np.zeros(len(xa)), np.arange(len(xa)), np.arange(len(xa)))
+    fits = fit_planes(m, MultiPlaneOptions(homography=HomographyOptions(min_inliers=30), max_planes=2))
+    spreads = [f.spread_px for f in fits]
+    assert len(fits) == 2 and fits[0].n_inliers > fits[1].n_inliers      # the layer first
+    assert is_layer(spreads[0], min(spreads)) and not is_layer(spreads[1], min(spreads))
+    assert fits[1].inliers[:250].mean() > 0.95                            # the plane's own matches
