@@ -352,9 +352,10 @@ def split_by_layer(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
     for c in range(1, int(labels.max()) + 1):
         mine = labels == c
         n = np.bincount(layer[mine & seeded].astype(np.int64), minlength=int(layer.max()) + 1)
-        if (n >= LAYER_FRACTION * max(n.sum(), 1)).sum() < 2:
+        major = np.flatnonzero(n >= LAYER_FRACTION * max(n.sum(), 1))
+        if len(major) < 2:
             continue
-        seeds = mine & seeded
+        seeds = mine & np.isin(layer, major)   # a few stray seeds of another layer get no piece
         _, nearest = cv2.distanceTransformWithLabels((~seeds).astype(np.uint8), cv2.DIST_L2, 5,
                                                      labelType=cv2.DIST_LABEL_PIXEL)
         ys, xs = np.nonzero(seeds)
@@ -363,6 +364,10 @@ def split_by_layer(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
         piece = by_seed[nearest[mine]]
         next_label = out.max() + 1
         out[mine] = np.where(piece == piece[0], c, next_label + piece)
+        for label in np.unique(out[mine]):   # a layer's share may fall apart: each part on its own
+            n_parts, parts = cv2.connectedComponents((out == label).astype(np.uint8), connectivity=8)
+            for part in range(2, n_parts):
+                out[parts == part] = out.max() + 1
     return out
 
 

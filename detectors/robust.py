@@ -13,7 +13,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -101,6 +101,8 @@ class MultiPlaneOptions:
             (:func:`is_layer`): a solid seen over a small range of depths, not a plane.
         max_layers: layers found on the way do not count toward ``max_planes``; at most
             this many more fits are made for them.
+        tight_threshold_px: where the largest consensus is loose, MAGSAC's threshold for
+            looking for a tight plane inside it first (:func:`_fit_tight_first`), > 0.
     """
 
     homography: HomographyOptions = HomographyOptions()
@@ -114,6 +116,7 @@ class MultiPlaneOptions:
     layer_spread: float = 2.5
     layer_min_px: float = 0.5
     max_layers: int = 3
+    tight_threshold_px: float = 0.75
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_planes, int) or self.max_planes < 1:
@@ -249,6 +252,36 @@ def is_second_plane(H_1: np.ndarray, H_k: np.ndarray, options: MultiPlaneOptions
     return _is_rigid_plane(H_1, H_k, None, np.zeros(2), options)
 
 
+def _fit_tight_first(matches: Matches, options: MultiPlaneOptions, need: int, tries: int = 3) -> PlaneFit | Failed:
+    """The next plane: MAGSAC's largest consensus, unless that is loose and a tight plane hides in it.
+
+    A layer (a solid fitted within the threshold) can out-support a plane and take
+    some of its matches, leaving it below the support a further plane needs. So when
+    the largest consensus scatters more than ``layer_min_px``, MAGSAC runs again at
+    ``tight_threshold_px``, up to ``tries`` times, each time without the matches of the
+    loose sets it found before; the first fit of at least ``need`` matches that,
+    re-decided at the usual threshold, is a plane to which the first consensus is a
+    layer (:func:`is_layer`) is taken first.
+    """
+    fit = fit_plane_homography(matches, options.homography)
+    if not fit or fit.spread_px <= options.layer_min_px:
+        return fit
+    tight_options = replace(options.homography, threshold_px=options.tight_threshold_px)
+    pool = np.arange(len(matches))
+    for _ in range(tries):
+        if len(pool) < need:
+            break
+        tight = fit_plane_homography(matches.subset(pool), tight_options)
+        if not tight:
+            break
+        residuals = transfer_error(tight.H_ab, matches.xy_a, matches.xy_b)
+        plane = PlaneFit(tight.H_ab, residuals < options.homography.threshold_px, residuals)
+        if plane.n_inliers >= need and is_layer(fit.spread_px, plane.spread_px, options):
+            return plane
+        pool = pool[~tight.inliers]
+    return fit
+
+
 def _planes_among(fits: list[PlaneFit], options: MultiPlaneOptions) -> int:
     """How many of the fits are planes, not layers (:func:`is_layer` against the tightest)."""
     if not fits:
@@ -283,7 +316,7 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
         :class:`PlaneSet` (planes largest support first, and the matches of rejected
         repeated-texture sets), or :class:`Failed` if not even one plane is found.
     """
-    first = fit_plane_homography(matches, options.homography)
+    first = _fit_tight_first(matches, options, options.homography.min_inliers)
     if not first:
         return first
     planes = [first]
@@ -296,7 +329,7 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
         need = max(options.homography.min_inliers, int(np.ceil(options.min_support * len(matches))))
         if len(rest) < need:
             break
-        fit = fit_plane_homography(matches.subset(rest), options.homography)
+        fit = _fit_tight_first(matches.subset(rest), options, need)
         if not fit or fit.n_inliers < need:
             break
         idx = rest[fit.inliers]
@@ -305,9 +338,10 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
         if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < options.min_separation_px
                for p in planes):
             break
-        # A layer is no plane of the scene, so a plane need not be its homology's partner.
-        spread = float(np.median(fit.residuals_px[fit.inliers]))
-        peers = [p for p in planes if not is_layer(p.spread_px, spread, options)]
+        # A layer is no plane of the scene: no homology test between a layer and anything.
+        tightest = min([fit.spread_px] + [p.spread_px for p in planes])
+        peers = [] if is_layer(fit.spread_px, tightest, options) else \
+            [p for p in planes if not is_layer(p.spread_px, tightest, options)]
         if not all(_is_rigid_plane(p.H_ab, fit.H_ab, e_a, centre, options) for p in peers):
             claimed[idx] = True  # a repeated-texture copy of a plane found: not a plane, drop its matches
             repeated[idx] = True

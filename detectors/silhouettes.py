@@ -52,8 +52,10 @@ def pair_objects(labels_a: np.ndarray, labels_b: np.ndarray, H_ab: np.ndarray,
     area_a = np.bincount(labels_a.ravel(), minlength=na + 1)[1:]
     area_b = np.bincount(labels_b.ravel(), minlength=nb + 1)[1:]
     frac = overlap / np.maximum(np.minimum.outer(area_a, area_b), 1)
-    # best by IoU: a small object inside a large one's transfer overlaps it entirely, but is not it
-    iou = overlap / np.maximum(np.add.outer(area_a, area_b) - overlap, 1)
+    # best by IoU (in B's pixels): a small object inside a large one's transfer overlaps it
+    # entirely, but is not it
+    area_warped = np.bincount(warped.ravel(), minlength=na + 1)[1:na + 1]
+    iou = overlap / np.maximum(np.add.outer(area_warped, area_b) - overlap, 1)
     pairs = []
     for i in range(na):
         j = int(np.argmax(iou[i]))
@@ -160,8 +162,9 @@ def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
     Ear clipping (Meisters 1975). Written here because nothing in the stack triangulates
     a non-convex polygon with its own edges kept (``scipy.spatial.Delaunay`` and
     ``cv2.Subdiv2D`` triangulate the points' hull and would bridge the outline's notches).
-    A polygon that is not simple (a self-touching outline) stops clipping early; the
-    triangles found so far are returned.
+    A polygon that is not simple (a self-touching outline, which ``cv2.approxPolyDP`` can
+    produce) may get triangles that overlap or leave it; a light leak or a spurious
+    patch of shadow there, never a crash.
     """
     P = np.asarray(poly, float).reshape(-1, 2)
     if _signed_area(P) < 0:

@@ -213,10 +213,12 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         fits = fit_planes(matches.subset(rest), options)
         if not isinstance(fits, Failed):
             marker_planes = list(planes)  # fit_planes has vetted its own fits against each other
+            tightest = min((p.residual_px for p in marker_planes), default=np.inf)
             for k, fit in enumerate(fits):
                 idx = rest[fit.inliers]
+                layer = is_layer(fit.spread_px, min(tightest, fit.spread_px))  # no homology partner needed
                 if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
-                       or not is_second_plane(p.H_ab, fit.H_ab) for p in marker_planes):
+                       or (not layer and not is_second_plane(p.H_ab, fit.H_ab)) for p in marker_planes):
                     continue  # the same plane as a marker plane, or a repeated-texture copy of it
                 sel = idx[_spread(len(idx), 200)]
                 planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),

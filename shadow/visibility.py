@@ -149,11 +149,13 @@ def sparse_visibility(pixel: np.ndarray, lo: np.ndarray, hi: np.ndarray, n_pixel
 
     The union per pixel is a sort by (pixel, lo) and a running maximum of ``hi``; the
     running maximum is kept within each pixel's run by offsetting every value by twice
-    the pixel's index (all ends lie in [mu0, mu1] within [0, 1]).
+    the pixel's index, after the ends are mapped from [mu0, mu1] onto [0, 1] (a light
+    range may extend the segment beyond its ends).
     """
     vis = np.ones(n_pixels)
     hit = hi > lo
-    pixel, lo, hi = pixel[hit], lo[hit], hi[hit]
+    pixel = pixel[hit]
+    lo, hi = (lo[hit] - mu0) / (mu1 - mu0), (hi[hit] - mu0) / (mu1 - mu0)
     if not len(pixel):
         return vis
     order = np.lexsort((lo, pixel))
@@ -165,7 +167,7 @@ def sparse_visibility(pixel: np.ndarray, lo: np.ndarray, hi: np.ndarray, n_pixel
     before[1:] = np.where(pixel[1:] == pixel[:-1], reach[:-1], -np.inf)
     extra = np.clip(hi - np.maximum(lo, before), 0.0, None)
     covered = np.bincount(pixel, weights=extra, minlength=n_pixels)
-    return np.clip(1.0 - covered / (mu1 - mu0), 0.0, 1.0)
+    return np.clip(1.0 - covered, 0.0, 1.0)
 
 
 def _interval_from_constraints(u: list[np.ndarray], d: list[np.ndarray], mu0: float, mu1: float) -> tuple[np.ndarray, np.ndarray]:

@@ -63,6 +63,9 @@ def test_a_component_holding_two_layers_is_cut_by_nearest_seed():
     one = layer.copy()
     one[5:15, 40:55] = 0
     assert np.array_equal(split_by_layer(labels, one), labels)     # one layer: left whole
+    stray = layer.copy()
+    stray[10, 30] = 2                                               # one seed of a third layer
+    assert len(np.unique(split_by_layer(labels, stray)[labels == 1])) == 2   # gets no piece
 
 
 def test_outline_on_lines_takes_the_crossing_nearest_the_prediction():
@@ -142,11 +145,12 @@ def test_the_motorcycle_pair_gives_its_floor_and_the_motorcycle_as_a_layer(motor
 
     a, b = (np.ascontiguousarray(im[..., ::-1]) for im in motorcycle.images)
     planes, layers = find_planes(a, b, resolve("balanced"), Detection())
-    assert len(planes) == 1 and len(layers) == 1
+    assert len(planes) == 1 and len(layers) >= 1      # the shelves behind are a second layer
     err = score_homography(planes[0].H_ab, motorcycle.planes[0].homography_ab, motorcycle.truth.plane_id_a == 0)
     assert err["median"] < 1.0
     disp = motorcycle.meta["disparity"]
-    xi, yi = np.rint(layers[0].x_a).astype(int).T
+    largest = max(layers, key=lambda p: p.matches)
+    xi, yi = np.rint(largest.x_a).astype(int).T
     assert np.median(disp[yi, xi]) > 40    # the motorcycle's disparities are 42-58 px, the floor's 9-52
 
 
@@ -166,7 +170,8 @@ def test_the_motorcycle_run_models_it_as_a_sheet_and_shades_the_floor_beside_its
     assert "failed" not in row, row.get("failed")
     assert row["floor_median_px"] < 1.0
     bike = max(row["objects"], key=lambda o: o["vertices"])
-    assert bike.get("layer") and bike["triangles"] >= bike["vertices"] - 2 * bike["pieces"]
+    # V - 2 triangles per simple piece; a self-touching outline may lose a few
+    assert bike.get("layer") and bike["triangles"] >= 0.9 * (bike["vertices"] - 2 * bike["pieces"])
     assert row["iou_shadow"] > 0.3
 
 
@@ -196,31 +201,39 @@ def test_an_unreliable_face_corner_epipole_falls_back_to_the_off_plane_matches(m
     assert np.degrees(np.arctan2(abs(towards[1]), abs(towards[0]))) < 2.0   # measured 0.8 degrees
 
 
-def test_a_plane_found_after_a_layer_is_not_judged_by_the_layers_homology():
-    """Sequential fitting: the largest set is a solid that one homography fits loosely (a layer);
-    the plane found after it is no homology partner of that homography, and used to be thrown
-    away as a repeated-texture copy. It is now kept, and the loose fit is flagged a layer."""
-    from detectors.robust import HomographyOptions, fit_planes, is_layer
+def _plane_and_layer(n_plane: int, n_layer: int, seed: int = 3):
+    """Matches of a tight plane and of a solid fitted loosely by a homography that is no homology
+    partner of the plane's (eigenvalues 1.15, 0.85 and 1 of layer_H^-1 plane_H)."""
     from detectors.types import Matches
 
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     layer_H = np.array([[1.0, 0.0, -45.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    # eigenvalues 1.15, 0.85 and 1 of layer_H^-1 plane_H: no homology (two would be equal)
     plane_H = layer_H @ np.array([[1.15, 0.03, 10.0], [0.0, 0.85, 20.0], [0.0, 0.0, 1.0]])
 
     def mapped(H, x):
         y = np.c_[x, np.ones(len(x))] @ H.T
         return y[:, :2] / y[:, 2:]
 
-    floor = rng.uniform([0, 300], [640, 480], (250, 2))
-    solid = rng.uniform([100, 50], [540, 300], (500, 2))
-    angle, radius = rng.uniform(0, 2 * np.pi, 500), 1.7 * np.sqrt(rng.uniform(0, 1, 500))
-    xb = np.vstack([mapped(plane_H, floor) + rng.normal(0, 0.2, (250, 2)),
+    floor = rng.uniform([0, 300], [640, 480], (n_plane, 2))
+    solid = rng.uniform([100, 50], [540, 300], (n_layer, 2))
+    angle, radius = rng.uniform(0, 2 * np.pi, n_layer), 1.7 * np.sqrt(rng.uniform(0, 1, n_layer))
+    xb = np.vstack([mapped(plane_H, floor) + rng.normal(0, 0.2, (n_plane, 2)),
                     mapped(layer_H, solid) + np.c_[np.cos(angle), np.sin(angle)] * radius[:, None]])
     xa = np.vstack([floor, solid])
-    m = Matches(xa, xb, np.zeros(len(xa)), np.arange(len(xa)), np.arange(len(xa)))
-    fits = fit_planes(m, MultiPlaneOptions(homography=HomographyOptions(min_inliers=30), max_planes=2))
+    return Matches(xa, xb, np.zeros(len(xa)), np.arange(len(xa)), np.arange(len(xa)))
+
+
+@pytest.mark.parametrize("n_plane, n_layer", [(250, 500), (600, 300)])
+def test_a_plane_and_a_layer_are_both_kept_whichever_is_larger(n_plane, n_layer):
+    """Sequential fitting with a plane and a layer that are no homology partners. The old code
+    kept whichever came first and threw the other away as a repeated-texture copy (with the
+    layer larger, the plane's 250 matches). Now the plane comes first (a tight search inside a
+    loose consensus finds it), the layer after it, and neither is dropped."""
+    from detectors.robust import HomographyOptions, fit_planes, is_layer
+
+    fits = fit_planes(_plane_and_layer(n_plane, n_layer),
+                      MultiPlaneOptions(homography=HomographyOptions(min_inliers=30), max_planes=2))
     spreads = [f.spread_px for f in fits]
-    assert len(fits) == 2 and fits[0].n_inliers > fits[1].n_inliers      # the layer first
-    assert is_layer(spreads[0], min(spreads)) and not is_layer(spreads[1], min(spreads))
-    assert fits[1].inliers[:250].mean() > 0.95                            # the plane's own matches
+    assert len(fits) == 2 and not fits.repeated.any()
+    assert not is_layer(spreads[0], min(spreads)) and is_layer(spreads[1], min(spreads))
+    assert fits[0].inliers[:n_plane].mean() > 0.95 and fits[1].inliers[n_plane:].mean() > 0.8

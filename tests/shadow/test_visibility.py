@@ -55,6 +55,23 @@ def test_sparse_visibility_unites_intervals_per_pixel():
     hi = np.array([0.3, 0.4, 0.8, 0.2, 0.5, 0.3])     # pixel 2's second and pixel 1's are empty
     vis = sparse_visibility(pixel, lo, hi, 4, 0.0, 1.0)
     np.testing.assert_allclose(vis, [1 - 0.5, 1.0, 1 - 0.1, 1.0])
+    # a light range wider than 2 (shadow.light_range may extend the segment): the offset that
+    # keeps pixels apart must not let one pixel's reach hide the next's intervals
+    vis = sparse_visibility(np.array([0, 1, 1]), np.array([-5.0, -5.0, -4.4]), np.array([5.0, -4.5, -4.3]),
+                            2, -5.0, 5.0)
+    np.testing.assert_allclose(vis, [0.0, 0.94])
+    rng = np.random.default_rng(0)
+    pix = rng.integers(0, 30, 400)
+    a, b = np.sort(rng.uniform(-3.0, 4.0, (2, 400)), axis=0)
+    brute = []
+    for k in range(30):
+        ends = sorted(zip(a[pix == k], b[pix == k]))
+        covered, reach = 0.0, -np.inf
+        for x, y in ends:
+            covered += max(0.0, y - max(x, reach))
+            reach = max(reach, y)
+        brute.append(1 - covered / 7.0)
+    np.testing.assert_allclose(sparse_visibility(pix, a, b, 30, -3.0, 4.0), np.clip(brute, 0, 1), atol=1e-12)
 
 
 @pytest.mark.parametrize("kind", ["box", "wall", "slab"])
