@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import binary_fill_holes
 
-__all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "merge_layer_components", "object_masks"]
+__all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks"]
 
 
 @dataclass(frozen=True)
@@ -336,57 +336,10 @@ def layer_seeds(image_a: np.ndarray, image_b: np.ndarray, layers: list[np.ndarra
     return np.where(ev.confirmed & (ev.diff < planes.diff) & ~planes.confirmed, ev.label, -1).astype(np.int8)
 
 
-# A component is a layer's object when at least this fraction of it is that layer's seeds
-# (0.34-0.53 for the three pieces of Middlebury's motorcycle, 0.13-0.14 for shelf boxes
-# behind it); all components of one layer are one object.
+# A component of a layer's cut is part of that layer's object when at least this fraction
+# of it is the layer's seeds (0.34-0.53 for the three pieces of Middlebury's motorcycle,
+# 0.13-0.14 for shelf boxes behind it); all such components are one object.
 LAYER_FRACTION = 0.25
-
-
-def split_by_layer(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
-    """Object labels with each component that holds the seeds of several layers (each at least
-    :data:`LAYER_FRACTION` of its seeds) cut into one piece per layer, every pixel going to the
-    layer of its nearest seed (``cv2.distanceTransformWithLabels``). A motorcycle and the
-    shelves behind it touch in the image, and their closed seeds join; their layers do not."""
-    out = labels.copy()
-    seeded = layer >= 0
-    for c in range(1, int(labels.max()) + 1):
-        mine = labels == c
-        n = np.bincount(layer[mine & seeded].astype(np.int64), minlength=int(layer.max()) + 1)
-        major = np.flatnonzero(n >= LAYER_FRACTION * max(n.sum(), 1))
-        if len(major) < 2:
-            continue
-        seeds = mine & np.isin(layer, major)   # a few stray seeds of another layer get no piece
-        _, nearest = cv2.distanceTransformWithLabels((~seeds).astype(np.uint8), cv2.DIST_L2, 5,
-                                                     labelType=cv2.DIST_LABEL_PIXEL)
-        ys, xs = np.nonzero(seeds)
-        by_seed = np.zeros(len(ys) + 1, np.int64)
-        by_seed[nearest[ys, xs]] = layer[ys, xs]
-        piece = by_seed[nearest[mine]]
-        next_label = out.max() + 1
-        out[mine] = np.where(piece == piece[0], c, next_label + piece)
-        for label in np.unique(out[mine]):   # a layer's share may fall apart: each part on its own
-            n_parts, parts = cv2.connectedComponents((out == label).astype(np.uint8), connectivity=8)
-            for part in range(2, n_parts):
-                out[parts == part] = out.max() + 1
-    return out
-
-
-def merge_layer_components(labels: np.ndarray, layer: np.ndarray) -> np.ndarray:
-    """Object labels with every component that is mostly one layer's seeds (:data:`LAYER_FRACTION`)
-    merged into one object per layer, after :func:`split_by_layer`; labels renumbered 1..K,
-    largest first."""
-    labels = split_by_layer(labels, layer)
-    out = labels.copy()
-    for k in range(int(layer.max()) + 1):
-        n = np.bincount(labels[layer == k].ravel(), minlength=labels.max() + 1)[1:]
-        size = np.bincount(labels.ravel(), minlength=labels.max() + 1)[1:]
-        mine = np.flatnonzero(n >= LAYER_FRACTION * np.maximum(size, 1)) + 1
-        if len(mine) > 1:
-            out[np.isin(labels, mine)] = mine[0]
-    ids, counts = np.unique(out[out > 0], return_counts=True)
-    lut = np.zeros(out.max() + 1, np.int32)
-    lut[ids[np.argsort(-counts, kind="stable")]] = np.arange(1, len(ids) + 1)
-    return lut[out]
 
 
 # A layer's seeds cover its object densely but in strands (each is where the layer's depth
@@ -452,7 +405,47 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
         if options.bg_margin_px:
             sure_bg &= ~_dilated(seed, options.bg_margin_px)
         fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale,
-                      options.grabcut_model_scale) | _closed(layer >= 0, LAYER_CLOSE_PX)
-        found = _components(fg, options.min_object_fraction * shape[0] * shape[1])
-        labels.append(merge_layer_components(found, layer) if len(layers) else found)
+                      options.grabcut_model_scale)
+        min_area = options.min_object_fraction * shape[0] * shape[1]
+        if not len(layers):
+            labels.append(_components(fg, min_area))
+            continue
+        own = [_layer_object(image, layer, k, sure_bg, options, min_area) for k in range(len(layers))]
+        labels.append(_with_layer_objects(_components(fg & ~np.any(own, axis=0), min_area), own))
     return labels[0], labels[1], ev_a, ev_b
+
+
+def _layer_object(image: np.ndarray, layer: np.ndarray, k: int, sure_bg: np.ndarray, options: RegionOptions,
+                  min_area: float) -> np.ndarray:
+    """(H, W) bool: layer ``k``'s object, cut from its own seeds with every other layer's as background.
+
+    A motorcycle and the shelves behind it are both layers and touch in the image; one
+    graph cut grown from both joins them. Cut separately, each keeps to its own seeds: the
+    components of the cut (and of the closed seeds) of which at least :data:`LAYER_FRACTION`
+    is this layer's seeds.
+    """
+    mine = layer == k
+    others = (layer >= 0) & ~mine
+    if not mine.any():
+        return np.zeros(layer.shape, bool)
+    seed = cv2.erode(mine.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    fg = _grabcut(image, seed, sure_bg | others, options.grabcut_iterations, options.grow_px,
+                  options.grabcut_scale, options.grabcut_model_scale) | (_closed(mine, LAYER_CLOSE_PX) & ~others)
+    parts = _components(fg, min_area)
+    seeds = np.bincount(parts[mine].ravel(), minlength=parts.max() + 1)
+    size = np.bincount(parts.ravel(), minlength=parts.max() + 1)
+    keep = np.flatnonzero(seeds[1:] >= LAYER_FRACTION * np.maximum(size[1:], 1)) + 1
+    return np.isin(parts, keep)
+
+
+def _with_layer_objects(labels: np.ndarray, objects: list[np.ndarray]) -> np.ndarray:
+    """``labels`` with each non-empty layer object added as one label over them; renumbered 1..K,
+    largest first."""
+    out = labels.copy()
+    for mask in objects:
+        if mask.any():
+            out[mask] = out.max() + 1
+    ids, counts = np.unique(out[out > 0], return_counts=True)
+    lut = np.zeros(out.max() + 1, np.int32)
+    lut[ids[np.argsort(-counts, kind="stable")]] = np.arange(1, len(ids) + 1)
+    return lut[out]

@@ -4,7 +4,7 @@ and the objects modelled from them (Middlebury's motorcycle)."""
 import numpy as np
 import pytest
 
-from detectors.regions import merge_layer_components, split_by_layer
+from detectors.regions import _with_layer_objects
 from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects, triangulate_polygon
 from detectors.robust import MultiPlaneOptions
 from pipeline.auto import FoundPlane, split_layers
@@ -38,34 +38,16 @@ def test_planes_of_similar_noise_markers_and_a_lone_fit_stay_planes():
     assert split_layers([_plane("t", 0.01), b])[1] == []
 
 
-def test_components_mostly_of_one_layer_merge_into_one_object():
+def test_layer_objects_are_added_over_the_other_objects_as_one_label_each():
     labels = np.zeros((20, 60), np.int32)
-    labels[2:8, 2:10], labels[2:8, 20:30], labels[12:18, 40:58] = 1, 2, 3
-    layer = np.full(labels.shape, -1, np.int8)
-    layer[2:8, 2:6] = 0          # half of component 1
-    layer[2:5, 20:30] = 0        # half of component 2
-    layer[12, 40:44] = 0         # a sliver of component 3: it stays apart
-    out = merge_layer_components(labels, layer)
-    assert len(np.unique(out[labels == 1])) == 1 and out[3, 3] == out[3, 25]
-    assert out[14, 50] != out[3, 3] and out.max() == 2
-    assert out[3, 3] == 1  # the merged object is the largest
-
-
-def test_a_component_holding_two_layers_is_cut_by_nearest_seed():
-    labels = np.zeros((20, 60), np.int32)
-    labels[2:18, 2:58] = 1                    # one component: two objects that touch
-    layer = np.full(labels.shape, -1, np.int8)
-    layer[5:15, 5:20] = 0
-    layer[5:15, 40:55] = 1
-    out = split_by_layer(labels, layer)
-    assert len(np.unique(out[labels == 1])) == 2
-    assert out[10, 10] != out[10, 50] and out[10, 25] == out[10, 10] and out[10, 35] == out[10, 50]
-    one = layer.copy()
-    one[5:15, 40:55] = 0
-    assert np.array_equal(split_by_layer(labels, one), labels)     # one layer: left whole
-    stray = layer.copy()
-    stray[10, 30] = 2                                               # one seed of a third layer
-    assert len(np.unique(split_by_layer(labels, stray)[labels == 1])) == 2   # gets no piece
+    labels[2:8, 2:10] = 1
+    moto = np.zeros(labels.shape, bool)
+    moto[2:18, 20:30] = moto[2:18, 40:58] = True      # two pieces, one object
+    shelves = np.zeros(labels.shape, bool)
+    shelves[5:7, 5:9] = True                          # over part of object 1
+    out = _with_layer_objects(labels, [moto, np.zeros_like(moto), shelves])
+    assert len(np.unique(out[moto])) == 1 and out[10, 25] == 1     # the largest first
+    assert out[6, 6] != out[3, 3] and out[3, 3] > 0 and out.max() == 3
 
 
 def test_outline_on_lines_takes_the_crossing_nearest_the_prediction():
@@ -172,7 +154,7 @@ def test_the_motorcycle_run_models_it_as_a_sheet_and_shades_the_floor_beside_its
     bike = max(row["objects"], key=lambda o: o["vertices"])
     # V - 2 triangles per simple piece; a self-touching outline may lose a few
     assert bike.get("layer") and bike["triangles"] >= 0.9 * (bike["vertices"] - 2 * bike["pieces"])
-    assert row["iou_shadow"] > 0.3
+    assert row["iou_shadow"] > 0.4       # 0.50 measured (BENCHMARKS.md §7d)
 
 
 def test_an_unreliable_face_corner_epipole_falls_back_to_the_off_plane_matches(motorcycle, monkeypatch):
