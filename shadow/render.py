@@ -24,7 +24,7 @@ from .projective import cofactor4, cross2, homogeneous, line_through, right_sing
 from .raster import bbox_pixels, polygon_mask
 from .scene import Correspondences, LiftedObject, ViewGeometry
 from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
-from .visibility import object_intervals, pair_intervals, point_light_shadowed, sparse_visibility, triangle_set
+from .visibility import convex_intervals, pair_intervals, point_light_shadowed, sparse_visibility, triangle_set
 
 __all__ = [
     "OBJECT",
@@ -387,8 +387,7 @@ def _exact_plane(frame, k, objects, lm, reaches, mu0, mu1, out) -> None:
             out.reshape(-1)[flat[hit]] = 0.0
             continue
         if convex:
-            lo, hi = object_intervals(ts, homogeneous(pix), mu0, mu1, convex)
-            parts.append((flat, lo[:, 0], hi[:, 0]))
+            parts.append((flat, *convex_intervals(ts, homogeneous(pix), mu0, mu1)))
         else:
             parts.append(_culled_intervals(frame, k, ts, tris, pix, flat, mu0, mu1))
     if parts:

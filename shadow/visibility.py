@@ -35,9 +35,7 @@ __all__ = [
     "TriangleSet",
     "triangle_set",
     "occlusion_intervals",
-    "object_intervals",
-    "union_length",
-    "exact_visibility",
+    "convex_intervals",
     "pair_intervals",
     "sparse_visibility",
     "point_light_shadowed",
@@ -211,63 +209,27 @@ def occlusion_intervals(ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: 
     return _interval_from_constraints(u, d, mu0, mu1)
 
 
-def object_intervals(
-    ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: float, convex: bool, chunk: int = 8192
+def convex_intervals(
+    ts: TriangleSet, pixels_h: np.ndarray, mu0: float, mu1: float, chunk: int = 8192
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Occluded intervals of one object: (P, 1) for a convex object, else (P, T).
+    """The occluded interval of one convex object per pixel: (P,) ``lo`` and ``hi``.
 
     A convex object hides one interval of the light from any point (the light
     segment meets the cone from the point over a convex set in a convex set), so
     its triangles' intervals merge by their extremes. Pixels are processed in
-    chunks to bound memory.
+    chunks to bound memory. Other objects keep one interval per triangle
+    (:func:`pair_intervals`), united by :func:`sparse_visibility`.
     """
-    parts_lo, parts_hi = [], []
+    parts_lo, parts_hi = [np.empty(0)], [np.empty(0)]
     for start in range(0, len(pixels_h), chunk):
         lo, hi = occlusion_intervals(ts, pixels_h[start : start + chunk], mu0, mu1)
-        if convex:
-            hit = hi > lo
-            lo = np.where(hit, lo, np.inf).min(axis=0)
-            hi = np.where(hit, hi, -np.inf).max(axis=0)
-            empty = ~(hi > lo)
-            lo, hi = np.where(empty, mu0, lo)[None], np.where(empty, mu0, hi)[None]
-        parts_lo.append(lo.T)
-        parts_hi.append(hi.T)
-    if not parts_lo:
-        width = 1 if convex else len(ts.plane_light)
-        return np.empty((0, width)), np.empty((0, width))
+        hit = hi > lo
+        lo = np.where(hit, lo, np.inf).min(axis=0)
+        hi = np.where(hit, hi, -np.inf).max(axis=0)
+        empty = ~(hi > lo)
+        parts_lo.append(np.where(empty, mu0, lo))
+        parts_hi.append(np.where(empty, mu0, hi))
     return np.concatenate(parts_lo), np.concatenate(parts_hi)
-
-
-def union_length(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Measure of the union of intervals per row, (P,), from (P, M) ends (empty: lo == hi)."""
-    if lo.shape[1] == 1:
-        return hi[:, 0] - lo[:, 0]
-    order = np.argsort(lo, axis=1)
-    lo = np.take_along_axis(lo, order, axis=1)
-    hi = np.take_along_axis(hi, order, axis=1)
-    reach = np.maximum.accumulate(hi, axis=1)
-    start = np.maximum(lo[:, 1:], reach[:, :-1])
-    extra = np.clip(hi[:, 1:] - start, 0.0, None)
-    return (hi[:, 0] - lo[:, 0]) + extra.sum(axis=1)
-
-
-def exact_visibility(
-    interval_sets: list[tuple[np.ndarray, np.ndarray]], mu0: float, mu1: float
-) -> np.ndarray:
-    """Fraction of the light [mu0, mu1] visible from each pixel, from the objects' intervals.
-
-    Args:
-        interval_sets: per object, (P, M) ``lo`` and ``hi`` from :func:`object_intervals`.
-        mu0, mu1: the light's range, ``mu1 > mu0``.
-
-    Returns:
-        (P,) visibility in [0, 1].
-    """
-    if not interval_sets:
-        raise ValueError("no occluders given")
-    lo = np.concatenate([s[0] for s in interval_sets], axis=1)
-    hi = np.concatenate([s[1] for s in interval_sets], axis=1)
-    return np.clip(1.0 - union_length(lo, hi) / (mu1 - mu0), 0.0, 1.0)
 
 
 def point_light_shadowed(ts: TriangleSet, pixels_h: np.ndarray, mu: float) -> np.ndarray:

@@ -3,7 +3,7 @@ import pytest
 
 from pipeline import synthetic as syn
 from shadow.render import surface_labels, view_visibility
-from shadow.visibility import union_length
+from shadow.visibility import sparse_visibility
 from tests.conftest import SIZE, scene, truth, view_inputs
 
 SHAPE = (SIZE[1], SIZE[0])
@@ -48,8 +48,6 @@ def test_the_culled_triangle_path_gives_the_convex_result(kind):
 
 
 def test_sparse_visibility_unites_intervals_per_pixel():
-    from shadow.visibility import sparse_visibility
-
     pixel = np.array([0, 0, 0, 2, 2, 1])
     lo = np.array([0.0, 0.2, 0.7, 0.1, 0.5, 0.3])
     hi = np.array([0.3, 0.4, 0.8, 0.2, 0.5, 0.3])     # pixel 2's second and pixel 1's are empty
@@ -144,4 +142,6 @@ def test_one_light_is_consistent_across_planes(kind):
 def test_union_length_of_overlapping_and_disjoint_intervals():
     lo = np.array([[0.1, 0.3, 0.8], [0.0, 0.0, 0.0], [0.5, 0.2, 0.2]])
     hi = np.array([[0.4, 0.5, 0.9], [0.0, 0.0, 0.0], [0.6, 0.3, 0.25]])
-    assert np.allclose(union_length(lo, hi), [0.5, 0.0, 0.2])
+    pixel = np.repeat(np.arange(3), 3)
+    covered = 1.0 - sparse_visibility(pixel, lo.ravel(), hi.ravel(), 3, 0.0, 1.0)
+    assert np.allclose(covered, [0.5, 0.0, 0.2])
