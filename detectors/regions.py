@@ -256,8 +256,7 @@ def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterat
     """
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     mask = np.full(sure_fg.shape, cv2.GC_PR_BGD, np.uint8)
-    size = 2 * reach_px + 1
-    near = cv2.dilate(sure_fg.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
+    near = _dilated(sure_fg, reach_px)
     mask[near] = cv2.GC_PR_FGD
     mask[sure_bg] = cv2.GC_BGD
     mask[sure_fg] = cv2.GC_FGD
@@ -397,8 +396,7 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
             seed |= obj
             occluded |= mine & valid & ~obj
         seed = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        size = 2 * options.grow_px + 1
-        near = cv2.dilate(seed.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
+        near = _dilated(seed, options.grow_px)
         unlike = near & ~ev.confirmed & ~occluded & (cv2.GaussianBlur(like, (0, 0), 2.0) < options.unlike_below)
         seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         sure_bg = (ev.confirmed | occluded) & ~seed

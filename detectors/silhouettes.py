@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from shadow.failure import Failed
-from shadow.projective import homogeneous
+from shadow.projective import cross2, homogeneous
 
 
 __all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "outline_on_lines", "outline_polygons",
@@ -152,8 +152,8 @@ def outline_polygons(mask: np.ndarray, tol_px: float, min_area: float = 0.0) -> 
 
 
 def _signed_area(poly: np.ndarray) -> float:
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    """Signed area of an (N, 2) polygon, positive for :func:`triangulate_polygon`'s orientation."""
+    return float(cv2.contourArea(np.asarray(poly, np.float32).reshape(-1, 1, 2), oriented=True))
 
 
 def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
@@ -176,7 +176,7 @@ def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
         n = len(order)
         for i in range(n):
             a, b, c = order[i - 1], order[i], order[(i + 1) % n]
-            if _cross(P[a], P[b], P[c]) <= 0:
+            if cross2(P[b] - P[a], P[c] - P[b]) <= 0:
                 continue  # reflex (or flat) corner: not an ear
             others = [j for j in order if j not in (a, b, c)]
             if others and _inside_triangle(P[others], P[a], P[b], P[c]).any():
@@ -186,13 +186,9 @@ def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
             break
         else:
             break  # no ear: not a simple polygon
-    if len(order) == 3 and _cross(P[order[0]], P[order[1]], P[order[2]]) > 0:
+    if len(order) == 3 and cross2(P[order[1]] - P[order[0]], P[order[2]] - P[order[1]]) > 0:
         tris.append(tuple(order))
     return np.array(tris, np.int64).reshape(-1, 3)
-
-
-def _cross(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
-    return float((b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]))
 
 
 def _inside_triangle(pts: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

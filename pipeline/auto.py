@@ -591,8 +591,7 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     off = parallax_px(H_ab, ca, cb) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
     ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base)
     record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
-    ca, cb = ca[off], cb[off]
-    xa, xb = np.vstack([ca, ba]), np.vstack([cb, bb])
+    xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
     is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
     record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()), _x_a=xa, _x_b=xb, _base=is_base)
     if off.sum() < 1 or len(xa) < 4:
@@ -603,12 +602,14 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     return SceneObject(name, 0, ids, xa, xb, is_base)
 
 
-def model_object(k: int, regions: tuple, silhouettes: tuple, pairings: list[Pairing], H_ab: np.ndarray,
-                 e_b: np.ndarray, config: Config, det: Detection, base: int,
+def model_object(k: int, regions: tuple, labels: tuple, pair: tuple[int, int], pairings: list[Pairing],
+                 H_ab: np.ndarray, e_b: np.ndarray, config: Config, det: Detection, base: int,
                  layer: FoundPlane | None) -> SceneObject | None:
-    """Object ``k`` from its layer if one relates its silhouettes (:func:`object_layer`;
-    :func:`object_from_layer`), else from its face corners (:func:`object_from_corners`)."""
+    """Object ``k`` (labels ``pair`` of the views' ``labels``) from its layer if one relates its
+    silhouettes (:func:`object_layer`; :func:`object_from_layer`, on the unfilled silhouettes),
+    else from its face corners (:func:`object_from_corners`)."""
     if layer is not None:
+        silhouettes = (labels[0] == pair[0], labels[1] == pair[1])
         return object_from_layer(k, silhouettes, layer, H_ab, e_b, config, det)
     return object_from_corners(k, regions, pairings, H_ab, e_b, config, det, base)
 
@@ -635,8 +636,8 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
     with timer.stage("vertices"):
         modelled = [(k, o) for k, r in enumerate(regions)
-                    if (o := model_object(k, r, (la == pairs[k][0], lb == pairs[k][1]), pairings, H0, e_b, config,
-                                          det, base, layer_of[k]))]
+                    if (o := model_object(k, r, (la, lb), pairs[k], pairings, H0, e_b, config, det, base,
+                                          layer_of[k]))]
         objects = [o for _, o in modelled]
         det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
         if not objects:
