@@ -5,7 +5,7 @@ preset), then ``pipeline.evaluate.evaluate_run`` against the rendered truth, any
 IoU and shadow-region MAE per view, the epipole's source and its direction error, and
 the seconds per stage. A scene whose run fails prints the failure line.
 
-    python bench/auto_run.py [--scenes box_markers hard ...] [--preset balanced]
+    python bench/auto_run.py [--scenes box_markers hard ...] [--preset balanced] [--out DIR]
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="*", default=list_scenes())
     ap.add_argument("--preset", default="balanced")
     ap.add_argument("--json", help="also write the rows here")
+    ap.add_argument("--out", help="keep each scene's run folder under this (default: a temporary folder)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override, as shadowpair run's (e.g. refine.enabled=false)")
     args = ap.parse_args()
@@ -68,7 +69,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
-            r = score(name, args.preset, Path(tmp), args.set)
+            r = score(name, args.preset, Path(args.out or tmp), args.set)
             rows.append(r)
             if "failed" in r:
                 print(f"| {name} | failed: {r['failed'][:100]} | | | {r['seconds']:.1f} | |")

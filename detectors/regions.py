@@ -25,7 +25,8 @@ import cv2
 import numpy as np
 from scipy.ndimage import binary_fill_holes
 
-__all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks"]
+__all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
+           "recut_outline"]
 
 
 @dataclass(frozen=True)
@@ -306,6 +307,24 @@ def _refine_band(colour: np.ndarray, fg: np.ndarray, sure_fg: np.ndarray, sure_b
     out = fg.copy()
     out[rows, cols] = (crop == cv2.GC_FGD) | (crop == cv2.GC_PR_FGD)
     return out
+
+
+def recut_outline(image: np.ndarray, mask: np.ndarray, band_px: int, iterations: int = 2) -> np.ndarray:
+    """(H, W) bool: one object's silhouette ``mask`` recut by colour alone within ``band_px`` of its outline.
+
+    The object step takes the plane-confirmed pixels as certain background, but an
+    object's foot has too little parallax for the warp to tell it from its plane: the
+    masks stop 4-9 px above the contact (BENCHMARKS.md §7b). In a band about the
+    outline nothing is certain here, and the cut's colour models are learned on the
+    crop around this one object (:func:`_refine_band`), so the foot is decided by the
+    object's colour against the floor's right beside it. Pixels more than ``band_px``
+    outside the mask stay background, so the outline moves by at most that.
+    """
+    if band_px < 1 or not mask.any():
+        return mask.copy()
+    colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    none = np.zeros(mask.shape, bool)
+    return _refine_band(colour, mask, none, none, band_px, iterations)
 
 
 def _components(mask: np.ndarray, min_area: float) -> np.ndarray:

@@ -26,7 +26,7 @@ from detectors.corners import fit_polygon, outline_distance
 from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.registry import detect_and_match
-from detectors.regions import PlaneEvidence, RegionOptions, object_masks
+from detectors.regions import PlaneEvidence, RegionOptions, object_masks, recut_outline
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_layer, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
@@ -576,9 +576,11 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
                         e_b: np.ndarray, config: Config, det: Detection, base: int = 0) -> SceneObject | None:
     """One object: its face corners that agree with the epipole, and its silhouette's base points.
 
-    The base points are the silhouette polygon's vertices on the plane. The silhouette's
-    foot is where segmentation errs most (the contact with the plane is darkened), and
-    a hidden base corner is not modelled; BENCHMARKS.md §7b measures what that costs.
+    ``regions`` are the object's silhouettes with their outlines recut by colour
+    (:func:`recut_regions`). The base points are the silhouette polygon's vertices on
+    the plane; a face corner within ``detect.corner_snap_px`` of a silhouette vertex
+    takes the vertex's place (:func:`onto_silhouette_corners`). A hidden base corner
+    is not modelled; BENCHMARKS.md §7b measures what that costs.
     """
     name = f"object{k}"
     record = det.objects[k]
@@ -587,9 +589,12 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     # their epipolar lines, so that every vertex pair is consistent with e_b.
     chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b, FaceOptions(tol_px=CORNER_TOL_PX))
     ca, cb = merge_corners(chosen)
+    ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base)
+    if not any(isinstance(p, Failed) for p in polys):
+        ca = onto_silhouette_corners(ca, polys[0].vertices, config.detect.corner_snap_px)
+        cb = onto_silhouette_corners(cb, polys[1].vertices, config.detect.corner_snap_px)
     cb = onto_epipolar_lines(H_ab, e_b, ca, cb)
     off = parallax_px(H_ab, ca, cb) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
-    ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base)
     record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
     xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
     is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
@@ -600,6 +605,40 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
         return None
     ids = tuple(f"v{i}" for i in range(len(xa)))
     return SceneObject(name, 0, ids, xa, xb, is_base)
+
+
+def onto_silhouette_corners(corners: np.ndarray, vertices: np.ndarray, radius: float) -> np.ndarray:
+    """(N, 2) ``corners`` each moved onto the nearest silhouette polygon vertex within ``radius`` px.
+
+    A face corner on the silhouette is where two face outlines and the object's outline
+    meet; the face outlines come from the image's edges inside the mask, and on blurred
+    or dark faces they stop a few pixels short of the corner. The silhouette polygon of
+    the recut mask (:func:`recut_regions`) puts its corners within about a pixel of
+    the true ones (BENCHMARKS.md §7b), so a face corner that close to one is that
+    corner. Corners inside the silhouette (a box's nearest top corner) have no vertex
+    near them and stay.
+    """
+    if not radius or not len(corners) or not len(vertices):
+        return corners
+    d = np.linalg.norm(corners[:, None, :] - vertices[None, :, :], axis=2)
+    nearest = d.argmin(axis=1)
+    near = d[np.arange(len(corners)), nearest] < radius
+    out = corners.copy()
+    out[near] = vertices[nearest[near]]
+    return out
+
+
+def recut_regions(img_a: np.ndarray, img_b: np.ndarray, region: tuple, band_px: int) -> tuple:
+    """An object's two convex silhouettes, each outline recut by colour within ``band_px``
+    (:func:`detectors.regions.recut_outline`: the foot reaches the contact) and filled to
+    its convex hull again; a view whose recut loses the object keeps its silhouette."""
+    if not band_px:
+        return region
+    out = []
+    for image, mask in zip((img_a, img_b), region):
+        recut = recut_outline(image, mask, band_px)
+        out.append(fill_convex(recut) if recut.any() else mask)
+    return tuple(out)
 
 
 def model_object(k: int, regions: tuple, labels: tuple, pair: tuple[int, int], pairings: list[Pairing],
@@ -630,13 +669,15 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                               "under the plane homography")
         regions = object_regions(la, lb, pairs)
         layer_of = [object_layer(*r, layers) for r in regions]
+        feet = [r if layer is not None else recut_regions(img_a, img_b, r, config.detect.foot_band_px)
+                for r, layer in zip(regions, layer_of)]
     with timer.stage("faces"):
         pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(l is not None for l in layer_of))
     with timer.stage("epipole"):
         e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
     with timer.stage("vertices"):
-        modelled = [(k, o) for k, r in enumerate(regions)
-                    if (o := model_object(k, r, (la, lb), pairs[k], pairings, H0, e_b, config, det, base,
+        modelled = [(k, o) for k in range(len(regions))
+                    if (o := model_object(k, feet[k], (la, lb), pairs[k], pairings, H0, e_b, config, det, base,
                                           layer_of[k]))]
         objects = [o for _, o in modelled]
         det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))

@@ -139,6 +139,12 @@ class DetectConfig:
         layer_outline_px: an object found as a layer (a solid of no flat faces) is modelled
             by its outline simplified to this (detection px): fewer vertices are faster,
             more follow the silhouette (BENCHMARKS.md §7d charts the trade).
+        foot_band_px: each object's outline is recut by colour alone within this of it
+            (detection px), so that its foot reaches the contact with the plane, which
+            the warp cannot tell from the plane; 0 keeps the graph cut's outline.
+        corner_snap_px: a face corner within this of a silhouette polygon vertex takes
+            the vertex's place (detection px); 0 leaves the face corners where they are.
+            BENCHMARKS.md §7b has the sweep behind both defaults.
     """
 
     features: str = "opencv_sift"
@@ -155,6 +161,8 @@ class DetectConfig:
     grabcut_model_scale: float = 0.5
     bg_margin_px: int = 0
     layer_outline_px: float = 3.0
+    foot_band_px: int = 4
+    corner_snap_px: float = 5.0
 
     def __post_init__(self) -> None:
         _choice("detect.features", self.features, FEATURES)
@@ -171,6 +179,8 @@ class DetectConfig:
         _in_range("detect.grabcut_model_scale", self.grabcut_model_scale, 0.1, 1.0)
         _in_range("detect.bg_margin_px", self.bg_margin_px, 0, 100)
         _in_range("detect.layer_outline_px", self.layer_outline_px, 0.5, 50.0)
+        _in_range("detect.foot_band_px", self.foot_band_px, 0, 50)
+        _in_range("detect.corner_snap_px", self.corner_snap_px, 0.0, 20.0)
 
 
 @dataclass(frozen=True)

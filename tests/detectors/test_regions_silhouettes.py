@@ -125,3 +125,49 @@ def test_windowed_cut_agrees_with_a_whole_image_cut(box_masks):
     assert not (windowed & far).any()
     with pytest.raises(ValueError, match="grabcut_model_scale"):
         RegionOptions(grabcut_model_scale=1.5)
+
+
+def _lowest_row(mask):
+    return int(np.nonzero(mask.any(axis=1))[0].max())
+
+
+@pytest.mark.parametrize("name", ["box_markers", "no_markers"])
+def test_recut_outline_brings_the_foot_down_to_the_contact(name):
+    """The graph cut's masks stop 4-9 px above the contact (the warp cannot tell an object's
+    foot from its plane); recut by colour in a 4 px band (the run's default), each foot
+    comes down by at least 3 px or to within 1 px of the rendered truth's, and the mask
+    matches the truth better."""
+    from detectors.regions import recut_outline
+    from pipeline.auto import fill_convex
+
+    sc = load_scene(name)
+    a, b = (np.ascontiguousarray(im[..., ::-1]) for im in sc.load_images())
+    la, lb, _, _ = object_masks(a, b, [sc.planes[0].homography_ab])
+    for image, labels, truth_id in ((a, la, sc.truth.object_id_a), (b, lb, sc.truth.object_id_b)):
+        for k in range(1, labels.max() + 1):
+            mask = fill_convex(labels == k)
+            before = mask.copy()
+            truth = fill_convex(np.isin(truth_id, np.unique(truth_id[mask & (truth_id >= 0)])))
+            recut = recut_outline(image, mask, 4)
+            assert np.array_equal(mask, before)  # the input is left alone
+            gap, recut_gap = _lowest_row(truth) - _lowest_row(mask), _lowest_row(truth) - _lowest_row(recut)
+            assert gap >= 4  # the cut's foot is short ...
+            assert recut_gap >= -1 and (recut_gap <= 1 or recut_gap <= gap - 3)  # ... the recut's much less
+            assert _iou(fill_convex(recut), truth) > max(_iou(mask, truth), 0.97)
+
+
+def test_recut_outline_moves_the_outline_by_at_most_the_band():
+    from detectors.regions import recut_outline
+
+    rng = np.random.default_rng(1)
+    floor = cv2.GaussianBlur(rng.integers(60, 200, (120, 160), dtype=np.uint8), (0, 0), 1.0)
+    image = np.dstack([floor] * 3)
+    image[30:90, 50:110] = (40, 40, 200)  # a red square
+    short = np.zeros((120, 160), bool)
+    short[30:80, 50:110] = True  # its mask, 10 px short of its foot
+    assert _lowest_row(recut_outline(image, short, 4)) == 83  # the band's edge: no further
+    assert _lowest_row(recut_outline(image, short, 12)) == 89  # the whole foot
+    assert np.array_equal(recut_outline(image, short, 0), short)
+    assert not recut_outline(image, np.zeros_like(short), 4).any()
+    gray = recut_outline(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), short, 12)
+    assert _lowest_row(gray) == 89

@@ -185,3 +185,38 @@ def test_a_contact_corner_hidden_in_the_other_view_is_found():
     assert not hidden_contacts(poly_a, mask_a, in_b, off, mask_b, None, 0, 2.0).any()
     # shallow: within depth_px of B's outline, the outline matching's job, not this one's
     assert not hidden_contacts(poly_a, mask_a, in_b, off, mask_b, labels, 0, 15.0)[3]
+
+
+def test_face_corners_snap_onto_silhouette_vertices_within_the_radius():
+    from pipeline.auto import onto_silhouette_corners
+
+    vertices = np.array([[10.0, 10.0], [50.0, 10.0], [50.0, 40.0]])
+    corners = np.array([[13.0, 12.0], [30.0, 25.0], [50.0, 46.0]])
+    before = corners.copy()
+    out = onto_silhouette_corners(corners, vertices, 5.0)
+    # within 5 px of a vertex: on it; inside the silhouette, or 6 px off: left alone
+    np.testing.assert_array_equal(out, [[10.0, 10.0], [30.0, 25.0], [50.0, 46.0]])
+    np.testing.assert_array_equal(corners, before)
+    np.testing.assert_array_equal(onto_silhouette_corners(corners, vertices, 0.0), corners)
+    assert onto_silhouette_corners(np.zeros((0, 2)), vertices, 5.0).shape == (0, 2)
+
+
+def test_recut_regions_keeps_a_view_whose_recut_loses_the_object():
+    from pipeline.auto import recut_regions
+
+    image = np.full((40, 40, 3), 128, np.uint8)  # no colour to tell object from floor
+    mask = np.zeros((40, 40), bool)
+    mask[10:30, 10:30] = True
+    region = (mask, mask.copy())
+    assert recut_regions(image, image, region, 0) is region
+    out = recut_regions(image, image, region, 4)
+    assert all(m.any() for m in out) and all(m.shape == mask.shape for m in out)
+
+
+def test_cli_rejects_bad_foot_and_snap_values(tmp_path, box, capsys):
+    for setting in ("detect.foot_band_px=2.5", "detect.foot_band_px=-1", "detect.corner_snap_px=abc",
+                    "detect.corner_snap_px=30"):
+        out = tmp_path / "o"
+        assert main(["run", str(box[0]), str(box[1]), "--out", str(out), "--set", setting]) == 2, setting
+        assert setting.split("=")[0] in _one_line(capsys.readouterr().err)
+        assert not out.exists()
