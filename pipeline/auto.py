@@ -279,6 +279,29 @@ def object_regions(labels_a: np.ndarray, labels_b: np.ndarray, pairs: list[tuple
     return [(fill_convex(labels_a == ia), fill_convex(labels_b == ib)) for ia, ib in pairs]
 
 
+# A solid's silhouette fills most of its convex hull: 0.84-0.98 on the bundled scenes.
+# A mask that fills less took floor with it: 0.39-0.41 at 3 px of blur (BENCHMARKS.md §7c).
+MIN_HULL_FILL = 0.67
+
+
+def is_solid_silhouette(masks: tuple, hulls: tuple, det: Detection, k: int) -> bool:
+    """Do an object's silhouettes (``masks``, A and B) fill at least :data:`MIN_HULL_FILL` of
+    their convex hulls (``hulls``)? If not, a warning says that the object is left out.
+
+    A region that fills less is floor taken with an object, or objects merged into one;
+    the photos cannot say which. Its hull would make floor an object, so it is not
+    modelled. Its faces still vote on the epipole, so that merged objects still stop
+    the run there as before (BENCHMARKS.md §7c measures both cases).
+    """
+    fill = [m.sum() / max(h.sum(), 1) for m, h in zip(masks, hulls)]
+    if min(fill) >= MIN_HULL_FILL:
+        return True
+    det.warnings.append(f"object object{k}: its silhouette fills {fill[0]:.0%} / {fill[1]:.0%} of its convex hull "
+                        f"in A / B, needs {MIN_HULL_FILL:.0%} to be one solid (floor taken with it, or objects "
+                        "merged?); left out, so it casts no shadow")
+    return False
+
+
 def fill_convex(mask: np.ndarray) -> np.ndarray:
     """(H, W) bool: the mask's convex hull, rasterised (``cv2.convexHull`` + ``cv2.fillPoly``)."""
     hull = cv2.convexHull(np.argwhere(mask)[:, ::-1].astype(np.int32))
@@ -669,6 +692,8 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                               "under the plane homography")
         regions = object_regions(la, lb, pairs)
         layer_of = [object_layer(*r, layers) for r in regions]
+        solid = [layer is not None or is_solid_silhouette((la == ia, lb == ib), r, det, k)
+                 for k, ((ia, ib), r, layer) in enumerate(zip(pairs, regions, layer_of))]
         feet = [r if layer is not None else recut_regions(img_a, img_b, r, config.detect.foot_band_px)
                 for r, layer in zip(regions, layer_of)]
     with timer.stage("faces"):
@@ -677,7 +702,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
     with timer.stage("vertices"):
         modelled = [(k, o) for k in range(len(regions))
-                    if (o := model_object(k, feet[k], (la, lb), pairs[k], pairings, H0, e_b, config, det, base,
+                    if solid[k] and (o := model_object(k, feet[k], (la, lb), pairs[k], pairings, H0, e_b, config, det, base,
                                           layer_of[k]))]
         objects = [o for _, o in modelled]
         det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))

@@ -220,3 +220,34 @@ def test_cli_rejects_bad_foot_and_snap_values(tmp_path, box, capsys):
         assert main(["run", str(box[0]), str(box[1]), "--out", str(out), "--set", setting]) == 2, setting
         assert setting.split("=")[0] in _one_line(capsys.readouterr().err)
         assert not out.exists()
+
+
+def test_a_region_filling_little_of_its_hull_is_left_out_with_a_warning():
+    from pipeline.auto import Detection, fill_convex, is_solid_silhouette
+
+    square = np.zeros((80, 80), bool)
+    square[20:60, 20:60] = True
+    ring = square & ~(np.pad(np.ones((30, 30), bool), 25) > 0)  # a 5 px frame: floor taken with a box
+    det = Detection()
+    assert is_solid_silhouette((square, square), (fill_convex(square), fill_convex(square)), det, 0)
+    assert not det.warnings
+    assert not is_solid_silhouette((square, ring), (fill_convex(square), fill_convex(ring)), det, 1)
+    assert len(det.warnings) == 1 and "object1" in det.warnings[0] and "100% / 44%" in det.warnings[0]
+
+
+def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
+    """Blur of 3 px: the cut takes a ring of floor with the box, as a region of its own (39% of
+    its hull). Left out with a warning, the box alone casts the shadow (BENCHMARKS.md §7c;
+    modelled, the blob gave 0.652 / 0.529 any-shadow IoU with no warning about it)."""
+    from pipeline.auto import run_auto
+
+    sc = load_scene("box_markers")
+    paths = []
+    for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
+        p = tmp_path / f"{name}.png"
+        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(src)), (0, 0), 3.0))
+        paths.append(p)
+    result = run_auto(paths[0], paths[1], tmp_path / "out", resolve())
+    assert any("convex hull" in w and "left out" in w for w in result.report["warnings"])
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.75
