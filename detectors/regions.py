@@ -26,7 +26,7 @@ import numpy as np
 from scipy.ndimage import binary_fill_holes
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
-           "recut_outline"]
+           "recut_outline", "local_texture"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +132,11 @@ def _box(x: np.ndarray, r: int) -> np.ndarray:
 def _window_stats(gray: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray]:
     mean = _box(gray, r)
     return mean, np.maximum(_box(gray * gray, r) - mean * mean, 0.0)
+
+
+def local_texture(image: np.ndarray, radius: int = 3) -> np.ndarray:
+    """(H, W) float32: the standard deviation of the grey levels in each pixel's (2r+1)^2 window."""
+    return np.sqrt(_window_stats(_gray(image), radius)[1])
 
 
 def _gray(image: np.ndarray) -> np.ndarray:

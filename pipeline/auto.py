@@ -26,7 +26,7 @@ from detectors.corners import fit_polygon, outline_distance
 from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.registry import detect_and_match
-from detectors.regions import PlaneEvidence, RegionOptions, object_masks, recut_outline
+from detectors.regions import PlaneEvidence, RegionOptions, local_texture, object_masks, recut_outline
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_layer, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
@@ -40,6 +40,8 @@ from shadow.scene import Correspondences, Plane, SceneObject
 
 from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype
+from .platforms import (TOP_MAX_VERTICES, TOP_RECUT_PX, axis_misses_image, homology_axis, outside_top,
+                        plane_around, plane_region, platform_silhouette, top_polygon, touches_border)
 from .points_io import InputError
 from .run import RunResult, Timer, composite, report_dict, solve_pair, staged_output, write_shadow_outputs
 from .synthetic import points_document
@@ -68,6 +70,7 @@ class Detection:
     layers: list = field(default_factory=list)         # homographies that fit an object, not a plane
     modelled: tuple = ((), ())                         # object labels (A, B) that the shadow core models
     objects: list = field(default_factory=list)        # per object dicts with polygons
+    undecided: tuple | None = None                     # neither confirmed, unexplained nor object (A, B)
     warnings: list = field(default_factory=list)
 
     def report(self) -> dict:
@@ -253,6 +256,7 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: De
                             bg_margin_px=cfg.bg_margin_px)
     la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, options, [p.H_ab for p in layers])
     det.labels = (la, lb)
+    det.undecided = tuple(~ev.confirmed & ~ev.unexplained & (lab == 0) for ev, lab in ((ev_a, la), (ev_b, lb)))
     det.plane_labels = (ev_a.label, ev_b.label)
     det.confirmed_labels = tuple(np.where(ev.confirmed, ev.label, -1).astype(np.int8) for ev in (ev_a, ev_b))
     det.counts["objects_a"], det.counts["objects_b"] = int(la.max()), int(lb.max())
@@ -710,14 +714,86 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched "
                               "vertices and one off the plane (see the report's detection.objects)")
     order = [base] + [k for k in range(len(planes)) if k != base]
-    plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b) for k in order)
+    with timer.stage("platforms"):
+        tops = find_platforms(img_a, img_b, planes, config, det)
+        objects += [o for k, j in tops if (o := platform_object(k, j, tops[(k, j)], planes, order, config, det))]
+    regions = {k: tops[(k, j)][0] for k, j in tops}
+    plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
+                             *(regions[k] if k in regions else (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
+
+
+def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane], config: Config,
+                   det: Detection) -> dict:
+    """Planes that are the tops of platforms (``pipeline.platforms``): ``{(k, j): (top polygons
+    (A, B), silhouettes (A, B))}`` for plane ``k`` standing on plane ``j``.
+
+    Plane ``k`` is a platform's top when the line where it meets plane ``j`` lies beyond
+    both images (so it is nearer than ``j`` at every pixel), its region stays inside both
+    images, and plane ``j`` is the commonest confirmed plane around it in A.
+    """
+    out = {}
+    if len(planes) < 2 or det.confirmed_labels is None:
+        return out
+    for k, top in enumerate(planes):
+        for j, below in enumerate(planes):
+            if j == k or any(key[0] == k for key in out):
+                continue
+            axis_a = homology_axis(top.H_ab, below.H_ab)
+            axis_b = np.linalg.solve(top.H_ab.T, axis_a)  # the same line in B (it lies on plane k)
+            if not (axis_misses_image(axis_a, img_a.shape[:2]) and axis_misses_image(axis_b, img_b.shape[:2])):
+                continue
+            regions = tuple(plane_region(c, k) for c in det.confirmed_labels)
+            if not all(r.any() for r in regions) or any(touches_border(r) for r in regions):
+                continue
+            if plane_around(regions[0], det.confirmed_labels[0]) != j:
+                continue
+            # the confirmed pixels stop short of the top's edges (the plane test's windows
+            # straddle them); recut by colour, the corners come within about a pixel
+            regions = tuple(fill_convex(cut) if (cut := recut_outline(im, r, TOP_RECUT_PX)).any() else r
+                            for im, r in zip((img_a, img_b), regions))
+            poly = top_polygon(regions[0])
+            if poly is None:
+                det.warnings.append(f"plane {top.id}: a platform's top on plane {below.id}, but no polygon of "
+                                    f"at most {TOP_MAX_VERTICES} vertices fits its region; its top is left unbounded")
+                continue
+            top_b = transfer(top.H_ab, poly.vertices)
+            sils = tuple(platform_silhouette(r, u, local_texture(im))
+                         for r, u, im in zip(regions, det.undecided, (img_a, img_b)))
+            out[(k, j)] = ((poly.vertices, top_b), sils)
+    return out
+
+
+def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], order: list[int], config: Config,
+                    det: Detection) -> SceneObject | None:
+    """The platform under plane ``k``'s region, standing on plane ``j``: its top corners (the
+    region polygon, B's through plane ``k``'s homography) and its silhouette's base points on
+    plane ``j`` that lie outside the top in both views (:func:`pipeline.platforms.outside_top`)."""
+    (top_a, top_b), sils = found
+    name = f"platform{len([o for o in det.objects if o['id'].startswith('platform')])}"
+    ba, bb, polys = silhouette_base_points(*sils, planes[j].H_ab, config, det.confirmed_labels, j)
+    keep = outside_top(ba, top_a) & outside_top(bb, top_b)
+    ba, bb = ba[keep], bb[keep]
+    xa, xb = np.vstack([top_a, ba]), np.vstack([top_b, bb])
+    is_base = np.r_[np.zeros(len(top_a), bool), np.ones(len(ba), bool)]
+    record = {"id": name, "top_plane": planes[k].id, "plane": planes[j].id, "vertices": len(xa),
+              "base": int(is_base.sum()), "off_plane": len(top_a), "_x_a": xa, "_x_b": xb, "_base": is_base,
+              "_poly_a": None if isinstance(polys[0], Failed) else polys[0].vertices,
+              "_poly_b": None if isinstance(polys[1], Failed) else polys[1].vertices}
+    det.objects.append(record)
+    if not len(ba):
+        det.warnings.append(f"object {name}: the top of plane {planes[k].id} on plane {planes[j].id}, but no point "
+                            "of its outline was matched on that plane; left out, so it casts no shadow")
+        return None
+    return SceneObject(name, order.index(j), tuple(f"v{i}" for i in range(len(xa))), xa, xb, is_base)
 
 
 def _rescale(corr: Correspondences, scale: float) -> Correspondences:
     if scale == 1.0:
         return corr
-    planes = tuple(replace(p, points_a=to_original(p.points_a, scale), points_b=to_original(p.points_b, scale))
+    planes = tuple(replace(p, points_a=to_original(p.points_a, scale), points_b=to_original(p.points_b, scale),
+                           region_a=None if p.region_a is None else to_original(p.region_a, scale),
+                           region_b=None if p.region_b is None else to_original(p.region_b, scale))
                    for p in corr.planes)
     objects = tuple(replace(o, x_a=to_original(o.x_a, scale), x_b=to_original(o.x_b, scale)) for o in corr.objects)
     return Correspondences(planes, objects)

@@ -1,0 +1,103 @@
+"""Platforms: a plane bounded inside another is the top of a solid standing on it."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.platforms import (axis_misses_image, homology_axis, outside_top, plane_around, plane_region,
+                                platform_silhouette, touches_border)
+from tests.detectors.det_synth import rig
+
+
+def _plane_homography(r, origin, e1, e2):
+    """H_ab of the world plane ``origin + u e1 + v e2`` (plane-to-image maps K [R e1, R e2, R o + t])."""
+    def G(cam):
+        K, R, t = cam
+        return K @ np.column_stack([R @ e1, R @ e2, R @ origin + t])
+    H = G(r.cam_b) @ np.linalg.inv(G(r.cam_a))
+    return H / H[2, 2]
+
+
+def test_a_raised_parallel_plane_meets_the_floor_beyond_the_image_and_a_wall_inside_it():
+    r = rig((320, 240))
+    x, y, z = np.eye(3)
+    floor = _plane_homography(r, np.zeros(3), x, y)
+    top = _plane_homography(r, np.array([0, 0, 0.2]), x, y)  # a slab's top, 20 cm up
+    wall = _plane_homography(r, np.array([0, 0.5, 0]), x, z)  # a wall across the floor's middle
+    assert axis_misses_image(homology_axis(top, floor), (240, 320))
+    assert axis_misses_image(homology_axis(floor, top), (240, 320))
+    line = homology_axis(wall, floor)
+    assert not axis_misses_image(line, (240, 320))
+    # the axis is where the wall meets the floor: the image of the world line y = 0.5, z = 0
+    K, R, t = r.cam_a
+    for X in (np.array([-0.5, 0.5, 0]), np.array([0.5, 0.5, 0])):
+        p = K @ (R @ X + t)
+        assert abs(line @ p) / np.linalg.norm(line[:2]) / p[2] < 1e-6
+
+
+def test_plane_region_is_the_hull_of_the_largest_confirmed_area():
+    labels = np.full((100, 120), -1, np.int8)
+    labels[::2, ::2] = 0  # the floor, confirmed in strands
+    labels[30:60, 40:80] = 1
+    labels[32:58:5, 42:78:5] = -1  # the top's unconfirmed pixels
+    labels[5, 5] = labels[90, 110] = 1  # stray agreement with the floor's texture
+    region = plane_region(labels, 1)
+    assert not region[:30].any() and not region[60:].any() and not region[:, :40].any() and not region[:, 80:].any()
+    assert region[30:60, 40:80].mean() > 0.97  # the corners next to a hole lose a pixel or two
+    assert not touches_border(region) and touches_border(np.ones((4, 4), bool))
+    assert plane_around(region, labels) == 0
+    assert not plane_region(labels, 2).any()
+
+
+def test_platform_silhouette_takes_the_untextured_sides_and_leaves_the_floor():
+    rng = np.random.default_rng(0)
+    texture = rng.uniform(10, 40, (100, 120))  # a textured floor
+    region = np.zeros((100, 120), bool)
+    region[30:60, 40:80] = True
+    texture[60:72, 38:80] = 1.0  # the front side face, below the top: untextured
+    undecided = np.zeros((100, 120), bool)
+    undecided[60:72, 38:80] = True
+    undecided[80:95, 10:30] = True  # undecided floor, textured, not touching the top
+    undecided[20:29, 40:80] = True  # undecided floor behind the top: touching but textured
+    sil = platform_silhouette(region, undecided, texture)
+    assert sil[30:72, 40:80].all() and sil[65, 38]
+    assert not sil[85, 20] and not sil[22, 60]
+
+
+def test_base_points_lie_outside_the_top():
+    top = np.array([[10.0, 10.0], [50.0, 10.0], [50.0, 40.0], [10.0, 40.0]])
+    points = np.array([[30.0, 45.0], [30.0, 41.0], [30.0, 25.0], [50.0, 40.0]])
+    np.testing.assert_array_equal(outside_top(points, top), [True, False, False, False])
+    assert outside_top(np.zeros((0, 2)), top).shape == (0,)
+
+
+def test_the_slab_is_modelled_as_a_platform_and_casts_its_shadow(tmp_path):
+    """The bundled slab: the slab's top is found as a plane, bounded by its region, and the slab
+    as an object on the ground (BENCHMARKS.md §7b: 0.900 / 0.917 any-shadow IoU; before, 0.344 /
+    0.458, with only the box on it modelled)."""
+    from pipeline.auto import run_auto
+    from pipeline.config import resolve
+    from pipeline.evaluate import evaluate_run
+    from pipeline.scenes import load_scene
+
+    sc = load_scene("slab")
+    run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    platforms = [o for o in report["detection"]["objects"] if o["id"].startswith("platform")]
+    assert len(platforms) == 1 and platforms[0]["base"] >= 2 and platforms[0]["off_plane"] >= 4
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    for v in "ab":
+        assert views[v]["iou_shadow"] > 0.85 and views[v]["mae_shadow"] < 0.08, views[v]
+
+
+@pytest.mark.parametrize("name", ["room_corner", "box_markers"])
+def test_walls_and_single_planes_are_not_platforms(tmp_path, name):
+    from pipeline.auto import run_auto
+    from pipeline.config import resolve
+    from pipeline.scenes import load_scene
+
+    sc = load_scene(name)
+    run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert not [o for o in report["detection"]["objects"] if o["id"].startswith("platform")]
