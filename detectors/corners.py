@@ -123,7 +123,9 @@ def _densify(poly: np.ndarray, step_px: float) -> np.ndarray:
     """Points every ``step_px`` or closer along the closed (V, 2) polyline, (M, 2)."""
     nxt = np.roll(poly, -1, axis=0)
     counts = np.maximum(1, np.ceil(np.linalg.norm(nxt - poly, axis=1) / step_px).astype(int))
-    return np.concatenate([a + np.arange(n)[:, None] / n * (b - a) for a, b, n in zip(poly, nxt, counts)])
+    edge = np.repeat(np.arange(len(poly)), counts)
+    k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    return poly[edge] + (k / counts[edge])[:, None] * (nxt - poly)[edge]
 
 
 def outline_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -142,9 +144,15 @@ class _Boundary:
         self.tree = cKDTree(_densify(boundary, step_px))
         self.step_px = step_px
 
-    def hausdorff(self, poly: np.ndarray) -> float:
+    def hausdorff(self, poly: np.ndarray, limit: float = np.inf) -> float:
+        """The distance, or any value over ``limit`` once it is known to exceed it: the
+        exact boundary-to-outline half first, and the outline's samples searched only
+        within ``limit`` (a fit search needs only pass or fail above its tolerance)."""
         forward = outline_distance(self.points, poly).max()
-        backward = self.tree.query(_densify(poly, self.step_px))[0].max()
+        if forward > limit:
+            return float(forward)
+        bound = limit * (1 + 1e-9) + 1e-12 if np.isfinite(limit) else np.inf
+        backward = self.tree.query(_densify(poly, self.step_px), distance_upper_bound=bound)[0].max()
         return float(max(forward, backward))
 
 
@@ -228,7 +236,7 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
         key = poly.tobytes()
         if key not in scored:
             fitted = _refine_vertices(boundary, poly) if refine else poly
-            scored[key] = (fitted, index.hausdorff(fitted))
+            scored[key] = (fitted, index.hausdorff(fitted, tol_px))
         fitted, dist = scored[key]
         return (fitted, dist) if dist <= tol_px else None
 

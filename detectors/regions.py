@@ -25,6 +25,8 @@ import cv2
 import numpy as np
 from scipy.ndimage import binary_fill_holes
 
+from .parallel import per_view
+
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
            "recut_outline", "local_texture"]
 
@@ -401,40 +403,46 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
         each view's :class:`PlaneEvidence`.
     """
     inverse = [np.linalg.inv(H) for H in homographies]
-    ev_a = plane_evidence(image_a, image_b, homographies, options)
-    ev_b = plane_evidence(image_b, image_a, inverse, options)
-    like_a = plane_likeness(image_a, ev_a.confirmed, ev_a.unexplained)
-    like_b = plane_likeness(image_b, ev_b.confirmed, ev_b.unexplained)
-    layered = (layer_seeds(image_a, image_b, layers, ev_a, options),
-               layer_seeds(image_b, image_a, [np.linalg.inv(L) for L in layers], ev_b, options))
-    labels = []
-    for image, ev, like, other_like, layer, Hs in ((image_a, ev_a, like_a, like_b, layered[0], homographies),
-                                                   (image_b, ev_b, like_b, like_a, layered[1], inverse)):
-        shape = image.shape[:2]
-        seed = layer >= 0
-        occluded = np.zeros(shape, bool)
-        for k, H in enumerate(Hs):
-            mine = ev.unexplained & (ev.label == k)
-            there, valid = warp_into(other_like, H, shape)
-            obj = mine & valid & (like < there)
-            seed |= obj
-            occluded |= mine & valid & ~obj
-        seed = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        near = _dilated(seed, options.grow_px)
-        unlike = near & ~ev.confirmed & ~occluded & (cv2.GaussianBlur(like, (0, 0), 2.0) < options.unlike_below)
-        seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        sure_bg = (ev.confirmed | occluded) & ~seed
-        if options.bg_margin_px:
-            sure_bg &= ~_dilated(seed, options.bg_margin_px)
-        fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale,
-                      options.grabcut_model_scale)
-        min_area = options.min_object_fraction * shape[0] * shape[1]
-        if not len(layers):
-            labels.append(_components(fg, min_area))
-            continue
-        own = [_layer_object(image, layer, k, sure_bg, options, min_area) for k in range(len(layers))]
-        labels.append(_with_layer_objects(_components(fg & ~np.any(own, axis=0), min_area), own))
+    # the views are independent until they are paired: each runs in its own thread
+    ev_a, ev_b = per_view(lambda *v: plane_evidence(*v, options),
+                          (image_a, image_b, homographies), (image_b, image_a, inverse))
+    like_a, like_b = per_view(lambda im, ev: plane_likeness(im, ev.confirmed, ev.unexplained),
+                              (image_a, ev_a), (image_b, ev_b))
+    layered = per_view(lambda *v: layer_seeds(*v, options), (image_a, image_b, list(layers), ev_a),
+                       (image_b, image_a, [np.linalg.inv(L) for L in layers], ev_b))
+    labels = per_view(lambda *v: _view_objects(*v, options, len(layers)),
+                      (image_a, ev_a, like_a, like_b, layered[0], homographies),
+                      (image_b, ev_b, like_b, like_a, layered[1], inverse))
     return labels[0], labels[1], ev_a, ev_b
+
+
+def _view_objects(image: np.ndarray, ev: PlaneEvidence, like: np.ndarray, other_like: np.ndarray, layer: np.ndarray,
+                  Hs: list[np.ndarray], options: RegionOptions, n_layers: int) -> np.ndarray:
+    """(H, W) int32 object labels of one view (:func:`object_masks`): its seeds, certain
+    background and graph cut, and its layers' objects."""
+    shape = image.shape[:2]
+    seed = layer >= 0
+    occluded = np.zeros(shape, bool)
+    for k, H in enumerate(Hs):
+        mine = ev.unexplained & (ev.label == k)
+        there, valid = warp_into(other_like, H, shape)
+        obj = mine & valid & (like < there)
+        seed |= obj
+        occluded |= mine & valid & ~obj
+    seed = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    near = _dilated(seed, options.grow_px)
+    unlike = near & ~ev.confirmed & ~occluded & (cv2.GaussianBlur(like, (0, 0), 2.0) < options.unlike_below)
+    seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    sure_bg = (ev.confirmed | occluded) & ~seed
+    if options.bg_margin_px:
+        sure_bg &= ~_dilated(seed, options.bg_margin_px)
+    fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale,
+                  options.grabcut_model_scale)
+    min_area = options.min_object_fraction * shape[0] * shape[1]
+    if not n_layers:
+        return _components(fg, min_area)
+    own = [_layer_object(image, layer, k, sure_bg, options, min_area) for k in range(n_layers)]
+    return _with_layer_objects(_components(fg & ~np.any(own, axis=0), min_area), own)
 
 
 def _layer_object(image: np.ndarray, layer: np.ndarray, k: int, sure_bg: np.ndarray, options: RegionOptions,

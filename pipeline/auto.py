@@ -25,6 +25,7 @@ import numpy as np
 from detectors.corners import fit_polygon, outline_distance
 from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
+from detectors.parallel import per_view
 from detectors.registry import detect_and_match
 from detectors.regions import PlaneEvidence, RegionOptions, local_texture, object_masks, recut_outline
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
@@ -39,7 +40,7 @@ from shadow.homography import fit_homography, transfer_error
 from shadow.scene import Correspondences, Plane, SceneObject
 
 from .config import Config, to_dict, to_toml
-from .imageio import read_image, to_dtype
+from .imageio import read_image, to_dtype, write_image
 from .platforms import (TOP_MAX_VERTICES, TOP_RECUT_PX, axis_misses_image, homology_axis, outside_top,
                         plane_around, plane_region, platform_silhouette, top_polygon, touches_border)
 from .points_io import InputError
@@ -324,7 +325,7 @@ def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detect
         if k < len(skip) and skip[k]:
             det.objects.append({"id": f"object{k}", "faces": [0, 0], "face_pairs": 0})
             continue
-        fa, fb = face_polygons(img_a, ma), face_polygons(img_b, mb)
+        fa, fb = per_view(face_polygons, (img_a, ma), (img_b, mb))
         found = face_pairings(fa, fb, H_ab, face_offset=pairings[-1].face + 1 if pairings else 0, group=k)
         det.objects.append({"id": f"object{k}", "faces": [len(fa), len(fb)], "face_pairs": len({p.face for p in found}),
                             "_faces_a": [f.polygon for f in fa], "_faces_b": [f.polygon for f in fb]})
@@ -469,7 +470,7 @@ def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndar
     with ``labels`` the views' plane labels). Returns matching (N, 2) points in A and B, and the
     two polygon fits."""
     tol = config.detect.polygon_tol_px
-    polys = [fit_polygon(m, tol, max_vertices=24) for m in (mask_a, mask_b)]
+    polys = per_view(lambda m: fit_polygon(m, tol, max_vertices=24), (mask_a,), (mask_b,))
     if any(isinstance(p, Failed) for p in polys):
         return np.zeros((0, 2)), np.zeros((0, 2)), polys
     pa, pb = polys[0].vertices, polys[1].vertices
@@ -661,11 +662,8 @@ def recut_regions(img_a: np.ndarray, img_b: np.ndarray, region: tuple, band_px: 
     its convex hull again; a view whose recut loses the object keeps its silhouette."""
     if not band_px:
         return region
-    out = []
-    for image, mask in zip((img_a, img_b), region):
-        recut = recut_outline(image, mask, band_px)
-        out.append(fill_convex(recut) if recut.any() else mask)
-    return tuple(out)
+    recut = per_view(lambda image, mask: recut_outline(image, mask, band_px), (img_a, region[0]), (img_b, region[1]))
+    return tuple(fill_convex(cut) if cut.any() else mask for cut, mask in zip(recut, region))
 
 
 def model_object(k: int, regions: tuple, labels: tuple, pair: tuple[int, int], pairings: list[Pairing],
@@ -912,8 +910,8 @@ def _to_detection(e: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _write_overlays(folder: Path, det: Detection, images, epipoles) -> None:
-    for view, name in enumerate("ab"):
-        cv2.imwrite(str(folder / f"overlay_{name}.png"), draw_overlay(images[view], det, view, epipoles[view]))
+    per_view(lambda view: write_image(folder / f"overlay_{'ab'[view]}.png",
+                                      draw_overlay(images[view], det, view, epipoles[view])), (0,), (1,))
 
 
 def _write_failure(out_dir: Path, reason: str, det: Detection, images, inputs, config: Config, timer: Timer) -> None:

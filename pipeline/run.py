@@ -18,6 +18,7 @@ from typing import Iterator
 
 import numpy as np
 
+from detectors.parallel import per_view
 from shadow.composite import darken
 from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
@@ -301,9 +302,11 @@ def staged_output(out_dir: Path) -> Iterator[Path]:
 
 def write_shadow_outputs(folder: Path, solution: PairSolution, shadowed: list[np.ndarray], config: Config) -> None:
     """Visibility arrays, shadowed photos and the resolved config, into ``folder``."""
-    for name, result, image in zip("ab", solution.views, shadowed):
+    def write_view(name: str, result, image: np.ndarray) -> None:
         np.save(folder / f"visibility_{name}.npy", result.visibility.astype(np.float32))
         write_image(folder / f"shadowed_{name}.png", image)
+
+    per_view(write_view, *zip("ab", solution.views, shadowed))  # PNG encoding releases the GIL
     (folder / "config.toml").write_text(to_toml(config))
 
 

@@ -102,3 +102,33 @@ def test_no_corners_outside_the_mask():
 def test_bad_corner_options_raise(bad, match):
     with pytest.raises(ValueError, match=match):
         CornerOptions(**bad)
+
+
+def test_hausdorff_with_a_limit_is_exact_below_it_and_over_it_above():
+    """The fit search asks only "within the tolerance?"; with a limit the distance is exact
+    when it is within it and some value over the limit when it is not."""
+    from detectors.corners import _Boundary
+
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    boundary = _Boundary(np.c_[50 + 20 * np.cos(t), 50 + 20 * np.sin(t)], step_px=0.25)
+    for poly in (np.array([[30.0, 30], [70, 30], [70, 70], [30, 70]]),  # the circle's square: 8.3 px off
+                 50 + 20 * np.c_[np.cos(t[::10]), np.sin(t[::10])]):  # a 40-gon: 0.06 px off
+        exact = boundary.hausdorff(poly)
+        for limit in (0.1, 1.0, 10.0):
+            got = boundary.hausdorff(poly, limit)
+            assert got == exact if exact <= limit else got > limit
+
+
+def test_per_view_keeps_the_order_and_raises_what_a_view_raised():
+    from detectors.parallel import per_view
+
+    assert per_view(lambda x, y: x * y, (2, 3), (4, 5)) == (6, 20)
+    assert per_view(lambda x: x + 1, (1,)) == (2,)
+
+    def fail(view):
+        if view == "b":
+            raise ValueError("view b is broken")
+        return view
+
+    with pytest.raises(ValueError, match="view b"):
+        per_view(fail, ("a",), ("b",))
