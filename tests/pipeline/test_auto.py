@@ -129,15 +129,20 @@ def test_presets_set_the_detector_budget():
     assert resolve("fast").detect.max_side < resolve("balanced").detect.max_side < resolve("accurate").detect.max_side
 
 
+def _blurred_pair(scene, sigma: float, folder) -> list:
+    """The scene's two photos with Gaussian blur ``sigma`` px, written to ``folder``."""
+    paths = []
+    for name, src in zip("ab", (scene.image_a_path, scene.image_b_path)):
+        p = folder / f"{name}.png"
+        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(src)), (0, 0), sigma))
+        paths.append(p)
+    return paths
+
+
 def test_blurred_pair_fails_clearly_instead_of_a_wrong_shadow(tmp_path, capsys):
     """Gaussian blur of 2 px merges the objects' faces: the face corners then agree on a wrong
     epipole that the silhouettes' tangency rejects (BENCHMARKS.md §7c). Exit 4, one line."""
-    sc = load_scene("multi_objects")
-    paths = []
-    for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
-        p = tmp_path / f"{name}.png"
-        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(src)), (0, 0), 2.0))
-        paths.append(p)
+    paths = _blurred_pair(load_scene("multi_objects"), 2.0, tmp_path)
     out = tmp_path / "out"
     assert main(["run", str(paths[0]), str(paths[1]), "--out", str(out)]) == EXIT_DETECTION_FAILED
     err = _one_line(capsys.readouterr().err)
@@ -242,11 +247,7 @@ def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
     from pipeline.auto import run_auto
 
     sc = load_scene("box_markers")
-    paths = []
-    for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
-        p = tmp_path / f"{name}.png"
-        cv2.imwrite(str(p), cv2.GaussianBlur(cv2.imread(str(src)), (0, 0), 3.0))
-        paths.append(p)
+    paths = _blurred_pair(sc, 3.0, tmp_path)
     result = run_auto(paths[0], paths[1], tmp_path / "out", resolve())
     assert any("convex hull" in w and "left out" in w for w in result.report["warnings"])
     views = evaluate_run(tmp_path / "out", sc)["views"]
