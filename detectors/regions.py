@@ -28,7 +28,7 @@ from scipy.ndimage import binary_fill_holes
 from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
-           "recut_outline", "local_texture"]
+           "recut_outline", "local_texture", "dilated"]
 
 
 @dataclass(frozen=True)
@@ -264,7 +264,7 @@ def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterat
     """
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     mask = np.full(sure_fg.shape, cv2.GC_PR_BGD, np.uint8)
-    near = _dilated(sure_fg, reach_px)
+    near = dilated(sure_fg, reach_px)
     mask[near] = cv2.GC_PR_FGD
     mask[sure_bg] = cv2.GC_BGD
     mask[sure_fg] = cv2.GC_FGD
@@ -372,7 +372,7 @@ LAYER_FRACTION = 0.25
 LAYER_CLOSE_PX = 15
 
 
-def _dilated(mask: np.ndarray, radius: int) -> np.ndarray:
+def dilated(mask: np.ndarray, radius: int) -> np.ndarray:
     """``mask`` grown by ``radius`` px (an ellipse, ``cv2.dilate``)."""
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
     return cv2.dilate(mask.astype(np.uint8), kernel) > 0
@@ -430,12 +430,12 @@ def _view_objects(image: np.ndarray, ev: PlaneEvidence, like: np.ndarray, other_
         seed |= obj
         occluded |= mine & valid & ~obj
     seed = cv2.erode(seed.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    near = _dilated(seed, options.grow_px)
+    near = dilated(seed, options.grow_px)
     unlike = near & ~ev.confirmed & ~occluded & (cv2.GaussianBlur(like, (0, 0), 2.0) < options.unlike_below)
     seed |= cv2.erode(unlike.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     sure_bg = (ev.confirmed | occluded) & ~seed
     if options.bg_margin_px:
-        sure_bg &= ~_dilated(seed, options.bg_margin_px)
+        sure_bg &= ~dilated(seed, options.bg_margin_px)
     fg = _grabcut(image, seed, sure_bg, options.grabcut_iterations, options.grow_px, options.grabcut_scale,
                   options.grabcut_model_scale)
     min_area = options.min_object_fraction * shape[0] * shape[1]

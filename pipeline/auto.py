@@ -27,7 +27,7 @@ from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.parallel import per_view
 from detectors.registry import detect_and_match
-from detectors.regions import PlaneEvidence, RegionOptions, local_texture, object_masks, recut_outline
+from detectors.regions import PlaneEvidence, RegionOptions, dilated, local_texture, object_masks, recut_outline
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_layer, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
@@ -40,9 +40,9 @@ from shadow.homography import fit_homography, transfer_error
 from shadow.scene import Correspondences, Plane, SceneObject
 
 from .config import Config, to_dict, to_toml
-from .imageio import read_image, to_dtype, write_image
+from .imageio import read_image, to_dtype
 from .platforms import (TOP_MAX_VERTICES, TOP_RECUT_PX, axis_misses_image, homology_axis, outside_top,
-                        plane_around, plane_region, platform_silhouette, top_polygon, touches_border)
+                        parallax_side, plane_around, plane_region, platform_silhouette, top_polygon, touches_border)
 from .points_io import InputError
 from .run import RunResult, Timer, composite, report_dict, solve_pair, staged_output, write_shadow_outputs
 from .synthetic import points_document
@@ -644,15 +644,20 @@ def onto_silhouette_corners(corners: np.ndarray, vertices: np.ndarray, radius: f
     the recut mask (:func:`recut_regions`) puts its corners within about a pixel of
     the true ones (BENCHMARKS.md §7b), so a face corner that close to one is that
     corner. Corners inside the silhouette (a box's nearest top corner) have no vertex
-    near them and stay.
+    near them and stay, and a vertex takes the nearest corner only, so that two
+    corners never become one.
     """
     if not radius or not len(corners) or not len(vertices):
         return corners
     d = np.linalg.norm(corners[:, None, :] - vertices[None, :, :], axis=2)
-    nearest = d.argmin(axis=1)
-    near = d[np.arange(len(corners)), nearest] < radius
     out = corners.copy()
-    out[near] = vertices[nearest[near]]
+    taken_c, taken_v = np.zeros(len(corners), bool), np.zeros(len(vertices), bool)
+    for flat in np.argsort(d, axis=None):  # nearest pairs first; a vertex takes one corner at most
+        c, v = np.unravel_index(flat, d.shape)
+        if d[c, v] >= radius:
+            break
+        if not taken_c[c] and not taken_v[v]:
+            out[c], taken_c[c], taken_v[v] = vertices[v], True, True
     return out
 
 
@@ -696,8 +701,8 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         layer_of = [object_layer(*r, layers) for r in regions]
         solid = [layer is not None or is_solid_silhouette((la == ia, lb == ib), r, det, k)
                  for k, ((ia, ib), r, layer) in enumerate(zip(pairs, regions, layer_of))]
-        feet = [r if layer is not None else recut_regions(img_a, img_b, r, config.detect.foot_band_px)
-                for r, layer in zip(regions, layer_of)]
+        feet = [r if layer is not None or not ok else recut_regions(img_a, img_b, r, config.detect.foot_band_px)
+                for r, layer, ok in zip(regions, layer_of, solid)]
     with timer.stage("faces"):
         pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(l is not None for l in layer_of))
     with timer.stage("epipole"):
@@ -708,31 +713,41 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                                           layer_of[k]))]
         objects = [o for _, o in modelled]
         det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
-        if not objects:
-            raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched "
-                              "vertices and one off the plane (see the report's detection.objects)")
     order = [base] + [k for k in range(len(planes)) if k != base]
     with timer.stage("platforms"):
-        tops = find_platforms(img_a, img_b, planes, config, det)
-        objects += [o for k, j in tops if (o := platform_object(k, j, tops[(k, j)], planes, order, config, det))]
+        tops = find_platforms(img_a, img_b, planes, e_b, objects, base, det)
+        platforms = [o for k, j in tops if (o := platform_object(k, j, tops[(k, j)], planes, order, config, det))]
+    if not objects and not platforms:
+        raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched vertices "
+                          f"and one off the plane, {sum(not ok for ok in solid)} too hollow to be a solid, and no "
+                          "platform (see the report's detection.objects and warnings)")
+    objects += platforms
     regions = {k: tops[(k, j)][0] for k, j in tops}
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
                              *(regions[k] if k in regions else (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
 
 
-def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane], config: Config,
-                   det: Detection) -> dict:
+def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane], e_b: np.ndarray,
+                   objects: list[SceneObject], base: int, det: Detection) -> dict:
     """Planes that are the tops of platforms (``pipeline.platforms``): ``{(k, j): (top polygons
     (A, B), silhouettes (A, B))}`` for plane ``k`` standing on plane ``j``.
 
     Plane ``k`` is a platform's top when the line where it meets plane ``j`` lies beyond
-    both images (so it is nearer than ``j`` at every pixel), its region stays inside both
-    images, and plane ``j`` is the commonest confirmed plane around it in A.
+    both images (so one of the two is nearer at every pixel), its region stays inside
+    both images, plane ``j`` is the commonest confirmed plane around it in A, and it
+    is raised above ``j``, not sunk below it (a pit's floor): its points' parallax from
+    ``j`` lies on the side of the modelled objects' corners from their own plane
+    (:func:`pipeline.platforms.parallax_side`). With no object to compare with, a plane
+    inside another is taken as raised.
     """
     out = {}
-    if len(planes) < 2 or det.confirmed_labels is None:
+    if len(planes) < 2 or det.confirmed_labels is None or det.undecided is None:
         return out
+    corners = [(o.x_a[k], o.x_b[k]) for o in objects  # every object stands on the base plane here
+               if (k := ~np.asarray(o.base) & np.isfinite(o.x_a).all(1) & np.isfinite(o.x_b).all(1)).any()]
+    above = np.concatenate([parallax_side(planes[base].H_ab, xa, xb, e_b) for xa, xb in corners]) \
+        if corners else np.zeros(0)
     for k, top in enumerate(planes):
         for j, below in enumerate(planes):
             if j == k or any(key[0] == k for key in out):
@@ -741,10 +756,18 @@ def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane
             axis_b = np.linalg.solve(top.H_ab.T, axis_a)  # the same line in B (it lies on plane k)
             if not (axis_misses_image(axis_a, img_a.shape[:2]) and axis_misses_image(axis_b, img_b.shape[:2])):
                 continue
-            regions = tuple(plane_region(c, k) for c in det.confirmed_labels)
+            # an object on the top agrees with the top's plane near its foot: its pixels, and
+            # 2 px beside them (the cut's outline tolerance), are not the top's
+            regions = tuple(plane_region(np.where(dilated(lab > 0, 2), -1, c), k)
+                            for c, lab in zip(det.confirmed_labels, det.labels))
             if not all(r.any() for r in regions) or any(touches_border(r) for r in regions):
                 continue
             if plane_around(regions[0], det.confirmed_labels[0]) != j:
+                continue
+            inside = np.argwhere(regions[0])[::97, ::-1].astype(float)  # a sample of the top's pixels
+            side = parallax_side(below.H_ab, inside, transfer(top.H_ab, inside), e_b)
+            if len(above) and np.median(side) * np.median(above) < 0:
+                det.warnings.append(f"plane {top.id}: inside plane {below.id} but below it (a pit?); not a platform")
                 continue
             # the confirmed pixels stop short of the top's edges (the plane test's windows
             # straddle them); recut by colour, the corners come within about a pixel
@@ -910,7 +933,8 @@ def _to_detection(e: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _write_overlays(folder: Path, det: Detection, images, epipoles) -> None:
-    per_view(lambda view: write_image(folder / f"overlay_{'ab'[view]}.png",
+    # cv2.imwrite, not write_image: an overlay that cannot be written must not hide the run's own failure
+    per_view(lambda view: cv2.imwrite(str(folder / f"overlay_{'ab'[view]}.png"),
                                       draw_overlay(images[view], det, view, epipoles[view])), (0,), (1,))
 
 

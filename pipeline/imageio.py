@@ -39,11 +39,8 @@ def to_dtype(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
     return np.clip(np.rint(values), info.min, info.max).astype(dtype)
 
 
-# zlib level 1: 40 % faster than OpenCV's default 3 on an 800x600 photo, 1 % larger.
-PNG_COMPRESSION = 1
-
-
 def write_image(path: str | Path, image: np.ndarray) -> None:
-    """Write a PNG; raise OSError when OpenCV cannot."""
-    if not cv2.imwrite(str(path), image, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION]):
+    """Write a PNG (OpenCV's default settings: in 5.1 they beat an explicit zlib level on
+    time); raise OSError when OpenCV cannot."""
+    if not cv2.imwrite(str(path), image):
         raise OSError(f"cannot write image '{path}'")

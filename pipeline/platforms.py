@@ -9,9 +9,10 @@ covers the whole image:
   i is nearer the cameras, and on the other side plane j is. A room's floor and wall
   meet inside the image, and a z-buffer over the two unbounded planes shows each where
   it is seen. A platform's top is parallel to the floor, or nearly so, and the axis
-  lies beyond the image (:func:`axis_misses_image`). The top is then nearer than the
-  floor at every pixel, so it needs its region (:func:`plane_region`), its image
-  polygon in both views.
+  lies beyond the image (:func:`axis_misses_image`). One of the two is then nearer
+  at every pixel; the top is the nearer when it is raised, not sunk (a pit), which
+  :func:`parallax_side` tells. The top then needs its region (:func:`plane_region`),
+  its image polygon in both views.
 * **The platform is an object.** Its top corners are the region polygon's vertices,
   and B's are exact through the top's homology. Its base points are where its outline
   meets the supporting plane: the silhouette is the top region and the untextured side
@@ -28,7 +29,7 @@ from scipy.ndimage import binary_fill_holes
 
 from detectors.corners import Polygon, fit_polygon
 
-__all__ = ["homology_axis", "axis_misses_image", "plane_region", "touches_border", "plane_around",
+__all__ = ["homology_axis", "axis_misses_image", "plane_region", "touches_border", "parallax_side", "plane_around",
            "platform_silhouette", "outside_top", "top_polygon"]
 
 # Confirmed pixels of a platform's top lie in strands (the plane test needs texture); closing
@@ -79,15 +80,15 @@ def plane_region(confirmed_labels: np.ndarray, k: int) -> np.ndarray:
     """(H, W) bool: plane ``k``'s region, the convex hull of its largest confirmed area.
 
     Single confirmed pixels elsewhere (the plane's homography agrees with the floor's
-    texture by chance) are opened away first; the strands of the largest area are then
-    closed and filled.
+    texture by chance) are opened away first; the strands left are closed into areas,
+    and the largest is filled.
     """
-    mine = cv2.morphologyEx((confirmed_labels == k).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0
-    region = _largest(mine)
+    mine = cv2.morphologyEx((confirmed_labels == k).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (REGION_CLOSE_PX, REGION_CLOSE_PX))
+    region = _largest(cv2.morphologyEx(mine, cv2.MORPH_CLOSE, kernel) > 0)  # strands joined, then the largest
     if not region.any():
         return region
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (REGION_CLOSE_PX, REGION_CLOSE_PX))
-    region = binary_fill_holes(cv2.morphologyEx(region.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0)
+    region = binary_fill_holes(region)
     hull = cv2.convexHull(np.argwhere(region)[:, ::-1].astype(np.int32))
     out = np.zeros(region.shape, np.uint8)
     cv2.fillPoly(out, [hull], 1)
@@ -97,6 +98,23 @@ def plane_region(confirmed_labels: np.ndarray, k: int) -> np.ndarray:
 def touches_border(mask: np.ndarray) -> bool:
     """Does the mask reach the image's edge?"""
     return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+
+
+def parallax_side(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+    """(N,) +1 / -1: on which side of the plane of ``H_ab`` each point pair lies.
+
+    A point's B image and the plane's transfer of its A image lie on one epipolar line,
+    which starts at the epipole (camera A's centre). Along the 3D ray from camera A, a
+    point between the camera and the plane comes before the plane's point, so its B
+    image lies between the epipole and the transfer; a point beyond the plane lies
+    past the transfer. The sign of ``(x_b - H x_a) . (e_b - H x_a)`` therefore tells
+    the two sides apart. Which sign is "above" depends on the rig (an epipole behind
+    camera B flips it), so callers compare signs with points known to be above.
+    """
+    h = np.c_[x_a, np.ones(len(x_a))] @ H_ab.T
+    t = h[:, :2] / h[:, 2:3]
+    towards = np.asarray(e_b[:2], float)[None] - e_b[2] * t  # e_b - t, up to e_b's scale
+    return np.sign(((x_b - t) * towards).sum(axis=1))
 
 
 def plane_around(region: np.ndarray, confirmed_labels: np.ndarray, ring_px: int = 9) -> int:

@@ -203,6 +203,9 @@ def test_face_corners_snap_onto_silhouette_vertices_within_the_radius():
     np.testing.assert_array_equal(out, [[10.0, 10.0], [30.0, 25.0], [50.0, 46.0]])
     np.testing.assert_array_equal(corners, before)
     np.testing.assert_array_equal(onto_silhouette_corners(corners, vertices, 0.0), corners)
+    # two corners near one vertex: the nearer takes it, the other stays where it is
+    pair = np.array([[6.0, 10.0], [11.0, 10.5]])
+    np.testing.assert_array_equal(onto_silhouette_corners(pair, vertices, 5.0), [[6.0, 10.0], [10.0, 10.0]])
     assert onto_silhouette_corners(np.zeros((0, 2)), vertices, 5.0).shape == (0, 2)
 
 

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.platforms import (axis_misses_image, homology_axis, outside_top, plane_around, plane_region,
-                                platform_silhouette, touches_border)
+from pipeline.platforms import (axis_misses_image, homology_axis, outside_top, parallax_side, plane_around,
+                                plane_region, platform_silhouette, touches_border)
 from tests.detectors.det_synth import rig
 
 
@@ -36,6 +36,33 @@ def test_a_raised_parallel_plane_meets_the_floor_beyond_the_image_and_a_wall_ins
         assert abs(line @ p) / np.linalg.norm(line[:2]) / p[2] < 1e-6
 
 
+def test_parallax_side_tells_raised_points_from_sunken_ones():
+    """Points 0.1-0.5 m above the floor get one sign, points below it the other, in both
+    orders of the cameras (the epipole's side flips with them)."""
+    r = rig((320, 240))
+    x, y, _ = np.eye(3)
+    rng = np.random.default_rng(3)
+    for cam_a, cam_b in ((r.cam_a, r.cam_b), (r.cam_b, r.cam_a)):
+        swapped = type(r)(cam_a, cam_b, r.size)
+        H = _plane_homography(swapped, np.zeros(3), x, y)
+        K, R, t = cam_b
+        e_b = K @ (R @ swapped.centre("a") + t)
+        sides = []
+        for sign in (1, -1):
+            X = np.c_[rng.uniform(-0.5, 0.5, (20, 2)), sign * rng.uniform(0.1, 0.5, 20)]
+            xa, xb = (np.stack([K_ @ (R_ @ p + t_) for p in X]) for K_, R_, t_ in (cam_a, cam_b))
+            sides.append(parallax_side(H, xa[:, :2] / xa[:, 2:], xb[:, :2] / xb[:, 2:], e_b))
+        assert abs(sides[0].sum()) == 20 and abs(sides[1].sum()) == 20 and sides[0][0] == -sides[1][0]
+
+
+def test_plane_region_joins_strands_before_taking_the_largest():
+    labels = np.full((60, 140), -1, np.int8)
+    labels[20:50, 20:118] = 1
+    labels[20:50, 60:66] = -1  # an untextured stripe across the top: two strands
+    region = plane_region(labels, 1)
+    assert region[20:50, 20:118].mean() > 0.97 and not region[:, :19].any()
+
+
 def test_plane_region_is_the_hull_of_the_largest_confirmed_area():
     labels = np.full((100, 120), -1, np.int8)
     labels[::2, ::2] = 0  # the floor, confirmed in strands
@@ -63,6 +90,18 @@ def test_platform_silhouette_takes_the_untextured_sides_and_leaves_the_floor():
     sil = platform_silhouette(region, undecided, texture)
     assert sil[30:72, 40:80].all() and sil[65, 38]
     assert not sil[85, 20] and not sil[22, 60]
+
+
+def test_a_lone_platform_is_modelled_when_no_other_object_is(tmp_path, monkeypatch):
+    """With the box on the slab left out, the slab alone is modelled and the run succeeds."""
+    import pipeline.auto as auto
+    from pipeline.config import resolve
+    from pipeline.scenes import load_scene
+
+    monkeypatch.setattr(auto, "is_solid_silhouette", lambda *args: False)
+    sc = load_scene("slab")
+    result = auto.run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    assert [o["id"] for o in result.report["objects"]] == ["platform0"]
 
 
 def test_base_points_lie_outside_the_top():
