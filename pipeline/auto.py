@@ -748,41 +748,47 @@ def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane
                if (k := ~np.asarray(o.base) & np.isfinite(o.x_a).all(1) & np.isfinite(o.x_b).all(1)).any()]
     above = np.concatenate([parallax_side(planes[base].H_ab, xa, xb, e_b) for xa, xb in corners]) \
         if corners else np.zeros(0)
-    for k, top in enumerate(planes):
-        for j, below in enumerate(planes):
-            if j == k or any(key[0] == k for key in out):
-                continue
-            axis_a = homology_axis(top.H_ab, below.H_ab)
-            axis_b = np.linalg.solve(top.H_ab.T, axis_a)  # the same line in B (it lies on plane k)
-            if not (axis_misses_image(axis_a, img_a.shape[:2]) and axis_misses_image(axis_b, img_b.shape[:2])):
-                continue
-            # an object on the top agrees with the top's plane near its foot: its pixels, and
-            # 2 px beside them (the cut's outline tolerance), are not the top's
-            regions = tuple(plane_region(np.where(dilated(lab > 0, 2), -1, c), k)
-                            for c, lab in zip(det.confirmed_labels, det.labels))
-            if not all(r.any() for r in regions) or any(touches_border(r) for r in regions):
-                continue
-            if plane_around(regions[0], det.confirmed_labels[0]) != j:
-                continue
-            inside = np.argwhere(regions[0])[::97, ::-1].astype(float)  # a sample of the top's pixels
-            side = parallax_side(below.H_ab, inside, transfer(top.H_ab, inside), e_b)
-            if len(above) and np.median(side) * np.median(above) < 0:
-                det.warnings.append(f"plane {top.id}: inside plane {below.id} but below it (a pit?); not a platform")
-                continue
-            # the confirmed pixels stop short of the top's edges (the plane test's windows
-            # straddle them); recut by colour, the corners come within about a pixel
-            regions = tuple(fill_convex(cut) if (cut := recut_outline(im, r, TOP_RECUT_PX)).any() else r
-                            for im, r in zip((img_a, img_b), regions))
-            poly = top_polygon(regions[0])
-            if poly is None:
-                det.warnings.append(f"plane {top.id}: a platform's top on plane {below.id}, but no polygon of "
-                                    f"at most {TOP_MAX_VERTICES} vertices fits its region; its top is left unbounded")
-                continue
-            top_b = transfer(top.H_ab, poly.vertices)
-            sils = tuple(platform_silhouette(r, u, local_texture(im))
-                         for r, u, im in zip(regions, det.undecided, (img_a, img_b)))
-            out[(k, j)] = ((poly.vertices, top_b), sils)
+    for k in range(len(planes)):
+        for j in range(len(planes)):
+            if j != k and (found := _platform_top(k, j, (img_a, img_b), planes, above, e_b, det)) is not None:
+                out[(k, j)] = found
+                break
     return out
+
+
+def _platform_top(k: int, j: int, images: tuple, planes: list[FoundPlane], above: np.ndarray, e_b: np.ndarray,
+                  det: Detection) -> tuple | None:
+    """Plane ``k`` as a platform's top on plane ``j`` (:func:`find_platforms`' tests): its top
+    polygons (A, B) and the platform's silhouettes (A, B), or None."""
+    top, below = planes[k], planes[j]
+    axis_a = homology_axis(top.H_ab, below.H_ab)
+    axis_b = np.linalg.solve(top.H_ab.T, axis_a)  # the same line in B (it lies on plane k)
+    if not (axis_misses_image(axis_a, images[0].shape[:2]) and axis_misses_image(axis_b, images[1].shape[:2])):
+        return None
+    # an object on the top agrees with the top's plane near its foot: its pixels, and
+    # 2 px beside them (the cut's outline tolerance), are not the top's
+    regions = tuple(plane_region(np.where(dilated(lab > 0, 2), -1, c), k)
+                    for c, lab in zip(det.confirmed_labels, det.labels))
+    if not all(r.any() for r in regions) or any(touches_border(r) for r in regions):
+        return None
+    if plane_around(regions[0], det.confirmed_labels[0]) != j:
+        return None
+    inside = np.argwhere(regions[0])[::97, ::-1].astype(float)  # a sample of the top's pixels
+    side = parallax_side(below.H_ab, inside, transfer(top.H_ab, inside), e_b)
+    if len(above) and np.median(side) * np.median(above) < 0:
+        det.warnings.append(f"plane {top.id}: inside plane {below.id} but below it (a pit?); not a platform")
+        return None
+    # the confirmed pixels stop short of the top's edges (the plane test's windows
+    # straddle them); recut by colour, the corners come within about a pixel
+    regions = tuple(fill_convex(cut) if (cut := recut_outline(im, r, TOP_RECUT_PX)).any() else r
+                    for im, r in zip(images, regions))
+    poly = top_polygon(regions[0])
+    if poly is None:
+        det.warnings.append(f"plane {top.id}: a platform's top on plane {below.id}, but no polygon of "
+                            f"at most {TOP_MAX_VERTICES} vertices fits its region; its top is left unbounded")
+        return None
+    sils = tuple(platform_silhouette(r, u, local_texture(im)) for r, u, im in zip(regions, det.undecided, images))
+    return (poly.vertices, transfer(top.H_ab, poly.vertices)), sils
 
 
 def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], order: list[int], config: Config,
