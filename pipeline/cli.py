@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run on the bundled default scene")
     demo.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
     demo.add_argument("--scene", default=None, help="bundled scene name (default: the demo default)")
+    demo.add_argument("--points", action="store_true",
+                      help="use the scene's known correspondences instead of detecting everything")
     _add_config_options(demo)
     _add_shadow_options(demo)
 
@@ -171,16 +173,29 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    """The main job on a bundled scene: the automatic run (``--points``: the scene's known
+    correspondences), then its scores against the rendered truth."""
     from .run import run_with_points
     from .scenes import DEFAULT_SCENE
 
     config = _config(args)
     scene = _load_scene(args.scene or DEFAULT_SCENE)
-    print(f"demo: scene '{scene.name}' ({scene.path})")
-    # The bundled scene knows its cameras: their intrinsics let the run estimate the
-    # height ratio, as a user's calibrated cameras would.
-    intrinsics = {v: scene.cameras[v].K for v in "ab"} if scene.cameras else None
-    result = run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, args.out, config, intrinsics)
+    print(f"demo: scene '{scene.name}' ({scene.path}), {'known points' if args.points else 'everything detected'}")
+    if args.points:
+        # The bundled scene knows its cameras: their intrinsics let the run estimate the
+        # height ratio, as a user's calibrated cameras would.
+        intrinsics = {v: scene.cameras[v].K for v in "ab"} if scene.cameras else None
+        result = run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, args.out, config,
+                                 intrinsics)
+    else:
+        from .auto import AutoFailure, run_auto
+
+        try:
+            result = run_auto(scene.image_a_path, scene.image_b_path, args.out, config)
+        except AutoFailure as exc:
+            print(f"shadowpair: error: {exc} (diagnostics in {args.out}/report.json and overlay_a/b.png)",
+                  file=sys.stderr)
+            return EXIT_DETECTION_FAILED
     _print_result(result)
     from .evaluate import evaluate_run, format_table
 

@@ -186,3 +186,31 @@ def test_images_of_different_sizes_each_keep_their_own(pair, tmp_path):
     assert run_cli(pair, out) == 0
     assert np.load(out / "visibility_b.npy").shape == (img.shape[0] + 20, img.shape[1] + 30)
     assert np.load(out / "visibility_a.npy").shape == img.shape[:2]
+
+
+def test_demo_runs_the_automatic_job_and_scores_it(tmp_path, capsys):
+    """``shadowpair demo`` (README command 1) detects everything on the bundled default scene."""
+    from pipeline.evaluate import evaluate_run
+    from pipeline.scenes import DEFAULT_SCENE, load_scene
+
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "everything detected" in printed and "iou_shadow" in printed
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "ok" and "detection" in report
+    views = evaluate_run(out, load_scene(DEFAULT_SCENE))["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
+
+
+def test_demo_with_known_points(tmp_path, capsys):
+    from pipeline.evaluate import evaluate_run
+    from pipeline.scenes import DEFAULT_SCENE, load_scene
+
+    out = tmp_path / "demo"
+    assert main(["demo", "--points", "--out", str(out)]) == 0
+    assert "known points" in capsys.readouterr().out
+    report = json.loads((out / "report.json").read_text())
+    assert "detection" not in report
+    views = evaluate_run(out, load_scene(DEFAULT_SCENE))["views"]
+    assert max(views[v]["mae_shadow"] for v in "ab") < 0.01
