@@ -36,7 +36,7 @@ from detectors.silhouettes import (mask_hull, outline_on_lines, outline_polygons
 from detectors.types import Matches
 from shadow.epipolar import parallax_px
 from shadow.failure import Failed
-from shadow.homography import fit_homography, transfer_error
+from shadow.homography import fit_homography, focal_from_squares, transfer_error
 from shadow.scene import Correspondences, Plane, SceneObject
 
 from .config import Config, to_dict, to_toml
@@ -72,11 +72,13 @@ class Detection:
     modelled: tuple = ((), ())                         # object labels (A, B) that the shadow core models
     objects: list = field(default_factory=list)        # per object dicts with polygons
     undecided: tuple | None = None                     # neither confirmed, unexplained nor object (A, B)
+    squares: tuple = (np.zeros((0, 4, 2)), np.zeros((0, 4, 2)))  # marker corners per view (A, B)
+    focal: dict = field(default_factory=dict)          # per view, the focal length the squares give
     warnings: list = field(default_factory=list)
 
     def report(self) -> dict:
         return {"scale": self.scale, "counts": self.counts, "planes": self.planes, "layers": self.layers,
-                "markers": self.markers,
+                "markers": self.markers, "focal_px": self.focal,
                 "epipole": self.epipole, "objects": [{k: v for k, v in o.items() if not k.startswith("_")}
                                                      for o in self.objects]}
 
@@ -122,6 +124,7 @@ def _marker_planes(img_a, img_b, det: Detection) -> list[tuple[str, np.ndarray, 
     """(name, ids, x_a, x_b) per plane of markers seen in both views."""
     ma, mb = detect_markers(img_a), detect_markers(img_b)
     det.markers = {"a": 0 if isinstance(ma, Failed) else len(ma), "b": 0 if isinstance(mb, Failed) else len(mb)}
+    det.squares = tuple(np.zeros((0, 4, 2)) if isinstance(m, Failed) else m.corners for m in (ma, mb))
     if isinstance(ma, Failed) or isinstance(mb, Failed) or ma.dictionary != mb.dictionary:
         return []
     det.markers["dictionary"] = ma.dictionary
@@ -895,7 +898,8 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
         raise
     corr = _rescale(corr, scale)
     shapes = (orig_a.shape[:2], orig_b.shape[:2])
-    solution = solve_pair(corr, shapes, config, None, timer)
+    intrinsics = marker_intrinsics(det, shapes)
+    solution = solve_pair(corr, shapes, config, intrinsics, timer, intrinsics_source="marker squares")
     solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
                                              for v, lab, mine in zip(solution.views, det.labels, det.modelled)))
     with timer.stage("composite"):
@@ -913,6 +917,40 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
         report["detection"] = det.report()
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
     return RunResult(out_dir, report, tuple(warnings))
+
+
+# A view's focal length from its marker squares is used when it lies within these multiples
+# of the image's longer side, and its squares agree to this relative spread (interquartile
+# range over median; 0.11-0.22 on the bundled scenes, BENCHMARKS.md §7b).
+FOCAL_RANGE = (0.2, 10.0)
+MAX_FOCAL_SPREAD = 0.35
+
+
+def marker_intrinsics(det: Detection, shapes: tuple) -> dict | None:
+    """``{"a": K_a, "b": K_b}`` (original pixels) from each view's marker squares, or None.
+
+    Each marker is a square, so each gives its camera's focal length
+    (:func:`shadow.homography.focal_from_square`), with the principal point at the
+    image centre and square pixels assumed. The height ratio of the cameras then
+    follows from the base plane's homography (``solve_pair``); without it the run
+    assumes equal heights, which on unequal_heights (ratio 0.6) costs MAE 0.08-0.11.
+    A view with no marker, an implausible focal length or squares that disagree leaves
+    the ratio to the default, with a warning when there were markers.
+    """
+    Ks = {}
+    for view, squares, (h, w) in zip("ab", det.squares, shapes):
+        if not len(squares):
+            return None
+        centre = np.array([(w - 1) / 2, (h - 1) / 2])
+        f, spread = focal_from_squares(to_original(squares.reshape(-1, 2), det.scale).reshape(-1, 4, 2), centre)
+        det.focal[view] = {"f_px": f, "spread": spread, "squares": len(squares)}
+        if not (FOCAL_RANGE[0] * max(h, w) <= f <= FOCAL_RANGE[1] * max(h, w)) or not spread <= MAX_FOCAL_SPREAD:
+            det.warnings.append(f"height ratio: the {len(squares)} marker square(s) in {view.upper()} give a focal "
+                                f"length of {f:.0f} px (spread {spread:.0%}), not usable; assuming equal camera "
+                                "heights (set shadow.height_ratio if they differ)")
+            return None
+        Ks[view] = np.array([[f, 0.0, centre[0]], [0.0, f, centre[1]], [0.0, 0.0, 1.0]])
+    return Ks
 
 
 def lit_off_the_model(visibility: np.ndarray, labels: np.ndarray, modelled: tuple[int, ...]) -> np.ndarray:

@@ -83,7 +83,8 @@ def _method(config: Config) -> str:
     return "exact" if config.shadow.exact else "sampled"
 
 
-def _height_ratio(config: Config, corr: Correspondences, intrinsics) -> tuple[float, str, list[str]]:
+def _height_ratio(config: Config, corr: Correspondences, intrinsics,
+                  source_name: str = "intrinsics") -> tuple[float, str, list[str]]:
     if config.shadow.height_ratio > 0:
         return config.shadow.height_ratio, "config", []
     if intrinsics is None:
@@ -94,7 +95,7 @@ def _height_ratio(config: Config, corr: Correspondences, intrinsics) -> tuple[fl
     rho = height_ratio_from_intrinsics(H, intrinsics["a"], intrinsics["b"])
     if not rho > 0:
         return 1.0, "default", [f"intrinsics give a height ratio of {rho:.3g}; using 1 (check the intrinsics)"]
-    return float(rho), "intrinsics", []
+    return float(rho), source_name, []
 
 
 def solve_pair(
@@ -103,6 +104,7 @@ def solve_pair(
     config: Config,
     intrinsics: dict | None = None,
     timer: Timer | None = None,
+    intrinsics_source: str = "intrinsics",
 ) -> PairSolution:
     """Geometry and visibility of both views from correspondences.
 
@@ -111,6 +113,8 @@ def solve_pair(
         shapes: ((H_a, W_a), (H_b, W_b)).
         config: the run config.
         intrinsics: optional {"a": K_a, "b": K_b} to estimate the height ratio.
+        intrinsics_source: what the intrinsics came from, for the report's
+            ``height_ratio_source`` (the automatic run estimates them from marker squares).
     """
     timer = timer or Timer()
     raw = corr
@@ -122,7 +126,7 @@ def solve_pair(
             raw_warnings = _raw_base_point_warnings(corr, config.refine.sigma_px)
             refinement = refine_correspondences(corr, config.refine.sigma_px, config.refine.max_iter, config.refine.loss)
         corr = refinement.correspondences
-    rho, source, warnings = _height_ratio(config, corr, intrinsics)
+    rho, source, warnings = _height_ratio(config, corr, intrinsics, intrinsics_source)
     warnings = raw_warnings + [f"refine: {w}" for w in (refinement.warnings if refinement else ())] + warnings
     mu0, mu1 = config.shadow.light_range
     method = _method(config)

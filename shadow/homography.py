@@ -20,6 +20,8 @@ __all__ = [
     "orient_homography",
     "transfer_error",
     "height_ratio_from_intrinsics",
+    "focal_from_square",
+    "focal_from_squares",
 ]
 
 # A reference point closer than this (px) to the line through two others counts as
@@ -176,3 +178,43 @@ def height_ratio_from_intrinsics(H_ab: np.ndarray, K_a: np.ndarray, K_b: np.ndar
     Hhat = np.linalg.inv(K_b) @ np.asarray(H_ab, dtype=np.float64) @ np.asarray(K_a, dtype=np.float64)
     sigma = np.linalg.svd(Hhat, compute_uv=False)
     return float(np.linalg.det(Hhat) / sigma[1] ** 3)
+
+
+_UNIT_SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+
+
+def focal_from_square(corners: np.ndarray, principal_point: np.ndarray) -> float:
+    """The focal length (px) that makes a square's image a square: ``nan`` if none does.
+
+    ``G``, the homography from the unit square to its four image corners (taken
+    relative to the principal point), is ``K [r1 r2 t]`` up to scale. With square
+    pixels, no skew and the principal point known, ``K^-T K^-1`` is ``diag(w, w, 1)``
+    with ``w = 1 / f^2``, and ``r1 . r2 = 0``, ``|r1| = |r2|`` give two linear equations
+    in ``w`` (Zhang's plane calibration with one unknown), solved in least squares.
+    A square seen head-on carries no perspective and gives ``nan`` (``w <= 0``) or a
+    meaningless f; callers take the median of several.
+
+    Args:
+        corners: (4, 2) the square's corners in order around it (either orientation).
+        principal_point: (2,) pixels.
+    """
+    G = fit_homography(_UNIT_SQUARE, np.asarray(corners, np.float64) - np.asarray(principal_point, np.float64),
+                       tol_px=1e-9)  # the unit square's own sides are 1 long: no pixel tolerance applies
+    if isinstance(G, Failed):
+        return float("nan")
+    h1, h2 = G[:, 0], G[:, 1]
+    A = np.array([h1[0] * h2[0] + h1[1] * h2[1], h1[0] ** 2 + h1[1] ** 2 - h2[0] ** 2 - h2[1] ** 2])
+    b = -np.array([h1[2] * h2[2], h1[2] ** 2 - h2[2] ** 2])
+    w = float(A @ b / max(A @ A, 1e-300))
+    return 1.0 / np.sqrt(w) if w > 0 else float("nan")
+
+
+def focal_from_squares(squares: np.ndarray, principal_point: np.ndarray) -> tuple[float, float]:
+    """``(median f, relative spread)`` over the squares of one view (:func:`focal_from_square`),
+    the spread being the interquartile range over the median; ``(nan, nan)`` if none gives one."""
+    fs = np.array([focal_from_square(c, principal_point) for c in squares])
+    fs = fs[np.isfinite(fs)]
+    if not len(fs):
+        return float("nan"), float("nan")
+    q1, med, q3 = np.percentile(fs, [25, 50, 75])
+    return float(med), float((q3 - q1) / med)

@@ -255,3 +255,29 @@ def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
     assert any("convex hull" in w and "left out" in w for w in result.report["warnings"])
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.75
+
+
+def test_unequal_camera_heights_come_from_the_marker_squares(tmp_path):
+    """unequal_heights: the cameras' heights differ (ratio 0.6); each view's marker squares give
+    its focal length, and with it the height ratio (BENCHMARKS.md §7b: 0.639, MAE 0.041 / 0.039;
+    assuming 1 gave 0.111 / 0.082)."""
+    from pipeline.auto import run_auto
+
+    sc = load_scene("unequal_heights")
+    result = run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    assert result.report["height_ratio_source"] == "marker squares"
+    assert abs(result.report["height_ratio"] - 0.6) < 0.06
+    assert set(result.report["detection"]["focal_px"]) == {"a", "b"}
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
+
+
+def test_marker_intrinsics_need_squares_in_both_views_that_agree():
+    from pipeline.auto import Detection, marker_intrinsics
+
+    det = Detection()
+    assert marker_intrinsics(det, ((480, 640), (480, 640))) is None and not det.warnings  # no markers
+    square = np.array([[[300.0, 200], [340, 200], [340, 240], [300, 240]]])  # head-on: no focal length
+    det = Detection(squares=(square, square))
+    assert marker_intrinsics(det, ((480, 640), (480, 640))) is None
+    assert len(det.warnings) == 1 and "assuming equal camera heights" in det.warnings[0]

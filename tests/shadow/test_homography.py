@@ -78,3 +78,25 @@ def test_transfer_leverage_is_the_variance_of_the_transferred_point():
     draws = np.array([transfer(fit_homography(src, dst + rng.normal(0, 1, dst.shape)), query) for _ in range(800)])
     assert lev[0] < 1 < 50 < lev[1]
     np.testing.assert_allclose(draws.var(axis=0).mean(axis=1), lev, rtol=0.15)
+
+
+def test_focal_from_a_square_seen_in_perspective():
+    """Each camera of a physical rig: a 20 cm square on the ground gives its focal length,
+    in either corner order; a square seen head-on carries no perspective and gives none."""
+    from shadow.homography import focal_from_square, focal_from_squares
+    from tests.detectors.det_synth import rig
+
+    r = rig((640, 480))
+    for K, R, t in (r.cam_a, r.cam_b):
+        squares = []
+        for x0, y0 in ((0.0, 0.0), (0.3, -0.2), (-0.4, 0.25)):
+            X = np.array([[x0, y0, 0], [x0 + 0.2, y0, 0], [x0 + 0.2, y0 + 0.2, 0], [x0, y0 + 0.2, 0]])
+            x = (K @ (R @ X.T + t[:, None])).T
+            squares.append(x[:, :2] / x[:, 2:])
+            assert focal_from_square(squares[-1], K[:2, 2]) == pytest.approx(K[0, 0], rel=1e-9)
+            assert focal_from_square(squares[-1][::-1], K[:2, 2]) == pytest.approx(K[0, 0], rel=1e-9)
+        f, spread = focal_from_squares(np.array(squares), K[:2, 2])
+        assert f == pytest.approx(K[0, 0], rel=1e-9) and spread < 1e-9
+    head_on = np.array([[300.0, 200], [340, 200], [340, 240], [300, 240]])
+    assert not focal_from_square(head_on, np.array([319.5, 239.5])) < 1e6  # nan, or no finite f
+    assert np.isnan(focal_from_squares(np.zeros((0, 4, 2)), np.zeros(2))[0])
