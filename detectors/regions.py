@@ -28,7 +28,7 @@ from scipy.ndimage import binary_fill_holes
 from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
-           "recut_outline", "local_texture", "dilated"]
+           "recut_outline", "local_texture", "dilated", "closed"]
 
 
 @dataclass(frozen=True)
@@ -378,7 +378,7 @@ def dilated(mask: np.ndarray, radius: int) -> np.ndarray:
     return cv2.dilate(mask.astype(np.uint8), kernel) > 0
 
 
-def _closed(mask: np.ndarray, size: int) -> np.ndarray:
+def closed(mask: np.ndarray, size: int) -> np.ndarray:
     """``mask`` closed with a ``size`` px ellipse (``cv2.morphologyEx``)."""
     if not mask.any():
         return mask
@@ -460,7 +460,7 @@ def _layer_object(image: np.ndarray, layer: np.ndarray, k: int, sure_bg: np.ndar
         return np.zeros(layer.shape, bool)
     seed = cv2.erode(mine.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     fg = _grabcut(image, seed, sure_bg | others, options.grabcut_iterations, options.grow_px,
-                  options.grabcut_scale, options.grabcut_model_scale) | (_closed(mine, LAYER_CLOSE_PX) & ~others)
+                  options.grabcut_scale, options.grabcut_model_scale) | (closed(mine, LAYER_CLOSE_PX) & ~others)
     parts = _components(fg, min_area)
     seeds = np.bincount(parts[mine].ravel(), minlength=parts.max() + 1)
     size = np.bincount(parts.ravel(), minlength=parts.max() + 1)

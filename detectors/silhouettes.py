@@ -21,8 +21,8 @@ from shadow.failure import Failed
 from shadow.projective import cross2, homogeneous
 
 
-__all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "outline_on_lines", "outline_polygons",
-           "triangulate_polygon"]
+__all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "fill_convex", "outline_on_lines",
+           "outline_polygons", "triangulate_polygon"]
 
 
 def transfer(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -66,6 +66,14 @@ def pair_objects(labels_a: np.ndarray, labels_b: np.ndarray, H_ab: np.ndarray,
 
 def _hull(xy: np.ndarray) -> np.ndarray:
     return cv2.convexHull(np.asarray(xy, np.float32).reshape(-1, 1, 2)).reshape(-1, 2).astype(np.float64)
+
+
+def fill_convex(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the mask's convex hull, rasterised (``cv2.convexHull`` + ``cv2.fillPoly``)."""
+    hull = cv2.convexHull(np.argwhere(mask)[:, ::-1].astype(np.int32))
+    out = np.zeros(mask.shape, np.uint8)
+    cv2.fillPoly(out, [hull], 1)
+    return out > 0
 
 
 def mask_hull(mask: np.ndarray) -> np.ndarray:

@@ -31,8 +31,8 @@ from detectors.regions import PlaneEvidence, RegionOptions, dilated, local_textu
 from detectors.robust import (EpipoleOptions, HomographyOptions, MultiPlaneOptions, fit_epipole_robust, fit_planes,
                               homology_invariant, is_layer, is_second_plane)
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
-from detectors.silhouettes import (mask_hull, outline_on_lines, outline_polygons, pair_objects, transfer,
-                                  triangulate_polygon)
+from detectors.silhouettes import (fill_convex, mask_hull, outline_on_lines, outline_polygons, pair_objects,
+                                  transfer, triangulate_polygon)
 from detectors.types import Matches
 from shadow.epipolar import parallax_px
 from shadow.failure import Failed
@@ -272,10 +272,7 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: De
 
 def base_plane(labels_a: np.ndarray, evidence: PlaneEvidence, n_planes: int) -> int:
     """The plane the objects stand on: the commonest plane label in a ring around them."""
-    objects = (labels_a > 0).astype(np.uint8)
-    ring = (cv2.dilate(objects, np.ones((9, 9), np.uint8)) > 0) & (objects == 0) & evidence.confirmed
-    votes = np.bincount(evidence.label[ring & (evidence.label >= 0)].astype(np.int64), minlength=n_planes)
-    return int(np.argmax(votes)) if votes.sum() else 0
+    return max(plane_around(labels_a > 0, np.where(evidence.confirmed, evidence.label, -1), ring_px=4), 0)
 
 
 def object_regions(labels_a: np.ndarray, labels_b: np.ndarray, pairs: list[tuple[int, int]]) -> list[tuple]:
@@ -308,14 +305,6 @@ def is_solid_silhouette(masks: tuple, hulls: tuple, det: Detection, k: int) -> b
                         f"in A / B, needs {MIN_HULL_FILL:.0%} to be one solid (floor taken with it, or objects "
                         "merged?); left out, so it casts no shadow")
     return False
-
-
-def fill_convex(mask: np.ndarray) -> np.ndarray:
-    """(H, W) bool: the mask's convex hull, rasterised (``cv2.convexHull`` + ``cv2.fillPoly``)."""
-    hull = cv2.convexHull(np.argwhere(mask)[:, ::-1].astype(np.int32))
-    out = np.zeros(mask.shape, np.uint8)
-    cv2.fillPoly(out, [hull], 1)
-    return out > 0
 
 
 def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detection,
@@ -626,7 +615,7 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
         cb = onto_silhouette_corners(cb, polys[1].vertices, config.detect.corner_snap_px)
     cb = onto_epipolar_lines(H_ab, e_b, ca, cb)
     off = parallax_px(H_ab, ca, cb) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
-    record["_poly_a"], record["_poly_b"] = [None if isinstance(p, Failed) else p.vertices for p in polys]
+    record["_poly_a"], record["_poly_b"] = _vertices_of(polys)
     xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
     is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
     record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()), _x_a=xa, _x_b=xb, _base=is_base)
@@ -636,6 +625,11 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
         return None
     ids = tuple(f"v{i}" for i in range(len(xa)))
     return SceneObject(name, 0, ids, xa, xb, is_base)
+
+
+def _vertices_of(polys) -> list:
+    """Each polygon fit's vertices, or None where it failed (for the overlays)."""
+    return [None if isinstance(p, Failed) else p.vertices for p in polys]
 
 
 def onto_silhouette_corners(corners: np.ndarray, vertices: np.ndarray, radius: float) -> np.ndarray:
@@ -725,9 +719,9 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                           f"and one off the plane, {sum(not ok for ok in solid)} too hollow to be a solid, and no "
                           "platform (see the report's detection.objects and warnings)")
     objects += platforms
-    regions = {k: tops[(k, j)][0] for k, j in tops}
+    top_regions = {k: tops[(k, j)][0] for k, j in tops}
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
-                             *(regions[k] if k in regions else (None, None))) for k in order)
+                             *top_regions.get(k, (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
 
 
@@ -783,8 +777,7 @@ def _platform_top(k: int, j: int, images: tuple, planes: list[FoundPlane], above
         return None
     # the confirmed pixels stop short of the top's edges (the plane test's windows
     # straddle them); recut by colour, the corners come within about a pixel
-    regions = tuple(fill_convex(cut) if (cut := recut_outline(im, r, TOP_RECUT_PX)).any() else r
-                    for im, r in zip(images, regions))
+    regions = recut_regions(*images, regions, TOP_RECUT_PX)
     poly = top_polygon(regions[0])
     if poly is None:
         det.warnings.append(f"plane {top.id}: a platform's top on plane {below.id}, but no polygon of "
@@ -808,8 +801,7 @@ def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], orde
     is_base = np.r_[np.zeros(len(top_a), bool), np.ones(len(ba), bool)]
     record = {"id": name, "top_plane": planes[k].id, "plane": planes[j].id, "vertices": len(xa),
               "base": int(is_base.sum()), "off_plane": len(top_a), "_x_a": xa, "_x_b": xb, "_base": is_base,
-              "_poly_a": None if isinstance(polys[0], Failed) else polys[0].vertices,
-              "_poly_b": None if isinstance(polys[1], Failed) else polys[1].vertices}
+              "_poly_a": _vertices_of(polys)[0], "_poly_b": _vertices_of(polys)[1]}
     det.objects.append(record)
     if not len(ba):
         det.warnings.append(f"object {name}: the top of plane {planes[k].id} on plane {planes[j].id}, but no point "

@@ -25,9 +25,10 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.ndimage import binary_fill_holes
 
 from detectors.corners import Polygon, fit_polygon
+from detectors.regions import closed
+from detectors.silhouettes import fill_convex, transfer
 
 __all__ = ["homology_axis", "axis_misses_image", "plane_region", "touches_border", "parallax_side", "plane_around",
            "platform_silhouette", "outside_top", "top_polygon"]
@@ -81,18 +82,11 @@ def plane_region(confirmed_labels: np.ndarray, k: int) -> np.ndarray:
 
     Single confirmed pixels elsewhere (the plane's homography agrees with the floor's
     texture by chance) are opened away first; the strands left are closed into areas,
-    and the largest is filled.
+    and the largest is filled to its convex hull.
     """
-    mine = cv2.morphologyEx((confirmed_labels == k).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (REGION_CLOSE_PX, REGION_CLOSE_PX))
-    region = _largest(cv2.morphologyEx(mine, cv2.MORPH_CLOSE, kernel) > 0)  # strands joined, then the largest
-    if not region.any():
-        return region
-    region = binary_fill_holes(region)
-    hull = cv2.convexHull(np.argwhere(region)[:, ::-1].astype(np.int32))
-    out = np.zeros(region.shape, np.uint8)
-    cv2.fillPoly(out, [hull], 1)
-    return out > 0
+    mine = cv2.morphologyEx((confirmed_labels == k).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0
+    region = _largest(closed(mine, REGION_CLOSE_PX))  # strands joined, then the largest
+    return fill_convex(region) if region.any() else region  # the hull has no holes to fill
 
 
 def touches_border(mask: np.ndarray) -> bool:
@@ -111,8 +105,7 @@ def parallax_side(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, e_b: np.nd
     the two sides apart. Which sign is "above" depends on the rig (an epipole behind
     camera B flips it), so callers compare signs with points known to be above.
     """
-    h = np.c_[x_a, np.ones(len(x_a))] @ H_ab.T
-    t = h[:, :2] / h[:, 2:3]
+    t = transfer(H_ab, x_a)
     towards = np.asarray(e_b[:2], float)[None] - e_b[2] * t  # e_b - t, up to e_b's scale
     return np.sign(((x_b - t) * towards).sum(axis=1))
 
@@ -137,11 +130,7 @@ def platform_silhouette(region: np.ndarray, undecided: np.ndarray, texture: np.n
     _, lab = cv2.connectedComponents(side.astype(np.uint8))
     ring = cv2.dilate(region.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
     touching = np.unique(lab[ring & side])
-    union = region | np.isin(lab, touching[touching > 0])
-    hull = cv2.convexHull(np.argwhere(union)[:, ::-1].astype(np.int32))
-    out = np.zeros(region.shape, np.uint8)
-    cv2.fillPoly(out, [hull], 1)
-    return out > 0
+    return fill_convex(region | np.isin(lab, touching[touching > 0]))
 
 
 def top_polygon(region: np.ndarray) -> Polygon | None:

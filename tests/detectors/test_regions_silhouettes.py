@@ -138,7 +138,7 @@ def test_recut_outline_brings_the_foot_down_to_the_contact(name):
     comes down by at least 3 px or to within 1 px of the rendered truth's, and the mask
     matches the truth better."""
     from detectors.regions import recut_outline
-    from pipeline.auto import fill_convex
+    from detectors.silhouettes import fill_convex
 
     sc = load_scene(name)
     a, b = (np.ascontiguousarray(im[..., ::-1]) for im in sc.load_images())
