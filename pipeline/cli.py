@@ -154,17 +154,25 @@ def _print_result(result) -> None:
     print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (total {total:.2f} s)")
 
 
+def _automatic_run(image_a, image_b, out, config: Config):
+    """``run_auto``'s result, or None after printing its failure as one line (the diagnostics
+    stay in ``out``)."""
+    from .auto import AutoFailure, run_auto
+
+    try:
+        return run_auto(image_a, image_b, out, config)
+    except AutoFailure as exc:
+        print(f"shadowpair: error: {exc} (diagnostics in {out}/report.json and overlay_a/b.png)", file=sys.stderr)
+        return None
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .run import run_with_points
 
     config = _config(args)
     if args.points is None:
-        from .auto import AutoFailure, run_auto
-
-        try:
-            result = run_auto(args.image_a, args.image_b, args.out, config)
-        except AutoFailure as exc:
-            print(f"shadowpair: error: {exc} (diagnostics in {args.out}/report.json and overlay_a/b.png)", file=sys.stderr)
+        result = _automatic_run(args.image_a, args.image_b, args.out, config)
+        if result is None:
             return EXIT_DETECTION_FAILED
         _print_result(result)
         return 0
@@ -188,13 +196,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         result = run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, args.out, config,
                                  intrinsics)
     else:
-        from .auto import AutoFailure, run_auto
-
-        try:
-            result = run_auto(scene.image_a_path, scene.image_b_path, args.out, config)
-        except AutoFailure as exc:
-            print(f"shadowpair: error: {exc} (diagnostics in {args.out}/report.json and overlay_a/b.png)",
-                  file=sys.stderr)
+        result = _automatic_run(scene.image_a_path, scene.image_b_path, args.out, config)
+        if result is None:
             return EXIT_DETECTION_FAILED
     _print_result(result)
     from .evaluate import evaluate_run, format_table
