@@ -12,8 +12,9 @@ on the textured objects.
 
 from __future__ import annotations
 
+
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
@@ -161,12 +162,12 @@ def top_k(kp: Keypoints, k: int) -> Keypoints:
     return Keypoints(kp.xy[order], kp.descriptors[order], kp.scores[order], kp.scales[order])
 
 
-def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
-    """(Na, Nb) float32 distances: Hamming bits for uint8 (packed binary), else L2.
+def _distance_costs(desc_a: np.ndarray, desc_b: np.ndarray) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+    """(Na, Nb) float32 costs that order like the distances, and the map from costs to distances.
 
-    Args:
-        desc_a: (Na, D) descriptors of A.
-        desc_b: (Nb, D) descriptors of B, same dtype and width.
+    For L2 the costs are the squared distances: the nearest neighbours are found on
+    them and only the few that are kept pay the square root (on 4000 x 4000 SIFT
+    descriptors the full root is a third of the matching's time).
     """
     if desc_a.shape[1:] != desc_b.shape[1:] or desc_a.dtype != desc_b.dtype:
         raise ValueError(f"descriptors differ: {desc_a.shape} {desc_a.dtype} vs {desc_b.shape} {desc_b.dtype}")
@@ -174,11 +175,37 @@ def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
         bits_a = np.unpackbits(desc_a, axis=1).astype(np.float32)
         bits_b = np.unpackbits(desc_b, axis=1).astype(np.float32)
         # Hamming = |a| + |b| - 2 a.b for 0/1 vectors (exact in float32 below 2^24 bits)
-        return bits_a.sum(1)[:, None] + bits_b.sum(1)[None] - 2.0 * bits_a @ bits_b.T
+        return bits_a.sum(1)[:, None] + bits_b.sum(1)[None] - 2.0 * bits_a @ bits_b.T, lambda c: c
     a = np.asarray(desc_a, dtype=np.float32)
     b = np.asarray(desc_b, dtype=np.float32)
-    sq = (a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2.0 * a @ b.T
-    return np.sqrt(np.maximum(sq, 0.0))
+    return (a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2.0 * a @ b.T, lambda c: np.sqrt(np.maximum(c, 0.0))
+
+
+def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
+    """(Na, Nb) float32 distances: Hamming bits for uint8 (packed binary), else L2.
+
+    Args:
+        desc_a: (Na, D) descriptors of A.
+        desc_b: (Nb, D) descriptors of B, same dtype and width.
+    """
+    cost, to_distance = _distance_costs(desc_a, desc_b)
+    return to_distance(cost)
+
+
+def _mutual(cost: np.ndarray, nn_ab: np.ndarray, c1: np.ndarray) -> np.ndarray:
+    """(Na,) bool: A's keypoint ``i`` is also the nearest of ``nn_ab[i]`` among A's keypoints.
+
+    By the columns' minima (a row-wise reduction) rather than their argmin, which numpy
+    computes across the rows, 4x slower on 4000 x 4000. Where several keypoints of A tie
+    for one of B's, the first is kept, as ``argmin`` would.
+    """
+    low = cost.min(axis=0)
+    mutual = c1 <= low[nn_ab]
+    idx = np.flatnonzero(mutual)
+    _, first = np.unique(nn_ab[idx], return_index=True)
+    out = np.zeros(len(nn_ab), bool)
+    out[idx[first]] = True
+    return out
 
 
 def match_keypoints(kp_a: Keypoints, kp_b: Keypoints, options: MatchOptions = MatchOptions()) -> Matches:
@@ -195,20 +222,23 @@ def match_keypoints(kp_a: Keypoints, kp_b: Keypoints, options: MatchOptions = Ma
     """
     if len(kp_a) == 0 or len(kp_b) == 0:
         return _empty_matches()
-    dist = descriptor_distances(kp_a.descriptors, kp_b.descriptors)
+    cost, to_distance = _distance_costs(kp_a.descriptors, kp_b.descriptors)
     rows = np.arange(len(kp_a))
-    nn_ab = np.argmin(dist, axis=1)
-    d1 = dist[rows, nn_ab]
-    if dist.shape[1] > 1:
-        d2 = np.partition(dist, 1, axis=1)[:, 1]
+    nn_ab = np.argmin(cost, axis=1)
+    c1 = cost[rows, nn_ab]
+    if cost.shape[1] > 1:
+        cost[rows, nn_ab] = np.inf  # the second nearest is the nearest of the rest
+        c2 = cost.min(axis=1)
+        cost[rows, nn_ab] = c1
     else:
-        d2 = np.full(len(kp_a), np.inf)
+        c2 = np.full(len(kp_a), np.inf, np.float32)
+    d1, d2 = to_distance(c1), to_distance(c2)
     ratio = np.where(d2 > 0, d1 / np.where(d2 > 0, d2, 1.0), 1.0)
     keep = np.ones(len(kp_a), dtype=bool)
     if options.method in ("ratio", "ratio_mutual"):
         keep &= ratio <= options.ratio
     if options.method in ("mutual", "ratio_mutual"):
-        keep &= np.argmin(dist, axis=0)[nn_ab] == rows
+        keep &= _mutual(cost, nn_ab, c1)
     if options.max_distance is not None:
         keep &= d1 <= options.max_distance
     ia, ib = rows[keep], nn_ab[keep]

@@ -373,9 +373,18 @@ LAYER_CLOSE_PX = 15
 
 
 def dilated(mask: np.ndarray, radius: int) -> np.ndarray:
-    """``mask`` grown by ``radius`` px (an ellipse, ``cv2.dilate``)."""
+    """``mask`` grown by ``radius`` px (an ellipse, ``cv2.dilate``).
+
+    Only the window ``radius`` px about the mask's pixels can change, so the dilation
+    runs on that crop: the same pixels, and objects are small beside the image.
+    """
+    out = np.zeros(mask.shape, bool)
+    if not mask.any():
+        return out
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    return cv2.dilate(mask.astype(np.uint8), kernel) > 0
+    rows, cols = _window(mask, radius)
+    out[rows, cols] = cv2.dilate(mask[rows, cols].astype(np.uint8), kernel) > 0
+    return out
 
 
 def closed(mask: np.ndarray, size: int) -> np.ndarray:

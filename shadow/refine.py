@@ -318,11 +318,32 @@ def _residual_norms(m: Model, obs: Observations) -> tuple[torch.Tensor, torch.Te
     return r, r.norm(dim=-1)
 
 
+_FIELDS = ("H", "e", "V", "xa", "gamma")
+
+
 def _select(better: torch.Tensor, new: Model, old: Model) -> Model:
     def pick(a, b):
         return torch.where(better.reshape((-1,) + (1,) * (a.dim() - 1)), a, b)
 
-    return Model(*(pick(getattr(new, f), getattr(old, f)) for f in ("H", "e", "V", "xa", "gamma")))
+    return Model(*(pick(getattr(new, f), getattr(old, f)) for f in _FIELDS))
+
+
+def _rows(m: Model, idx: torch.Tensor) -> Model:
+    return Model(*(getattr(m, f)[idx] for f in _FIELDS))
+
+
+def _with_rows(m: Model, idx: torch.Tensor, sub: Model) -> Model:
+    """``m`` with batch members ``idx`` replaced by ``sub``'s."""
+    out = []
+    for f in _FIELDS:
+        t = getattr(m, f).clone()
+        t[idx] = getattr(sub, f)
+        out.append(t)
+    return Model(*out)
+
+
+def _obs_rows(obs: Observations, idx: torch.Tensor) -> Observations:
+    return Observations(obs.xa[idx], obs.xb[idx], obs.plane, obs.unit_px[idx])
 
 
 def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, tol: float = 1e-8):
@@ -332,6 +353,8 @@ def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, 
 
     Stops when a step lowers the robust cost by less than ``tol`` of itself (1e-8 leaves the
     points within about 1e-3 px of the fully converged ones) or when no step lowers it.
+    Each iteration solves only the members still running: the members do not interact,
+    and the bootstrap's batch (:func:`refine_batch`) often waits on one slow start.
     """
     B = m.H.shape[0]
     r, norms = _residual_norms(m, obs)
@@ -340,24 +363,27 @@ def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, 
     done = torch.zeros(B, dtype=torch.bool, device=m.H.device)
     iterations = torch.zeros(B, dtype=torch.int64, device=m.H.device)
     for _ in range(max_iter):
-        iterations += (~done).to(torch.int64)
-        A_gg, W, U, g_g, g_l = _normal_equations(m, obs, r, loss)
+        act = torch.nonzero(~done)[:, 0]
+        iterations[act] += 1
+        sm, so, s_r, s_cost, s_lam = _rows(m, act), _obs_rows(obs, act), r[act], cost[act], lam[act]
+        A_gg, W, U, g_g, g_l = _normal_equations(sm, so, s_r, loss)
         for _ in range(8):
-            d_g, d_l = _schur_solve(A_gg, W, U, g_g, g_l, lam)
-            cand = _retract(m, d_g, d_l)
-            r_c, n_c = _residual_norms(cand, obs)
+            d_g, d_l = _schur_solve(A_gg, W, U, g_g, g_l, s_lam)
+            cand = _retract(sm, d_g, d_l)
+            r_c, n_c = _residual_norms(cand, so)
             cost_c = robust_cost(n_c, loss)
-            better = (cost_c < cost) & ~done
-            if bool((better | done).all()):
+            better = cost_c < s_cost
+            if bool(better.all()):
                 break
-            lam = torch.where(better | done, lam, lam * 10.0)
-        decrease = torch.where(better, (cost - cost_c) / cost.clamp(min=1e-300), torch.zeros_like(cost))
-        m = _select(better, cand, m)
-        r = torch.where(better[:, None, None, None], r_c, r)
-        norms = torch.where(better[:, None, None], n_c, norms)
-        cost = torch.where(better, cost_c, cost)
-        lam = torch.where(better, (lam / 10.0).clamp(min=1e-12), lam)
-        done = done | ~better | (decrease < tol) | (cost < 1e-24 * norms[0].numel())
+            s_lam = torch.where(better, s_lam, s_lam * 10.0)
+        decrease = torch.where(better, (s_cost - cost_c) / s_cost.clamp(min=1e-300), torch.zeros_like(s_cost))
+        m = _with_rows(m, act, _select(better, cand, sm))
+        r[act] = torch.where(better[:, None, None, None], r_c, s_r)
+        norms[act] = torch.where(better[:, None, None], n_c, norms[act])
+        s_cost = torch.where(better, cost_c, s_cost)
+        cost[act] = s_cost
+        lam[act] = torch.where(better, (s_lam / 10.0).clamp(min=1e-12), s_lam)
+        done[act] = ~better | (decrease < tol) | (s_cost < 1e-24 * norms[0].numel())
         if bool(done.all()):
             break
     A_gg, W, U, _, _ = _normal_equations(m, obs, r, loss)

@@ -143,11 +143,10 @@ def _area_resize(image: np.ndarray, small: tuple[int, int]) -> np.ndarray:
     h, w = image.shape
     rows = np.minimum((np.arange(h) * small[0]) // h, small[0] - 1)
     cols = np.minimum((np.arange(w) * small[1]) // w, small[1] - 1)
-    total = np.zeros(small)
-    count = np.zeros(small)
-    np.add.at(total, (rows[:, None], cols[None, :]), image)
-    np.add.at(count, (rows[:, None], cols[None, :]), 1.0)
-    return (total / count).astype(np.float32)
+    cell = (rows[:, None] * small[1] + cols[None, :]).ravel()
+    total = np.bincount(cell, weights=image.ravel().astype(np.float64), minlength=small[0] * small[1])
+    count = np.bincount(cell, minlength=small[0] * small[1])
+    return (total / count).reshape(small).astype(np.float32)
 
 
 def _shadow_mae(pred: np.ndarray, ref: np.ndarray) -> float:

@@ -130,3 +130,32 @@ def test_bad_feature_options_raise(bad):
 def test_bad_match_method_lists_choices():
     with pytest.raises(ValueError, match="ratio_mutual"):
         MatchOptions(method="lightglue")
+
+
+def _reference_matches(desc_a, desc_b, options):
+    """The matcher as first written: full distances, argmin both ways, partition for d2."""
+    dist = descriptor_distances(desc_a, desc_b)
+    rows = np.arange(len(desc_a))
+    nn = np.argmin(dist, axis=1)
+    d1, d2 = dist[rows, nn], np.partition(dist, 1, axis=1)[:, 1]
+    ratio = np.where(d2 > 0, d1 / np.where(d2 > 0, d2, 1.0), 1.0)
+    keep = np.ones(len(desc_a), bool)
+    if options.method in ("ratio", "ratio_mutual"):
+        keep &= ratio <= options.ratio
+    if options.method in ("mutual", "ratio_mutual"):
+        keep &= np.argmin(dist, axis=0)[nn] == rows
+    return rows[keep], nn[keep], 1.0 - ratio[keep]
+
+
+@pytest.mark.parametrize("method", ["ratio", "mutual", "ratio_mutual"])
+def test_matching_on_squared_distances_equals_the_plain_matcher_even_with_tied_keypoints(method, rng):
+    desc_b = rng.standard_normal((300, 128)).astype(np.float32)
+    desc_a = desc_b[rng.permutation(300)[:250]] + 0.3 * rng.standard_normal((250, 128)).astype(np.float32)
+    desc_a[100:110] = desc_a[:10]  # ten keypoints of A have exact twins: the first of each pair is kept
+    options = MatchOptions(method=method)
+    m = match_keypoints(_keypoints(desc_a), _keypoints(desc_b), options)
+    ia, ib, score = _reference_matches(desc_a, desc_b, options)
+    assert np.array_equal(m.idx_a, ia) and np.array_equal(m.idx_b, ib)
+    assert np.allclose(m.score, score, atol=1e-6)
+    if method != "ratio":
+        assert len(np.unique(m.idx_b)) == len(m.idx_b)

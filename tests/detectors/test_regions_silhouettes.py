@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from detectors.regions import RegionOptions, object_masks, plane_evidence, warp_into
+from detectors.regions import RegionOptions, dilated, object_masks, plane_evidence, warp_into
 from detectors.silhouettes import common_tangents, pair_objects, transfer
 from pipeline.scenes import load_scene
 
@@ -171,3 +171,15 @@ def test_recut_outline_moves_the_outline_by_at_most_the_band():
     assert not recut_outline(image, np.zeros_like(short), 4).any()
     gray = recut_outline(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), short, 12)
     assert _lowest_row(gray) == 89
+
+
+def test_dilated_equals_a_whole_image_dilation():
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        mask = np.zeros((int(rng.integers(5, 90)), int(rng.integers(5, 90))), bool)
+        for _ in range(int(rng.integers(0, 4))):
+            y, x = rng.integers(0, mask.shape[0]), rng.integers(0, mask.shape[1])
+            mask[y:y + int(rng.integers(1, 15)), x:x + int(rng.integers(1, 15))] = True
+        r = int(rng.integers(1, 25))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        assert np.array_equal(dilated(mask, r), cv2.dilate(mask.astype(np.uint8), kernel) > 0)

@@ -269,3 +269,17 @@ def test_refine_batch_matches_one_refinement_per_copy_and_skips_degenerate_ones(
         want = rf.refine_correspondences(corr).correspondences
         assert np.abs(got.planes[0].points_b - want.planes[0].points_b).max() < 1e-3
         assert np.nanmax(np.abs(got.objects[0].x_b - want.objects[0].x_b)) < 1e-3
+
+
+def test_batch_members_that_stop_early_leave_the_others_as_they_would_be_alone():
+    # The LM solves only the members still running; those must not see each other. The
+    # batch normalises by its first copy, so each pair below shares copies[0].
+    scene = syn.make_scene("box", 4, (320, 240))
+    clean = syn.correspondences(scene, np.random.default_rng(4), 0.0, 12)
+    copies = [noisy(clean, np.random.default_rng(10 + i), s) for i, s in enumerate((0.2, 1.0, 3.0))]
+    together = rf.refine_batch(copies)
+    for k in (1, 2):
+        pair = rf.refine_batch([copies[0], copies[k]])
+        for got, alone in ((together[0], pair[0]), (together[k], pair[1])):
+            assert np.array_equal(got.planes[0].points_b, alone.planes[0].points_b)
+            assert np.array_equal(got.objects[0].x_b, alone.objects[0].x_b, equal_nan=True)

@@ -88,3 +88,14 @@ def test_warnings_name_the_instability():
     assert "shadow unstable" in spread_warnings(Spread(0.4, 1.0, 0.0, 8))[0]
     assert "geometry unstable" in spread_warnings(Spread(0.1, 1.0, 0.5, 8))[0]
     assert "geometry unstable" in spread_warnings(Spread(float("inf"), 1.0, 1.0, 8))[0]
+
+
+def test_area_resize_is_the_mean_over_each_target_pixels_sources():
+    from shadow.uncertainty import _area_resize
+
+    image = np.random.default_rng(2).random((60, 90)).astype(np.float32)
+    blocks = image.reshape(20, 3, 30, 3).mean(axis=(1, 3))
+    assert np.allclose(_area_resize(image, (20, 30)), blocks, atol=1e-6)
+    uneven = _area_resize(image, (7, 11))  # 60 / 7 and 90 / 11 rows and columns: uneven blocks
+    rows, cols = (np.arange(60) * 7) // 60, (np.arange(90) * 11) // 90
+    assert np.isclose(uneven[3, 5], image[rows == 3][:, cols == 5].mean(), atol=1e-6)
