@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from shadow.failure import Failed
 
 from .features import check_mask, to_gray
+from .masks import window
 from .types import Polygon
 
 __all__ = ["CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon", "outline_distance"]
@@ -107,13 +108,14 @@ def mask_boundary(mask: np.ndarray) -> np.ndarray | Failed:
         raise ValueError(f"mask must be (H, W), got shape {mask.shape}")
     if not mask.any():
         return Failed("mask is empty: no silhouette to fit")
-    padded = np.pad(mask, 1).astype(np.float64)
+    rows, cols = window(mask, 0)  # the iso-line of the mask's bounding box alone (same contours, less work)
+    padded = np.pad(mask[rows, cols], 1).astype(np.float64)
     contours = skimage.measure.find_contours(padded, 0.5)
     # largest area region's outer contour (shoelace area)
     def area(c: np.ndarray) -> float:
         return 0.5 * abs(np.dot(c[:, 0], np.roll(c[:, 1], 1)) - np.dot(c[:, 1], np.roll(c[:, 0], 1)))
     rc = max(contours, key=area)
-    xy = rc[:, ::-1] - 1.0  # (row, col) -> (x, y), undo the padding
+    xy = rc[:, ::-1] + np.array([cols.start - 1.0, rows.start - 1.0])  # (row, col) -> (x, y), undo pad and crop
     if np.allclose(xy[0], xy[-1]):
         xy = xy[:-1]
     return xy
@@ -131,9 +133,12 @@ def _densify(poly: np.ndarray, step_px: float) -> np.ndarray:
 def outline_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """(N,) exact distance of (N, 2) points to the closed (V, 2) polygon outline."""
     a, b = poly, np.roll(poly, -1, axis=0)
-    ab = b - a
-    t = np.clip(((points[:, None] - a[None]) * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0, 1)
-    return np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=-1).min(axis=1)
+    abx, aby = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    # per coordinate, (N, V): a polygon fit asks this ~100 times per mask
+    px, py = points[:, 0, None] - a[None, :, 0], points[:, 1, None] - a[None, :, 1]
+    t = np.clip((px * abx + py * aby) / np.maximum(abx * abx + aby * aby, 1e-12), 0, 1)
+    dx, dy = px - t * abx, py - t * aby
+    return np.sqrt((dx * dx + dy * dy).min(axis=1))
 
 
 class _Boundary:
@@ -152,8 +157,37 @@ class _Boundary:
         if forward > limit:
             return float(forward)
         bound = limit * (1 + 1e-9) + 1e-12 if np.isfinite(limit) else np.inf
-        backward = self.tree.query(_densify(poly, self.step_px), distance_upper_bound=bound)[0].max()
-        return float(max(forward, backward))
+        return float(max(forward, self._backward(_densify(poly, self.step_px), forward, bound)))
+
+    def _backward(self, samples: np.ndarray, floor: float, bound: float) -> float:
+        """``max(floor, the largest distance of the outline samples to the boundary)``, exactly,
+        searching most samples coarsely.
+
+        Every :data:`COARSE`-th sample is searched first. The distance is 1-Lipschitz
+        along the outline and the samples are at most ``step_px`` apart, which bounds
+        the distance of the samples between two searched ones: only the runs where
+        that bound could beat the largest distance known so far are searched in full.
+        """
+        n = len(samples)
+        ends = np.arange(0, n, COARSE)
+        coarse = self.tree.query(samples[ends], distance_upper_bound=bound)[0]
+        known = max(floor, float(coarse.max()))
+        if not np.isfinite(known):
+            return known
+        # run j: the samples after ends[j] and before ends[j + 1]; the one i steps past ends[j]
+        # is within min(d_j + i s, d_j+1 + (COARSE - i) s) <= (d_j + d_j+1 + COARSE s) / 2
+        upper = 0.5 * (coarse + np.roll(coarse, -1) + COARSE * self.step_px)
+        runs = np.flatnonzero(upper > known)
+        if len(runs):
+            idx = (ends[runs, None] + np.arange(1, COARSE)[None]).ravel()
+            idx = idx[idx < n]
+            if len(idx):
+                known = max(known, float(self.tree.query(samples[idx], distance_upper_bound=bound)[0].max()))
+        return known
+
+
+# _Boundary._backward searches every COARSE-th outline sample first.
+COARSE = 4
 
 
 def hausdorff_to_polygon(boundary: np.ndarray, poly: np.ndarray, step_px: float = 0.1) -> float:
@@ -176,26 +210,24 @@ def _refine_vertices(boundary: np.ndarray, poly: np.ndarray, trim_px: float = 1.
 
     Boundary points within ``trim_px`` of a vertex (the rounded corner) are left out.
     """
-    lines = []
-    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
-        ab = b - a
-        length = np.linalg.norm(ab)
-        t = (boundary - a) @ ab / max(length**2, 1e-12)
-        rel = boundary - a
-        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / max(length, 1e-12)
-        run = boundary[(t * length > trim_px) & ((1 - t) * length > trim_px) & (d < 2.0)]
-        if len(run) < 3:
+    ab = np.roll(poly, -1, axis=0) - poly
+    length = np.maximum(np.hypot(ab[:, 0], ab[:, 1]), 1e-12)
+    relx, rely = boundary[None, :, 0] - poly[:, None, 0], boundary[None, :, 1] - poly[:, None, 1]  # (V, K)
+    along = (relx * ab[:, 0, None] + rely * ab[:, 1, None]) / length[:, None]
+    across = np.abs(ab[:, 0, None] * rely - ab[:, 1, None] * relx) / length[:, None]
+    runs = (along > trim_px) & (length[:, None] - along > trim_px) & (across < 2.0)
+    lines = np.empty((len(poly), 3))
+    for k, run in enumerate(runs):
+        pts = boundary[run]
+        if len(pts) < 3:
             return poly
-        mean = run.mean(axis=0)
-        normal = np.linalg.svd(run - mean, full_matrices=False)[2][1]
-        lines.append(np.array([normal[0], normal[1], -normal @ mean]))
-    out = np.empty_like(poly)
-    for k in range(len(poly)):
-        x = np.cross(lines[k - 1], lines[k])
-        if abs(x[2]) < 1e-9:
-            return poly
-        out[k] = x[:2] / x[2]
-    return out
+        mean = pts.mean(axis=0)
+        normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
+        lines[k] = normal[0], normal[1], -normal @ mean
+    meets = np.cross(np.roll(lines, 1, axis=0), lines)  # vertex k on edges k - 1 and k
+    if np.any(np.abs(meets[:, 2]) < 1e-9):
+        return poly
+    return meets[:, :2] / meets[:, 2:]
 
 
 def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, starts: int = 4,

@@ -36,6 +36,7 @@ from shadow.failure import Failed
 from shadow.projective import homogeneous, right_singular
 
 from .corners import fit_polygon
+from .masks import window
 from .silhouettes import transfer
 
 __all__ = ["FaceOptions", "Face", "Pairing", "FaceEpipole", "face_polygons", "face_pairings", "epipole_from_faces",
@@ -145,6 +146,28 @@ def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = Fa
         image: (H, W, 3) uint8 BGR image.
         mask: (H, W) bool silhouette of one object.
     """
+    if not mask.any():
+        return []
+    # Every step is local (blur, gradient and morphology reach 6 px; the watershed floods
+    # only the mask dilated by 3 px), so the regions are found on the crop about the mask.
+    rows, cols = window(mask, FACE_WINDOW_PX)
+    faces = []
+    for crop, colour in _face_regions(image[rows, cols], mask[rows, cols], options):
+        region = np.zeros(mask.shape, bool)
+        region[rows, cols] = crop
+        poly = fit_polygon(region, options.polygon_tol_px, max_vertices=12)
+        if not isinstance(poly, Failed):
+            faces.append(Face(without_flat_vertices(poly.vertices, options.polygon_tol_px), colour))
+    return faces
+
+
+# The margin of face_polygons' crop: beyond what its local steps reach, so that the crop's
+# border changes no pixel they read.
+FACE_WINDOW_PX = 16
+
+
+def _face_regions(image: np.ndarray, mask: np.ndarray, options: FaceOptions) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(region, mean Lab colour) of each face: seeds between colour edges, grown by watershed."""
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     lab = cv2.cvtColor(cv2.GaussianBlur(colour, (0, 0), 1.0), cv2.COLOR_BGR2LAB)
     m8 = mask.astype(np.uint8)
@@ -160,14 +183,8 @@ def face_polygons(image: np.ndarray, mask: np.ndarray, options: FaceOptions = Fa
         markers[seeds == i] = k + 2
     cv2.watershed(np.ascontiguousarray(colour), markers)
     grown_mask = cv2.dilate(m8, np.ones((3, 3), np.uint8)) > 0
-    faces = []
-    for k, i in enumerate(keep):
-        region = (cv2.dilate((markers == k + 2).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & grown_mask
-        poly = fit_polygon(region, options.polygon_tol_px, max_vertices=12)
-        if not isinstance(poly, Failed):
-            corners = without_flat_vertices(poly.vertices, options.polygon_tol_px)
-            faces.append(Face(corners, lab[seeds == i].mean(axis=0)))
-    return faces
+    return [((cv2.dilate((markers == k + 2).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & grown_mask,
+             lab[seeds == i].mean(axis=0)) for k, i in enumerate(keep)]
 
 
 def without_flat_vertices(polygon: np.ndarray, tol_px: float) -> np.ndarray:
@@ -254,9 +271,18 @@ class _Corners:
         self.face_starts = np.flatnonzero(np.diff(self.face, prepend=-1))
 
     def residuals(self, E: np.ndarray) -> np.ndarray:
-        """(h, P) distance of every corner of B to its epipolar line under each epipole."""
-        L = np.cross(self.hxa[None], E[:, None])
-        return np.abs((L * self.xb[None]).sum(axis=2)) / np.maximum(np.linalg.norm(L[..., :2], axis=2), 1e-12)
+        """(h, P) distance of every corner of B to its epipolar line under each epipole.
+
+        The line is ``L = H x_a x e``, so ``L . x_b = e . (x_b x H x_a)`` and its first two
+        coordinates are linear in ``e`` too: three (h, 3) x (3, P) products score every
+        hypothesis against every corner.
+        """
+        hx, hy, hz = self.hxa.T
+        zero = np.zeros_like(hx)
+        L_x = E @ np.stack([zero, -hz, hy])  # (H x_a x e)_x = hy e_z - hz e_y
+        L_y = E @ np.stack([hz, zero, -hx])
+        along = E @ np.cross(self.xb, self.hxa).T
+        return np.abs(along) / np.maximum(np.hypot(L_x, L_y), 1e-12)
 
     def support(self, E: np.ndarray, tol: float) -> np.ndarray:
         """(h,) total support of each epipole: per face pair, its best matching's agreeing corners.

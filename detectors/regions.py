@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import binary_fill_holes
 
+from .masks import window
 from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
@@ -235,14 +236,6 @@ def _colour_models(colour: np.ndarray, mask: np.ndarray, iterations: int,
     return _seeded_grabcut(image, labels, iterations)
 
 
-def _window(region: np.ndarray, pad: int) -> tuple[slice, slice]:
-    """The bounding box of ``region``'s pixels, ``pad`` px larger on every side, clipped to the image."""
-    ys, xs = np.nonzero(region)
-    h, w = region.shape
-    return (slice(max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)),
-            slice(max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)))
-
-
 def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterations: int,
              reach_px: int, scale: float = 1.0, model_scale: float = 0.5) -> np.ndarray:
     """Objects grown from ``sure_fg``: the pixels within ``reach_px`` of it are probably object,
@@ -282,7 +275,7 @@ def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterat
     models = _colour_models(colour, mask, iterations, model_scale)
     if models is None:  # the seeds vanish at the models' size: learn at full size
         models = _colour_models(colour, mask, iterations, 1.0)
-    rows, cols = _window(near, reach_px)
+    rows, cols = window(near, reach_px)
     labels = np.ascontiguousarray(mask[rows, cols])
     cv2.grabCut(np.ascontiguousarray(colour[rows, cols]), labels, None, *models, 1, cv2.GC_EVAL_FREEZE_MODEL)
     fg = np.zeros((h, w), bool)
@@ -306,7 +299,7 @@ def _refine_band(colour: np.ndarray, fg: np.ndarray, sure_fg: np.ndarray, sure_b
     mask = np.where(fg, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
     mask[inside | sure_fg] = cv2.GC_FGD
     mask[outside | sure_bg] = cv2.GC_BGD
-    rows, cols = _window(~outside, 4 * band_px)
+    rows, cols = window(~outside, 4 * band_px)
     crop = np.ascontiguousarray(mask[rows, cols])
     if not (crop == cv2.GC_BGD).any() or not (crop == cv2.GC_FGD).any():
         return fg
@@ -382,7 +375,7 @@ def dilated(mask: np.ndarray, radius: int) -> np.ndarray:
     if not mask.any():
         return out
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    rows, cols = _window(mask, radius)
+    rows, cols = window(mask, radius)
     out[rows, cols] = cv2.dilate(mask[rows, cols].astype(np.uint8), kernel) > 0
     return out
 

@@ -119,6 +119,31 @@ def test_hausdorff_with_a_limit_is_exact_below_it_and_over_it_above():
             assert got == exact if exact <= limit else got > limit
 
 
+def test_coarse_to_fine_backward_half_is_the_largest_sample_distance():
+    """The outline-to-boundary half searches every 4th sample first and the rest only where
+    the Lipschitz bound could beat the largest so far: the same maximum as searching all."""
+    from detectors.corners import _Boundary, _densify, outline_distance
+
+    rng = np.random.default_rng(7)
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    ring = np.c_[60 + 25 * np.cos(t), 60 + 18 * np.sin(t)] + rng.normal(0, 0.3, (300, 2))
+    boundary = _Boundary(ring, step_px=0.25)
+    for k in (5, 8, 13, 30):
+        poly = ring[:: 300 // k] + rng.normal(0, 1.0, (len(ring[:: 300 // k]), 2))
+        samples = _densify(poly, 0.25)
+        brute = boundary.tree.query(samples)[0].max()
+        forward = outline_distance(ring, poly).max()
+        assert boundary.hausdorff(poly) == max(forward, brute)
+
+
+def test_outline_distance_is_the_distance_to_the_nearest_edge():
+    from detectors.corners import outline_distance
+
+    square = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10]])
+    points = np.array([[5.0, -3], [13, 14], [5, 5], [-1, 5], [10, 5]])
+    assert np.allclose(outline_distance(points, square), [3, 5, 5, 1, 0])
+
+
 def test_per_view_keeps_the_order_and_raises_what_a_view_raised():
     from detectors.parallel import per_view
 
