@@ -790,8 +790,9 @@ def _platform_top(k: int, j: int, images: tuple, planes: list[FoundPlane], above
 def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], order: list[int], config: Config,
                     det: Detection) -> SceneObject | None:
     """The platform under plane ``k``'s region, standing on plane ``j``: its top corners (the
-    region polygon, B's through plane ``k``'s homography) and its silhouette's base points on
-    plane ``j`` that lie outside the top in both views (:func:`pipeline.platforms.outside_top`)."""
+    region polygon, B's through plane ``k``'s homography), which lie in plane ``k``
+    (``SceneObject.on_plane``), and its silhouette's base points on plane ``j`` that lie
+    outside the top in both views (:func:`pipeline.platforms.outside_top`)."""
     (top_a, top_b), sils = found
     name = f"platform{len([o for o in det.objects if o['id'].startswith('platform')])}"
     ba, bb, polys = silhouette_base_points(*sils, planes[j].H_ab, config, det.confirmed_labels, j)
@@ -807,7 +808,10 @@ def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], orde
         det.warnings.append(f"object {name}: the top of plane {planes[k].id} on plane {planes[j].id}, but no point "
                             "of its outline was matched on that plane; left out, so it casts no shadow")
         return None
-    return SceneObject(name, order.index(j), tuple(f"v{i}" for i in range(len(xa))), xa, xb, is_base)
+    # the top corners are points of the top plane (B's are its transfers): lifted onto it, and refined as
+    # its points, the top face stays in the plane, which it must not hide (shadow.render's coplanar test)
+    on_top = np.where(is_base, -1, order.index(k))
+    return SceneObject(name, order.index(j), tuple(f"v{i}" for i in range(len(xa))), xa, xb, is_base, on_plane=on_top)
 
 
 def _rescale(corr: Correspondences, scale: float) -> Correspondences:

@@ -487,15 +487,17 @@ def points_document(corr: Correspondences, scene: Scene3D | None = None) -> dict
             plane["region"] = {"a": p.region_a.tolist(), "b": p.region_b.tolist()}
         doc["planes"].append(plane)
     for o in corr.objects:
-        doc["objects"].append(
-            {
-                "id": o.id,
-                "plane": corr.planes[o.plane].id,
-                "vertices": {"a": pts(o.vertex_ids, o.x_a), "b": pts(o.vertex_ids, o.x_b)},
-                "base": [v for v, b in zip(o.vertex_ids, o.base) if b],
-                "faces": [[o.vertex_ids[i] for i in f] for f in o.faces],
-            }
-        )
+        record = {
+            "id": o.id,
+            "plane": corr.planes[o.plane].id,
+            "vertices": {"a": pts(o.vertex_ids, o.x_a), "b": pts(o.vertex_ids, o.x_b)},
+            "base": [v for v, b in zip(o.vertex_ids, o.base) if b],
+            "faces": [[o.vertex_ids[i] for i in f] for f in o.faces],
+        }
+        if o.on_plane is not None and (on := {v: corr.planes[k].id for v, k, b in zip(o.vertex_ids, o.on_plane, o.base)
+                                              if k >= 0 and not b}):
+            record["on_plane"] = on
+        doc["objects"].append(record)
     if scene is not None:
         doc["intrinsics"] = {"a": scene.cameras[0].K.tolist(), "b": scene.cameras[1].K.tolist()}
     return doc

@@ -8,7 +8,8 @@ of the detection noise ``sigma`` with a robust loss, until all of them obey one 
 
     plane k point:       x_b ~ H_k x_a,  H_k = H_0 + e_b v_k^T   (v_0 = 0; DESIGN §5)
     object vertex:       x_b ~ H_0 x_a + gamma e_b               (paper property i)
-    base vertex:         a point of its plane k, as above
+    base vertex:         a point of its plane k, as above (so is a vertex in another
+                         plane, ``SceneObject.on_plane``)
 
 It is the two-view "gold standard" (maximum likelihood) estimate of Hartley &
 Zisserman §4.5 / §12.1 for this model: the free parameters are ``H_0`` (8 dof),
@@ -41,7 +42,7 @@ from .epipolar import fit_epipole, parallax_lines, parallax_px, relative_affine_
 from .failure import Failed
 from .homography import fit_homography
 from .projective import homogeneous, right_singular
-from .scene import Correspondences, GeometryError
+from .scene import Correspondences, GeometryError, vertex_planes
 
 __all__ = [
     "ROBUST_SCALE",
@@ -389,8 +390,9 @@ def _layout(corr: Correspondences) -> _Layout:
         for i in np.flatnonzero(keep):
             xa.append(p.points_a[i]), xb.append(p.points_b[i]), plane.append(k), source.append(("plane", k, int(i)))
     for n, o in enumerate(corr.objects):
+        planes = vertex_planes(o)
         for i in np.flatnonzero(_both(o.x_a, o.x_b)):
-            xa.append(o.x_a[i]), xb.append(o.x_b[i]), plane.append(o.plane if o.base[i] else -1)
+            xa.append(o.x_a[i]), xb.append(o.x_b[i]), plane.append(int(planes[i]))
             source.append(("object", n, int(i)))
     return _Layout(np.array(xa, float).reshape(-1, 2), np.array(xb, float).reshape(-1, 2), np.array(plane, int), tuple(source))
 

@@ -22,7 +22,7 @@ from . import cross_ratio
 from .frame import ViewFrame
 from .projective import cofactor4, cross2, homogeneous, line_through, right_singular
 from .raster import bbox_pixels, polygon_mask
-from .scene import Correspondences, LiftedObject, ViewGeometry
+from .scene import Correspondences, LiftedObject, ViewGeometry, vertex_planes
 from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
 from .visibility import convex_intervals, pair_intervals, point_light_shadowed, sparse_visibility, triangle_set
 
@@ -583,14 +583,15 @@ def _paper_far_shadows(geom: ViewGeometry, corr: Correspondences, k: int, pent) 
     for obj_in in corr.objects:
         x_own, x_other = obj_in.x_a.copy(), obj_in.x_b.copy()
         far = np.full_like(x_own, np.nan)
-        base_here = obj_in.base & (obj_in.plane == k)
+        planes = vertex_planes(obj_in)
+        base_here = planes == k
         far[base_here] = x_own[base_here]
-        # Base points of another plane seen in one view: complete via their plane.
-        need = ~base_here & np.isfinite(x_own).all(1) & ~np.isfinite(x_other).all(1) & obj_in.base
-        if need.any():
-            H = geom.homographies[obj_in.plane]
-            m = homogeneous(x_own[need]) @ H.T
-            x_other[need] = m[:, :2] / m[:, 2:3]
+        # Points of another plane seen in one view: complete via their plane.
+        need = ~base_here & np.isfinite(x_own).all(1) & ~np.isfinite(x_other).all(1) & (planes >= 0)
+        for j in np.unique(planes[need]):
+            on = need & (planes == j)
+            m = homogeneous(x_own[on]) @ geom.homographies[j].T
+            x_other[on] = m[:, :2] / m[:, 2:3]
         move = ~base_here & np.isfinite(x_own).all(1) & np.isfinite(x_other).all(1)
         if move.any():
             far[move] = cross_ratio.transfer_points(pent, x_other[move])
@@ -637,7 +638,7 @@ def _paper_plane(geom, corr, k, objects, lm, reaches, mus, out) -> list[str]:
     for n, (obj, obj_in, far) in enumerate(zip(objects, corr.objects, fars)):
         x_own = obj.points[:, :2] / obj.points[:, 2:3]
         placed = np.isfinite(far).all(1) & np.isfinite(x_own).all(1)
-        moving = placed & ~(obj_in.base & (obj_in.plane == k))
+        moving = placed & (vertex_planes(obj_in) != k)
         if moving.sum() < 2 or (k, n) not in reaches:
             continue
         _, window, hull = reaches[k, n]
@@ -678,7 +679,7 @@ def _pentagon_disagreement(geom: ViewGeometry, corr: Correspondences, k: int, fa
     H_back = np.linalg.inv(geom.homographies[k])
     gaps, lengths = [], []
     for obj_in, far in zip(corr.objects, fars):
-        move = np.isfinite(far).all(1) & np.isfinite(obj_in.x_b).all(1) & ~(obj_in.base & (obj_in.plane == k))
+        move = np.isfinite(far).all(1) & np.isfinite(obj_in.x_b).all(1) & (vertex_planes(obj_in) != k)
         if not move.any():
             continue
         m = homogeneous(obj_in.x_b[move]) @ H_back.T

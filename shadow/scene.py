@@ -22,6 +22,7 @@ from .projective import cofactor4, homogeneous
 __all__ = [
     "Plane",
     "SceneObject",
+    "vertex_planes",
     "Correspondences",
     "GeometryError",
     "ViewGeometry",
@@ -85,6 +86,11 @@ class SceneObject:
         base: (V,) True for vertices on the object's plane.
         faces: planar convex faces as vertex-index tuples; empty for "convex hull of
             the vertices".
+        on_plane: (V,) int, the index of another receiving plane that a vertex lies
+            in (a platform's top corners lie in its top plane), -1 for none; None
+            for no such vertex. A base vertex lies in ``plane`` whatever this says.
+            Such a vertex is a point of that plane, as a base vertex is of its own:
+            it is lifted onto it and refined as one of its points.
     """
 
     id: str
@@ -94,6 +100,19 @@ class SceneObject:
     x_b: np.ndarray
     base: np.ndarray
     faces: tuple[tuple[int, ...], ...] = ()
+    on_plane: np.ndarray | None = None
+
+
+def vertex_planes(obj: SceneObject) -> np.ndarray:
+    """(V,) int: the receiving plane each vertex of ``obj`` lies in, -1 for a vertex off every plane.
+
+    A base vertex lies in the object's plane; another vertex in the plane ``obj.on_plane`` names.
+    """
+    out = np.full(len(obj.vertex_ids), -1, dtype=np.int64)
+    if obj.on_plane is not None:
+        out[:] = np.asarray(obj.on_plane, dtype=np.int64)
+    out[np.asarray(obj.base, bool)] = obj.plane
+    return out
 
 
 @dataclass(frozen=True)
@@ -168,8 +187,7 @@ def _parallax_matches(corr: Correspondences) -> tuple[np.ndarray, np.ndarray]:
     """Matches off the base plane: object vertices not on plane 0, and other planes' points."""
     xs_a, xs_b = [], []
     for obj in corr.objects:
-        on_base = obj.base & (obj.plane == 0)
-        keep = _both_views(obj.x_a, obj.x_b) & ~on_base
+        keep = _both_views(obj.x_a, obj.x_b) & (vertex_planes(obj) != 0)
         xs_a.append(obj.x_a[keep])
         xs_b.append(obj.x_b[keep])
     for plane in corr.planes[1:]:
@@ -368,19 +386,22 @@ def _lift_vertices(geom: ViewGeometry, obj: SceneObject, warnings: list[str]) ->
     both = _both_views(obj.x_a, obj.x_b)
     own_only = np.isfinite(obj.x_a).all(axis=1) & ~both
     other_only = np.isfinite(obj.x_b).all(axis=1) & ~both
-    free = both & ~obj.base
+    planes = vertex_planes(obj)
+    free = both & (planes < 0)
     if free.any():
         gamma = relative_affine_structure(frame.H, frame.e_other, obj.x_a[free], obj.x_b[free])
         points[free] = np.concatenate([homogeneous(obj.x_a[free]), gamma[:, None]], axis=1)
-    on_plane_own = obj.base & (both | own_only)
-    if on_plane_own.any():
-        points[on_plane_own] = lift_plane_points(frame, obj.plane, obj.x_a[on_plane_own])
-    on_plane_other = obj.base & other_only
-    if on_plane_other.any():
-        H = geom.homographies[obj.plane]
-        mapped = homogeneous(obj.x_b[on_plane_other]) @ np.linalg.inv(H).T
-        points[on_plane_other] = lift_plane_points(frame, obj.plane, mapped[:, :2] / mapped[:, 2:3])
-    lost = [obj.vertex_ids[i] for i in np.flatnonzero(~obj.base & ~both)]
+    # A vertex in a receiving plane is that plane's point: lifted onto it from its own
+    # view's pixel, or from the other view's through the plane's homography.
+    for k in np.unique(planes[planes >= 0]):
+        on_own = (planes == k) & (both | own_only)
+        if on_own.any():
+            points[on_own] = lift_plane_points(frame, int(k), obj.x_a[on_own])
+        on_other = (planes == k) & other_only
+        if on_other.any():
+            mapped = homogeneous(obj.x_b[on_other]) @ np.linalg.inv(geom.homographies[k]).T
+            points[on_other] = lift_plane_points(frame, int(k), mapped[:, :2] / mapped[:, 2:3])
+    lost = [obj.vertex_ids[i] for i in np.flatnonzero((planes < 0) & ~both)]
     if lost:
         warnings.append(
             f"object '{obj.id}': vertices {', '.join(lost)} are seen in one view only and are not base points; "

@@ -27,7 +27,7 @@ import numpy as np
 from .render import view_visibility
 from .refine import RefineResult
 from .scene import (CHI2_1_MEDIAN, CHI2_2_MEDIAN, Correspondences, GeometryError, ViewGeometry, lift_objects,
-                    pooled_noise_px, shrink_noise_px, shrunk_noise_px, solve_view)
+                    pooled_noise_px, shrink_noise_px, shrunk_noise_px, solve_view, vertex_planes)
 
 __all__ = ["Spread", "noise_estimate_px", "refined_noise_px", "perturbed", "scaled", "shadow_spread", "spread_warnings",
            "SPREAD_WARNING", "SHADOW_LEVEL"]
@@ -79,7 +79,7 @@ def refined_noise_px(result: RefineResult, corr: Correspondences, sigma_px: floa
     """
     plane_sq = [np.sum(np.square(c), axis=1) for c in result.plane_corrections_px]
     plane_sq = np.concatenate([v[np.isfinite(v)] for v in plane_sq]) if plane_sq else np.empty(0)
-    free = [np.sum(np.square(c[~o.base]), axis=1) for c, o in zip(result.object_corrections_px, corr.objects)]
+    free = [np.sum(np.square(c[vertex_planes(o) < 0]), axis=1) for c, o in zip(result.object_corrections_px, corr.objects)]
     free = np.concatenate([v[np.isfinite(v)] for v in free]) if free else np.empty(0)
     groups = []
     if plane_sq.size > 4 * len(result.plane_corrections_px):

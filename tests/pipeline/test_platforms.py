@@ -125,6 +125,11 @@ def test_the_slab_is_modelled_as_a_platform_and_casts_its_shadow(tmp_path):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     platforms = [o for o in report["detection"]["objects"] if o["id"].startswith("platform")]
     assert len(platforms) == 1 and platforms[0]["base"] >= 2 and platforms[0]["off_plane"] >= 4
+    # its top corners are points of the top plane (SceneObject.on_plane), and the points file says so
+    points = json.loads((tmp_path / "out" / "points.json").read_text())
+    slab = next(o for o in points["objects"] if o["id"] == platforms[0]["id"])
+    assert len(slab["on_plane"]) == platforms[0]["off_plane"]
+    assert set(slab["on_plane"].values()) == {platforms[0]["top_plane"]}
     views = evaluate_run(tmp_path / "out", sc)["views"]
     for v in "ab":
         assert views[v]["iou_shadow"] > 0.85 and views[v]["mae_shadow"] < 0.08, views[v]

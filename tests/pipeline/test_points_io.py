@@ -22,6 +22,24 @@ def test_round_trip_keeps_every_correspondence(doc):
     assert pf.intrinsics["a"].shape == (3, 3)
 
 
+def test_vertices_in_another_plane_round_trip():
+    """The slab's top corners lie in its top plane (``SceneObject.on_plane``); the file keeps that."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    sc = scene("slab")
+    corr = syn.correspondences(sc)
+    slab = corr.objects[0]
+    marked = replace(corr, objects=(replace(slab, on_plane=np.where(slab.base, -1, 1)), *corr.objects[1:]))
+    doc = syn.points_document(marked, sc)
+    assert doc["objects"][0]["on_plane"] == {f"slab_{i}": "slab" for i in range(4, 8)}
+    assert "on_plane" not in doc["objects"][1]
+    back = parse_points(json.loads(json.dumps(doc))).correspondences.objects
+    assert list(back[0].on_plane) == [-1] * 4 + [1] * 4 and back[1].on_plane is None
+    assert "on_plane" not in syn.points_document(corr, sc)["objects"][0]
+
+
 def mutate(doc, path, value):
     out = copy.deepcopy(doc)
     node = out
@@ -49,6 +67,9 @@ def first_ids(doc, n):
         (("objects", 0, "plane"), "ceiling", "expected one of the plane ids"),
         (("objects", 0, "base"), ["nope"], "expected a list of vertex ids"),
         (("objects", 0, "faces"), [["slab_0", "zz", "slab_1"]], "known vertex ids"),
+        (("objects", 0, "on_plane"), ["slab_4"], "on_plane: expected an object of vertex id: plane id"),
+        (("objects", 0, "on_plane"), {"slab_0": "slab"}, "on_plane.slab_0: expected a known vertex id that is not a base"),
+        (("objects", 0, "on_plane"), {"slab_4": "roof"}, "on_plane.slab_4: expected one of the plane ids"),
         (("schema",), "other/2", "schema: expected"),
         (("intrinsics", "a"), [[1, 0], [0, 1]], "3x3 matrix"),
     ],
