@@ -122,7 +122,7 @@ def check_pair(img_a: np.ndarray, img_b: np.ndarray) -> None:
 
 def _marker_planes(img_a, img_b, det: Detection) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
     """(name, ids, x_a, x_b) per plane of markers seen in both views."""
-    ma, mb = detect_markers(img_a), detect_markers(img_b)
+    ma, mb = per_view(detect_markers, (img_a,), (img_b,))
     det.markers = {"a": 0 if isinstance(ma, Failed) else len(ma), "b": 0 if isinstance(mb, Failed) else len(mb)}
     det.squares = tuple(np.zeros((0, 4, 2)) if isinstance(m, Failed) else m.corners for m in (ma, mb))
     if isinstance(ma, Failed) or isinstance(mb, Failed) or ma.dictionary != mb.dictionary:
