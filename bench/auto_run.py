@@ -1,9 +1,11 @@
 """The automatic run, end to end, on the bundled scenes: shadow scores against the truth.
 
 For each scene: ``run_auto`` on ``a.png`` and ``b.png`` with no points (the balanced
-preset), then ``pipeline.evaluate.evaluate_run`` against the rendered truth, any-shadow
-IoU and shadow-region MAE per view, the epipole's source and its direction error, and
-the seconds per stage. A scene whose run fails prints the failure line.
+preset), then ``pipeline.evaluate.evaluate_run`` against the rendered truth: any-shadow
+IoU and shadow-region MAE per view; each plane's homography error as the run reports
+it (the median transfer error in B over the pixels of A of the truth plane it fits
+best); the epipole's source and its direction error; the seconds per stage. A scene
+whose run fails prints the failure line.
 
     python bench/auto_run.py [--scenes box_markers hard ...] [--preset balanced] [--out DIR]
 """
@@ -23,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.auto import AutoFailure, run_auto  # noqa: E402
 from pipeline.config import resolve  # noqa: E402
-from pipeline.evaluate import evaluate_run  # noqa: E402
+from pipeline.evaluate import evaluate_run, score_homography  # noqa: E402
 from pipeline.scenes import list_scenes, load_scene  # noqa: E402
 
 
@@ -38,6 +40,17 @@ def _epipole_error_deg(report: dict, scene) -> float:
     return float(np.degrees(np.arccos(min(1.0, abs(d1 @ d2) / np.linalg.norm(d1) / np.linalg.norm(d2)))))
 
 
+def plane_errors_px(report: dict, scene) -> list[float]:
+    """Per plane of the run: the median transfer error (B px) of its homography against the truth
+    plane it fits best, over that truth plane's pixels of A (``pipeline.evaluate.score_homography``)."""
+    out = []
+    for plane in report["planes"]:
+        errors = [score_homography(plane["homography_ab"], truth.homography_ab, scene.truth.plane_id_a == k)["median"]
+                  for k, truth in enumerate(scene.planes) if (scene.truth.plane_id_a == k).any()]
+        out.append(min(errors, default=float("nan")))
+    return out
+
+
 def score(name: str, preset: str, out_root: Path, assignments: list[str] = ()) -> dict:
     sc = load_scene(name)
     out = out_root / name
@@ -49,6 +62,7 @@ def score(name: str, preset: str, out_root: Path, assignments: list[str] = ()) -
     row = {"scene": name, "seconds": time.perf_counter() - start, "stages": result.report.get("timings_s", {}),
            "epipole": result.report["detection"]["epipole"].get("source", "-"),
            "epipole_deg": _epipole_error_deg(result.report, sc)}
+    row["plane_px"] = plane_errors_px(result.report, sc)
     views = evaluate_run(out, sc)["views"]
     for v in "ab":
         row[f"iou_{v}"], row[f"mae_{v}"] = views[v]["iou_shadow"], views[v]["mae_shadow"]
@@ -65,17 +79,18 @@ def main() -> None:
                     help="config override, as shadowpair run's (e.g. refine.enabled=false)")
     args = ap.parse_args()
     rows = []
-    print("| scene | any-shadow IoU a / b | shadow MAE a / b | epipole (source, error deg) | s total | s per stage |")
-    print("|---|---|---|---|---|---|")
+    print("| scene | any-shadow IoU a / b | shadow MAE a / b | planes' H px | epipole (source, error deg) | s total | s per stage |")
+    print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
             r = score(name, args.preset, Path(args.out or tmp), args.set)
             rows.append(r)
             if "failed" in r:
-                print(f"| {name} | failed: {r['failed'][:100]} | | | {r['seconds']:.1f} | |")
+                print(f"| {name} | failed: {r['failed'][:100]} | | | | {r['seconds']:.1f} | |")
                 continue
             stages = ", ".join(f"{k} {v:.2f}" for k, v in r["stages"].items() if v >= 0.05)
-            print(f"| {name} | {r['iou_a']:.3f} / {r['iou_b']:.3f} | {r['mae_a']:.3f} / {r['mae_b']:.3f} | "
+            planes = ", ".join(f"{e:.2f}" for e in r["plane_px"])
+            print(f"| {name} | {r['iou_a']:.3f} / {r['iou_b']:.3f} | {r['mae_a']:.3f} / {r['mae_b']:.3f} | {planes} | "
                   f"{r['epipole']}, {r['epipole_deg']:.2f} | {r['seconds']:.1f} | {stages} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1, default=float))
