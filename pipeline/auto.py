@@ -16,6 +16,7 @@ nothing else.
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -137,6 +138,12 @@ def _marker_planes(img_a, img_b, det: Detection) -> list[tuple[str, np.ndarray, 
     return out
 
 
+# A plane keeps at most this many of its matches as reference points (a random subset, the
+# same for every run): its homography is fitted on all of them, and more points would only
+# slow the refinement and its bootstrap, whose cost grows with the number of points.
+PLANE_POINTS = 200
+
+
 def _spread(n: int, k: int, seed: int = 0) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, size=k, replace=False)) if n > k else np.arange(n)
 
@@ -176,13 +183,13 @@ def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: 
     if isinstance(H, Failed):
         return None
     near = (transfer_error(H, matches.xy_a, matches.xy_b) < threshold) & ~claimed
-    all_a = np.concatenate([xa, matches.xy_a[near]])
-    all_b = np.concatenate([xb, matches.xy_b[near]])
-    H = fit_homography(all_a, all_b)
+    H = fit_homography(np.concatenate([xa, matches.xy_a[near]]), np.concatenate([xb, matches.xy_b[near]]))
     if isinstance(H, Failed):
         return None
-    names = tuple(ids) + tuple(f"f{i}" for i in np.flatnonzero(near))
-    return FoundPlane(name, H, names, all_a, all_b, len(ids) // 4, int(near.sum())), near
+    keep = np.flatnonzero(near)[_spread(int(near.sum()), PLANE_POINTS)]
+    names = tuple(ids) + tuple(f"f{i}" for i in keep)
+    return FoundPlane(name, H, names, np.concatenate([xa, matches.xy_a[keep]]), np.concatenate([xb, matches.xy_b[keep]]),
+                      len(ids) // 4, int(near.sum())), near
 
 
 def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
@@ -194,13 +201,17 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         AutoFailure: no plane has enough support.
     """
     cfg = config.detect
-    _, _, matches = detect_and_match(img_a, img_b, cfg.features,
-                                     FeatureOptions(max_keypoints=cfg.max_keypoints, contrast_threshold=cfg.contrast_threshold))
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the markers are found while SIFT runs: its serial parts leave a core idle
+        groups = pool.submit(_marker_planes, img_a, img_b, det) if cfg.markers else None
+        _, _, matches = detect_and_match(img_a, img_b, cfg.features,
+                                         FeatureOptions(max_keypoints=cfg.max_keypoints, contrast_threshold=cfg.contrast_threshold))
+        groups = groups.result() if groups is not None else []
     det.counts["matches"] = len(matches)
     claimed = np.zeros(len(matches), bool)
     planes = []
     if cfg.markers:
-        for name, ids, xa, xb in _marker_planes(img_a, img_b, det):
+        for name, ids, xa, xb in groups:
             found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
             if found is None:
                 continue
@@ -227,7 +238,7 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                 if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
                        or (not layer and not is_second_plane(p.H_ab, fit.H_ab)) for p in marker_planes):
                     continue  # the same plane as a marker plane, or a repeated-texture copy of it
-                sel = idx[_spread(len(idx), 200)]
+                sel = idx[_spread(len(idx), PLANE_POINTS)]
                 planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),
                                          matches.xy_a[sel], matches.xy_b[sel], 0, len(idx)))
         else:

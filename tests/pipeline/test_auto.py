@@ -281,3 +281,24 @@ def test_marker_intrinsics_need_squares_in_both_views_that_agree():
     det = Detection(squares=(square, square))
     assert marker_intrinsics(det, ((480, 640), (480, 640))) is None
     assert len(det.warnings) == 1 and "assuming equal camera heights" in det.warnings[0]
+
+
+def test_a_marker_plane_keeps_a_bounded_spread_of_its_matches_and_fits_on_all():
+    from pipeline.auto import PLANE_POINTS, _plane_from_points
+    from detectors.types import Matches
+    from shadow.homography import transfer_error
+
+    rng = np.random.default_rng(3)
+    H = np.array([[0.9, 0.05, 12.0], [-0.03, 1.1, -7.0], [1e-4, 2e-4, 1.0]])
+    def to_b(x):
+        m = np.c_[x, np.ones(len(x))] @ H.T
+        return m[:, :2] / m[:, 2:]
+    corners = np.array([[100.0, 100], [140, 100], [140, 140], [100, 140]])
+    xa = rng.uniform(0, 600, (700, 2))
+    xb = to_b(xa) + rng.normal(0, 0.3, xa.shape)
+    matches = Matches(xa, xb, np.ones(700), np.arange(700), np.arange(700))
+    plane, near = _plane_from_points("markers 0", [f"m0_{k}" for k in range(4)], corners, to_b(corners), matches,
+                                     np.zeros(700, bool), 2.0)
+    assert near.sum() == plane.matches == 700
+    assert len(plane.x_a) == 4 + PLANE_POINTS and len(set(plane.ids)) == len(plane.ids)
+    assert np.median(transfer_error(plane.H_ab, xa, to_b(xa))) < 0.05  # fitted on all 704 points
