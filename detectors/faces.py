@@ -467,7 +467,14 @@ def _refit(H_ab: np.ndarray, corners: _Corners, e: np.ndarray, tol: float) -> np
     object's faces misses by a little. Each line is weighted by its corner's parallax:
     the distance of ``x_b`` to the epipolar line is the parallax times the line's angle
     to the true one, so long parallax pins the direction best.
+
+    A wider pass can also let in a wrong matching of another face (a spurious vertex
+    matched to a true corner, far along the wrong line) that drags the fit off, so
+    that fewer corners agree than before the refit. So the iterate with the most
+    support within ``tol`` is returned, the latest among equals: a refit never
+    loses support, and never loses the hypothesis.
     """
+    best, best_support = e, int(corners.support(e[None], tol)[0])
     for scale in (1.5, 1.25, 1.0, 1.0):
         chosen = corners.chosen(e, scale * tol)
         if not chosen:
@@ -475,7 +482,10 @@ def _refit(H_ab: np.ndarray, corners: _Corners, e: np.ndarray, tol: float) -> np
         xa = np.vstack([p.x_a[p.off] for p in chosen])
         xb = np.vstack([p.x_b[p.off] for p in chosen])
         e = _meet((parallax_lines(H_ab, xa, xb) * parallax_px(H_ab, xa, xb)[:, None])[None])[0]
-    return e
+        support = int(corners.support(e[None], tol)[0])
+        if support >= best_support:
+            best, best_support = e, support
+    return best
 
 
 def _pairing_residuals(H_ab: np.ndarray, chosen: list[Pairing], e_b: np.ndarray) -> np.ndarray:

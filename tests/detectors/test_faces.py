@@ -185,3 +185,54 @@ def test_a_flat_vertex_on_a_short_side_is_dropped(angle):
     rot = np.array([[c, -s], [s, c]])
     bulge = np.array([[0, 0], [100, 0], [102.5, 10], [100, 20], [0, 20]], float) @ rot.T
     assert np.allclose(without_flat_vertices(bulge, 3.0), np.delete(bulge, 2, axis=0))
+
+
+def _noisy_box_faces(draw: int, noise_px: float = 1.2):
+    """Faces of the seed-3 box with corners off by ``noise_px`` (sd): the top, and the two side
+    faces that share a colour as one outline, B's with a spurious vertex on its bottom edge (a bump
+    of the cut), as slab's merged sides show at some colour-model resolutions."""
+    from detectors.faces import Face
+
+    scene = make_scene("box", seed=3, size=SIZE)
+    box = scene.objects[0]
+    rng = np.random.default_rng(draw)
+    va, vb = (c.project(box.vertices) for c in scene.cameras)
+    a, b = va + rng.normal(0, noise_px, va.shape), vb + rng.normal(0, noise_px, vb.shape)
+    d = b[2] - b[1]
+    spur = b[1] + rng.uniform(0.2, 0.8) * d + rng.uniform(-2, 2) * np.array([-d[1], d[0]]) / np.linalg.norm(d)
+    top, side = [4, 5, 6, 7], [0, 1, 2, 6, 5, 4]
+    col_top, col_side = np.array([200.0, 120, 130]), np.array([100.0, 120, 130])
+    fa = [Face(a[top], col_top), Face(a[side], col_side)]
+    fb = [Face(b[top], col_top), Face(np.vstack([b[[0, 1]], spur, b[[2, 6, 5, 4]]]), col_side)]
+    hull = lambda x: cv2.convexHull(x.astype(np.float32)).reshape(-1, 2).astype(float)  # noqa: E731
+    e_b = np.append(scene.cameras[1].project(scene.cameras[0].centre[None])[0], 1.0)
+    return fa, fb, _ground_homography(scene), vb.mean(axis=0), [(hull(a), hull(b))], e_b
+
+
+def test_the_refit_never_loses_a_hypothesis_support():
+    """The refit's wider first pass can let in a wrong matching of the other face (the spurious
+    vertex matched to a true corner, far along the wrong line); its meet then drags the epipole
+    off, and before the refit kept its best iterate the hypothesis could end with no support at
+    all (slab at detect.grabcut_model_scale 0.3 or 0.4: "no face corners agree on an epipole")."""
+    from detectors.faces import _Corners, _hypotheses, _refit
+
+    opts = FaceOptions()
+    found, errors = 0, []
+    for draw in range(30):
+        fa, fb, H, centre, hulls, e_true = _noisy_box_faces(draw)
+        pairings = face_pairings(fa, fb, H)
+        corners = _Corners(H, pairings)
+        E = _hypotheses(H, pairings, 2000, np.random.default_rng(0))
+        total = corners.support(E, opts.tol_px)
+        top = np.argsort(-total, kind="stable")[:30]
+        for k in top:
+            e = _refit(H, corners, E[k], opts.tol_px)
+            assert corners.support(e[None], opts.tol_px)[0] >= total[k]
+        fit = epipole_from_faces(H, pairings, centre, hulls=hulls)
+        if total.max() >= opts.min_support:  # a hypothesis with enough support is never lost
+            assert not isinstance(fit, Failed), (draw, fit)
+            assert fit.support >= total.max()
+            found += 1
+            errors.append(_angle(fit.e_b, e_true, centre))
+    assert found >= 20
+    assert np.median(errors) < 4.0  # 1.2 px corner noise on a 40 px box

@@ -281,3 +281,21 @@ def test_marker_intrinsics_need_squares_in_both_views_that_agree():
     det = Detection(squares=(square, square))
     assert marker_intrinsics(det, ((480, 640), (480, 640))) is None
     assert len(det.warnings) == 1 and "assuming equal camera heights" in det.warnings[0]
+
+
+@pytest.mark.parametrize("model_scale", [0.3, 0.4])
+def test_slab_completes_at_other_colour_model_resolutions(tmp_path, model_scale):
+    """slab at detect.grabcut_model_scale 0.3 and 0.4 (default 0.5): the box's two side faces,
+    merged in one outline (the right one a sliver in B), get a spurious vertex and never agree
+    within 3 px; the top face alone supports the epipole, and the refit must not lose it to the
+    sides' wrong matching (it did: "no face corners agree on an epipole"). The scores stay those of
+    the default (0.922 / 0.941 IoU, 0.047 / 0.039 MAE)."""
+    from pipeline.auto import run_auto
+
+    sc = load_scene("slab")
+    result = run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out",
+                      resolve(assignments=[f"detect.grabcut_model_scale={model_scale}"]))
+    assert result.report["detection"]["epipole"]["source"] == "object face corners"
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
+    assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
