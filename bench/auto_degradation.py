@@ -6,7 +6,7 @@ IoU and shadow-region MAE per view, or the failure line when the run stops. The
 point is where the detection breaks and whether it then says so (a failure or a
 warning), rather than drawing a wrong shadow.
 
-    python bench/auto_degradation.py [--scenes box_markers multi_objects] [--json FILE]
+    python bench/auto_degradation.py [--scenes box_markers multi_objects] [--json FILE] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ LEVELS = {
 KINDS = {"blur_sigma_px": "blur", "jpeg_quality": "jpeg", "noise_sigma": "noise"}
 
 
-def run_one(scene, kind: str, level: float, tmp: Path) -> dict:
+def run_one(scene, kind: str, level: float, tmp: Path, assignments: list[str] = ()) -> dict:
     paths = []
     for k, src in enumerate((scene.image_a_path, scene.image_b_path)):
         p = tmp / f"{'ab'[k]}.png"
@@ -47,7 +47,7 @@ def run_one(scene, kind: str, level: float, tmp: Path) -> dict:
     out = tmp / "out"
     row = {"scene": scene.name, "kind": kind, "level": level}
     try:
-        result = run_auto(paths[0], paths[1], out, resolve())
+        result = run_auto(paths[0], paths[1], out, resolve(assignments=list(assignments)))
     except AutoFailure as exc:
         return {**row, "status": "failed", "message": str(exc)}
     views = evaluate_run(out, scene)["views"]
@@ -60,6 +60,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="*", default=["box_markers", "multi_objects"])
     ap.add_argument("--json")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override, as shadowpair run's")
     args = ap.parse_args()
     rows = []
     print("| scene | degradation | level | any-shadow IoU a / b | shadow MAE a / b | warnings / failure |")
@@ -69,7 +71,7 @@ def main() -> None:
         for kind, levels in LEVELS.items():
             for level in levels:
                 with tempfile.TemporaryDirectory() as tmp:
-                    r = run_one(scene, kind, level, Path(tmp))
+                    r = run_one(scene, kind, level, Path(tmp), args.set)
                 rows.append(r)
                 if r["status"] == "ok":
                     print(f"| {name} | {kind} | {level:g} | {r['iou_a']:.3f} / {r['iou_b']:.3f} | "

@@ -20,8 +20,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from detectors.silhouettes import pair_objects  # noqa: E402
-from pipeline.auto import (AutoFailure, Detection, base_plane, face_pairs, find_epipole, find_objects,  # noqa: E402
-                           find_planes, object_regions)
+from pipeline.detection import AutoFailure, Detection  # noqa: E402
+from pipeline.objects import base_plane, face_pairs, find_epipole, find_objects, object_regions  # noqa: E402
+from pipeline.planes import find_planes  # noqa: E402
 from pipeline.config import resolve  # noqa: E402
 from pipeline.evaluate import score_homography  # noqa: E402
 from pipeline.scenes import list_scenes, load_scene  # noqa: E402

@@ -29,7 +29,7 @@ from .masks import window
 from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
-           "recut_outline", "local_texture", "dilated", "closed"]
+           "recut_outline", "local_texture", "dilated", "closed", "plane_around"]
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class RegionOptions:
     grow_px: int = 40
     unlike_below: float = -1.0
     grabcut_scale: float = 1.0
-    grabcut_model_scale: float = 0.5
+    grabcut_model_scale: float = 0.35
     bg_margin_px: int = 0
 
     def __post_init__(self) -> None:
@@ -237,7 +237,7 @@ def _colour_models(colour: np.ndarray, mask: np.ndarray, iterations: int,
 
 
 def _grabcut(image: np.ndarray, sure_fg: np.ndarray, sure_bg: np.ndarray, iterations: int,
-             reach_px: int, scale: float = 1.0, model_scale: float = 0.5) -> np.ndarray:
+             reach_px: int, scale: float = 1.0, model_scale: float = 0.35) -> np.ndarray:
     """Objects grown from ``sure_fg``: the pixels within ``reach_px`` of it are probably object,
     the others undecided (probably background) unless ``sure_bg``.
 
@@ -344,7 +344,7 @@ def layer_seeds(image_a: np.ndarray, image_b: np.ndarray, layers: list[np.ndarra
     """(H, W) int8: the object layer that explains each pixel of A better than every plane, else -1.
 
     A layer is a homography fitted to an object seen over a small range of depths
-    (``pipeline.auto.split_layers``): where it warps B onto A (confirmed, textured) and
+    (``pipeline.planes.split_layers``): where it warps B onto A (confirmed, textured) and
     no plane does as well, the pixel is on that object, even where the planes'
     differences alone leave it undecided.
     """
@@ -481,3 +481,10 @@ def _with_layer_objects(labels: np.ndarray, objects: list[np.ndarray]) -> np.nda
     lut = np.zeros(out.max() + 1, np.int32)
     lut[ids[np.argsort(-counts, kind="stable")]] = np.arange(1, len(ids) + 1)
     return lut[out]
+
+
+def plane_around(region: np.ndarray, confirmed_labels: np.ndarray, ring_px: int = 9) -> int:
+    """The commonest confirmed plane label in a ``ring_px`` ring around ``region`` (-1: none)."""
+    ring = (cv2.dilate(region.astype(np.uint8), np.ones((2 * ring_px + 1,) * 2, np.uint8)) > 0) & ~region
+    labels = confirmed_labels[ring & (confirmed_labels >= 0)].astype(np.int64)
+    return int(np.bincount(labels).argmax()) if len(labels) else -1

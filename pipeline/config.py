@@ -158,7 +158,7 @@ class DetectConfig:
     polygon_tol_px: float = 1.5
     base_px: float = 2.0
     grabcut_scale: float = 1.0
-    grabcut_model_scale: float = 0.5
+    grabcut_model_scale: float = 0.35
     bg_margin_px: int = 0
     layer_outline_px: float = 3.0
     foot_band_px: int = 4

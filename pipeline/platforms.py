@@ -17,7 +17,7 @@ covers the whole image:
   and B's are exact through the top's homology. Its base points are where its outline
   meets the supporting plane: the silhouette is the top region and the untextured side
   faces beside it (:func:`platform_silhouette`), and its base points come from
-  ``pipeline.auto.silhouette_base_points``, keeping only those that lie outside the
+  ``pipeline.objects.silhouette_base_points``, keeping only those that lie outside the
   top polygon in both views (:func:`outside_top`).
 """
 
@@ -27,11 +27,17 @@ import cv2
 import numpy as np
 
 from detectors.corners import Polygon, fit_polygon
-from detectors.regions import closed
+from detectors.regions import closed, dilated, local_texture, plane_around
 from detectors.silhouettes import fill_convex, transfer
+from shadow.scene import SceneObject
 
-__all__ = ["homology_axis", "axis_misses_image", "plane_region", "touches_border", "parallax_side", "plane_around",
-           "platform_silhouette", "outside_top", "top_polygon"]
+from .config import Config
+from .detection import Detection
+from .objects import recut_regions, silhouette_base_points, vertices_of
+from .planes import FoundPlane
+
+__all__ = ["homology_axis", "axis_misses_image", "plane_region", "touches_border", "parallax_side",
+           "platform_silhouette", "outside_top", "top_polygon", "find_platforms", "platform_object"]
 
 # Confirmed pixels of a platform's top lie in strands (the plane test needs texture); closing
 # with this ellipse joins them into its region.
@@ -110,13 +116,6 @@ def parallax_side(H_ab: np.ndarray, x_a: np.ndarray, x_b: np.ndarray, e_b: np.nd
     return np.sign(((x_b - t) * towards).sum(axis=1))
 
 
-def plane_around(region: np.ndarray, confirmed_labels: np.ndarray, ring_px: int = 9) -> int:
-    """The commonest confirmed plane label in a ``ring_px`` ring around ``region`` (-1: none)."""
-    ring = (cv2.dilate(region.astype(np.uint8), np.ones((2 * ring_px + 1,) * 2, np.uint8)) > 0) & ~region
-    labels = confirmed_labels[ring & (confirmed_labels >= 0)].astype(np.int64)
-    return int(np.bincount(labels).argmax()) if len(labels) else -1
-
-
 def platform_silhouette(region: np.ndarray, undecided: np.ndarray, texture: np.ndarray) -> np.ndarray:
     """(H, W) bool: the platform seen in one view: its top ``region`` and the side faces beside it.
 
@@ -144,3 +143,94 @@ def outside_top(points: np.ndarray, top: np.ndarray) -> np.ndarray:
     contour = np.asarray(top, np.float32).reshape(-1, 1, 2)
     signed = np.array([cv2.pointPolygonTest(contour, (float(x), float(y)), True) for x, y in points])
     return signed <= -BASE_OUTSIDE_PX if len(points) else np.zeros(0, bool)
+
+
+# --- the platform step of the automatic run ---------------------------------------------------
+
+def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane], e_b: np.ndarray,
+                   objects: list[SceneObject], base: int, det: Detection) -> dict:
+    """Planes that are the tops of platforms (``pipeline.platforms``): ``{(k, j): (top polygons
+    (A, B), silhouettes (A, B))}`` for plane ``k`` standing on plane ``j``.
+
+    Plane ``k`` is a platform's top when the line where it meets plane ``j`` lies beyond
+    both images (so one of the two is nearer at every pixel), its region stays inside
+    both images, plane ``j`` is the commonest confirmed plane around it in A, and it
+    is raised above ``j``, not sunk below it (a pit's floor): its points' parallax from
+    ``j`` lies on the side of the modelled objects' corners from their own plane
+    (:func:`pipeline.platforms.parallax_side`). With no object to compare with, a plane
+    inside another is taken as raised.
+    """
+    out = {}
+    if len(planes) < 2 or det.confirmed_labels is None or det.undecided is None:
+        return out
+    corners = [(o.x_a[k], o.x_b[k]) for o in objects  # every object stands on the base plane here
+               if (k := ~np.asarray(o.base) & np.isfinite(o.x_a).all(1) & np.isfinite(o.x_b).all(1)).any()]
+    above = np.concatenate([parallax_side(planes[base].H_ab, xa, xb, e_b) for xa, xb in corners]) \
+        if corners else np.zeros(0)
+    for k in range(len(planes)):
+        for j in range(len(planes)):
+            if j != k and (found := _platform_top(k, j, (img_a, img_b), planes, above, e_b, det)) is not None:
+                out[(k, j)] = found
+                break
+    return out
+
+
+def _platform_top(k: int, j: int, images: tuple, planes: list[FoundPlane], above: np.ndarray, e_b: np.ndarray,
+                  det: Detection) -> tuple | None:
+    """Plane ``k`` as a platform's top on plane ``j`` (:func:`find_platforms`' tests): its top
+    polygons (A, B) and the platform's silhouettes (A, B), or None."""
+    top, below = planes[k], planes[j]
+    axis_a = homology_axis(top.H_ab, below.H_ab)
+    axis_b = np.linalg.solve(top.H_ab.T, axis_a)  # the same line in B (it lies on plane k)
+    if not (axis_misses_image(axis_a, images[0].shape[:2]) and axis_misses_image(axis_b, images[1].shape[:2])):
+        return None
+    # an object on the top agrees with the top's plane near its foot: its pixels, and
+    # 2 px beside them (the cut's outline tolerance), are not the top's
+    regions = tuple(plane_region(np.where(dilated(lab > 0, 2), -1, c), k)
+                    for c, lab in zip(det.confirmed_labels, det.labels))
+    if not all(r.any() for r in regions) or any(touches_border(r) for r in regions):
+        return None
+    if plane_around(regions[0], det.confirmed_labels[0]) != j:
+        return None
+    inside = np.argwhere(regions[0])[::97, ::-1].astype(float)  # a sample of the top's pixels
+    side = parallax_side(below.H_ab, inside, transfer(top.H_ab, inside), e_b)
+    if len(above) and np.median(side) * np.median(above) < 0:
+        det.warnings.append(f"plane {top.id}: inside plane {below.id} but below it (a pit?); not a platform")
+        return None
+    # the confirmed pixels stop short of the top's edges (the plane test's windows
+    # straddle them); recut by colour, the corners come within about a pixel
+    regions = recut_regions(*images, regions, TOP_RECUT_PX)
+    poly = top_polygon(regions[0])
+    if poly is None:
+        det.warnings.append(f"plane {top.id}: a platform's top on plane {below.id}, but no polygon of "
+                            f"at most {TOP_MAX_VERTICES} vertices fits its region; its top is left unbounded")
+        return None
+    sils = tuple(platform_silhouette(r, u, local_texture(im)) for r, u, im in zip(regions, det.undecided, images))
+    return (poly.vertices, transfer(top.H_ab, poly.vertices)), sils
+
+
+def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], order: list[int], config: Config,
+                    det: Detection) -> SceneObject | None:
+    """The platform under plane ``k``'s region, standing on plane ``j``: its top corners (the
+    region polygon, B's through plane ``k``'s homography), which lie in plane ``k``
+    (``SceneObject.on_plane``), and its silhouette's base points on plane ``j`` that lie
+    outside the top in both views (:func:`pipeline.platforms.outside_top`)."""
+    (top_a, top_b), sils = found
+    name = f"platform{len([o for o in det.objects if o['id'].startswith('platform')])}"
+    ba, bb, polys = silhouette_base_points(*sils, planes[j].H_ab, config, det.confirmed_labels, j)
+    keep = outside_top(ba, top_a) & outside_top(bb, top_b)
+    ba, bb = ba[keep], bb[keep]
+    xa, xb = np.vstack([top_a, ba]), np.vstack([top_b, bb])
+    is_base = np.r_[np.zeros(len(top_a), bool), np.ones(len(ba), bool)]
+    record = {"id": name, "top_plane": planes[k].id, "plane": planes[j].id, "vertices": len(xa),
+              "base": int(is_base.sum()), "off_plane": len(top_a), "_x_a": xa, "_x_b": xb, "_base": is_base,
+              "_poly_a": vertices_of(polys)[0], "_poly_b": vertices_of(polys)[1]}
+    det.objects.append(record)
+    if not len(ba):
+        det.warnings.append(f"object {name}: the top of plane {planes[k].id} on plane {planes[j].id}, but no point "
+                            "of its outline was matched on that plane; left out, so it casts no shadow")
+        return None
+    # the top corners are points of the top plane (B's are its transfers): lifted onto it, and refined as
+    # its points, the top face stays in the plane, which it must not hide (shadow.render's coplanar test)
+    on_top = np.where(is_base, -1, order.index(k))
+    return SceneObject(name, order.index(j), tuple(f"v{i}" for i in range(len(xa))), xa, xb, is_base, on_plane=on_top)

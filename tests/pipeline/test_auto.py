@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.auto import check_pair, detection_image, to_original
+from pipeline.detection import check_pair, detection_image, to_original
 from pipeline.cli import EXIT_DETECTION_FAILED, main
 from pipeline.config import ConfigError, resolve
 from pipeline.evaluate import evaluate_run
@@ -152,7 +152,7 @@ def test_blurred_pair_fails_clearly_instead_of_a_wrong_shadow(tmp_path, capsys):
 
 
 def test_a_base_point_needs_its_plane_beside_it():
-    from pipeline.auto import touches_plane
+    from pipeline.objects import touches_plane
 
     mask = np.zeros((60, 60), bool)
     mask[10:40, 20:40] = True  # an object standing on plane 0 (below it), against plane 1 (above)
@@ -171,7 +171,7 @@ def test_a_contact_corner_hidden_in_the_other_view_is_found():
     """A silhouette corner whose plane transfer falls deep inside the other view's silhouette,
     with its plane beside it, is a contact corner the object hides there."""
     from detectors.corners import outline_distance
-    from pipeline.auto import hidden_contacts
+    from pipeline.objects import hidden_contacts
 
     mask_a = np.zeros((100, 100), bool)
     mask_a[20:60, 30:60] = True  # the object in A, standing on plane 0 below y = 60
@@ -193,7 +193,7 @@ def test_a_contact_corner_hidden_in_the_other_view_is_found():
 
 
 def test_face_corners_snap_onto_silhouette_vertices_within_the_radius():
-    from pipeline.auto import onto_silhouette_corners
+    from pipeline.objects import onto_silhouette_corners
 
     vertices = np.array([[10.0, 10.0], [50.0, 10.0], [50.0, 40.0]])
     corners = np.array([[13.0, 12.0], [30.0, 25.0], [50.0, 46.0]])
@@ -210,7 +210,7 @@ def test_face_corners_snap_onto_silhouette_vertices_within_the_radius():
 
 
 def test_recut_regions_keeps_a_view_whose_recut_loses_the_object():
-    from pipeline.auto import recut_regions
+    from pipeline.objects import recut_regions
 
     image = np.full((40, 40, 3), 128, np.uint8)  # no colour to tell object from floor
     mask = np.zeros((40, 40), bool)
@@ -231,7 +231,9 @@ def test_cli_rejects_bad_foot_and_snap_values(tmp_path, box, capsys):
 
 
 def test_a_region_filling_little_of_its_hull_is_left_out_with_a_warning():
-    from pipeline.auto import Detection, fill_convex, is_solid_silhouette
+    from detectors.silhouettes import fill_convex
+    from pipeline.detection import Detection
+    from pipeline.objects import is_solid_silhouette
 
     square = np.zeros((80, 80), bool)
     square[20:60, 20:60] = True
@@ -244,17 +246,22 @@ def test_a_region_filling_little_of_its_hull_is_left_out_with_a_warning():
 
 
 def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
-    """Blur of 3 px: the cut takes a ring of floor with the box, as a region of its own (39% of
-    its hull). Left out with a warning, the box alone casts the shadow (BENCHMARKS.md §7c;
-    modelled, the blob gave 0.652 / 0.529 any-shadow IoU with no warning about it)."""
-    from pipeline.auto import run_auto
+    """Blur of 3 px, colour models at half size: the cut takes a ring of floor with the box, as a
+    region of its own (39% of its hull). Left out with a warning, the box alone casts the shadow
+    (BENCHMARKS.md §7c; modelled, the blob gave 0.652 / 0.529 any-shadow IoU with no warning
+    about it). At the default model size (0.35) the ring joins the box itself: the one region is
+    too hollow to be a solid, and the run stops and says so."""
+    from pipeline.auto import AutoFailure, run_auto
 
     sc = load_scene("box_markers")
     paths = _blurred_pair(sc, 3.0, tmp_path)
-    result = run_auto(paths[0], paths[1], tmp_path / "out", resolve())
+    result = run_auto(paths[0], paths[1], tmp_path / "out", resolve(assignments=["detect.grabcut_model_scale=0.5"]))
     assert any("convex hull" in w and "left out" in w for w in result.report["warnings"])
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.75
+    with pytest.raises(AutoFailure, match="1 too hollow to be a solid"):
+        run_auto(paths[0], paths[1], tmp_path / "default", resolve())
+    assert json.loads((tmp_path / "default" / "report.json").read_text())["status"] == "failed"
 
 
 def test_unequal_camera_heights_come_from_the_marker_squares(tmp_path):
@@ -284,7 +291,7 @@ def test_marker_intrinsics_need_squares_in_both_views_that_agree():
 
 
 def test_a_marker_plane_keeps_a_bounded_spread_of_its_matches_and_fits_on_all():
-    from pipeline.auto import PLANE_POINTS, _plane_from_points
+    from pipeline.planes import PLANE_POINTS, _plane_from_points
     from detectors.types import Matches
     from shadow.homography import transfer_error
 
@@ -306,11 +313,11 @@ def test_a_marker_plane_keeps_a_bounded_spread_of_its_matches_and_fits_on_all():
 
 @pytest.mark.parametrize("model_scale", [0.3, 0.4])
 def test_slab_completes_at_other_colour_model_resolutions(tmp_path, model_scale):
-    """slab at detect.grabcut_model_scale 0.3 and 0.4 (default 0.5): the box's two side faces,
+    """slab at detect.grabcut_model_scale 0.3 and 0.4 (default 0.35; both failed before): the box's two side faces,
     merged in one outline (the right one a sliver in B), get a spurious vertex and never agree
     within 3 px; the top face alone supports the epipole, and the refit must not lose it to the
     sides' wrong matching (it did: "no face corners agree on an epipole"). The scores stay those of
-    the default (0.922 / 0.941 IoU, 0.047 / 0.039 MAE)."""
+    the default (0.922 / 0.942 IoU, 0.047 / 0.039 MAE)."""
     from pipeline.auto import run_auto
 
     sc = load_scene("slab")

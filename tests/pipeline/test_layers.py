@@ -7,7 +7,7 @@ import pytest
 from detectors.regions import _with_layer_objects
 from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects, triangulate_polygon
 from detectors.robust import MultiPlaneOptions
-from pipeline.auto import FoundPlane, split_layers
+from pipeline.planes import FoundPlane, split_layers
 
 LAYER_SPREAD = MultiPlaneOptions().layer_spread
 
@@ -121,7 +121,8 @@ def motorcycle():
 def test_the_motorcycle_pair_gives_its_floor_and_the_motorcycle_as_a_layer(motorcycle):
     """Default settings: the floor within 1 px on the truth floor pixels, and the dominant
     homography (the motorcycle, nearly parallel to the image) recognised as a layer."""
-    from pipeline.auto import Detection, find_planes
+    from pipeline.detection import Detection
+    from pipeline.planes import find_planes
     from pipeline.config import resolve
     from pipeline.evaluate import score_homography
 
@@ -164,18 +165,20 @@ def test_an_unreliable_face_corner_epipole_falls_back_to_the_off_plane_matches(m
     import types
 
     from detectors.silhouettes import pair_objects
-    from pipeline import auto
+    from pipeline import objects
     from pipeline.config import resolve
+    from pipeline.detection import Detection
+    from pipeline.planes import find_planes
 
     a, b = (np.ascontiguousarray(im[..., ::-1]) for im in motorcycle.images)
-    cfg, det = resolve("balanced"), auto.Detection()
-    planes, layers = auto.find_planes(a, b, cfg, det)
-    la, lb, _ = auto.find_objects(a, b, planes, cfg, det, layers)
-    regions = auto.object_regions(la, lb, pair_objects(la, lb, planes[0].H_ab))
+    cfg, det = resolve("balanced"), Detection()
+    planes, layers = find_planes(a, b, cfg, det)
+    la, lb, _ = objects.find_objects(a, b, planes, cfg, det, layers)
+    regions = objects.object_regions(la, lb, pair_objects(la, lb, planes[0].H_ab))
     wrong = types.SimpleNamespace(support=19, rival_support=0, hypotheses=100, tangency_px=float("inf"),
                                   tie_margin_px=float("inf"), chosen=[], e_b=np.array([0.0, 1.0, 0.0]), reason="")
-    monkeypatch.setattr(auto, "epipole_from_faces", lambda *args, **kw: wrong)
-    e_b = auto.find_epipole(a, b, planes, 0, (la, lb), regions, [], cfg, det)
+    monkeypatch.setattr(objects, "epipole_from_faces", lambda *args, **kw: wrong)
+    e_b = objects.find_epipole(a, b, planes, 0, (la, lb), regions, [], cfg, det)
     assert det.epipole["source"] == "off-plane matches"
     assert any("face corners' was unreliable" in w for w in det.warnings)
     centre = np.array([a.shape[1] / 2, a.shape[0] / 2])

@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.platforms import (axis_misses_image, homology_axis, outside_top, parallax_side, plane_around,
-                                plane_region, platform_silhouette, touches_border)
+from detectors.regions import plane_around
+from pipeline.platforms import (axis_misses_image, homology_axis, outside_top, parallax_side, plane_region,
+                                platform_silhouette, touches_border)
 from tests.detectors.det_synth import rig
 
 

@@ -1,0 +1,86 @@
+"""What the automatic run found, and the images it looks at.
+
+:class:`Detection` collects every step's findings for the report and the overlays;
+:func:`detection_image` makes the 8-bit BGR copy the detectors work on (downscaled to
+``detect.max_side``), and :func:`to_original` maps its pixels back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+
+from .imageio import to_dtype
+from .points_io import InputError
+
+__all__ = ["AutoFailure", "Detection", "detection_image", "to_original", "check_pair"]
+
+
+class AutoFailure(RuntimeError):
+    """A detection step cannot succeed (one line: what was found, what was needed)."""
+
+
+@dataclass
+class Detection:
+    """What detection found, for the report and the overlays (detection-image pixels)."""
+
+    scale: float = 1.0
+    counts: dict = field(default_factory=dict)
+    planes: list = field(default_factory=list)
+    markers: dict = field(default_factory=dict)
+    inliers: list = field(default_factory=list)       # per plane (x_a, x_b)
+    labels: tuple | None = None                        # object labels (A, B)
+    plane_labels: tuple | None = None                  # best-explaining plane per pixel (A, B)
+    confirmed_labels: tuple | None = None              # the same where a plane confirms the pixel, else -1
+    epipole: dict = field(default_factory=dict)
+    layers: list = field(default_factory=list)         # homographies that fit an object, not a plane
+    modelled: tuple = ((), ())                         # object labels (A, B) that the shadow core models
+    objects: list = field(default_factory=list)        # per object dicts with polygons
+    undecided: tuple | None = None                     # neither confirmed, unexplained nor object (A, B)
+    squares: tuple = (np.zeros((0, 4, 2)), np.zeros((0, 4, 2)))  # marker corners per view (A, B)
+    focal: dict = field(default_factory=dict)          # per view, the focal length the squares give
+    warnings: list = field(default_factory=list)
+
+    def report(self) -> dict:
+        return {"scale": self.scale, "counts": self.counts, "planes": self.planes, "layers": self.layers,
+                "markers": self.markers, "focal_px": self.focal,
+                "epipole": self.epipole, "objects": [{k: v for k, v in o.items() if not k.startswith("_")}
+                                                     for o in self.objects]}
+
+
+def detection_image(image: np.ndarray, max_side: int) -> tuple[np.ndarray, float]:
+    """An 8-bit BGR copy for detection (grey, BGRA and 16-bit accepted), downscaled to ``max_side``.
+
+    Returns:
+        ``(image, scale)`` with detection pixel = scale * (original pixel + 0.5) - 0.5.
+    """
+    img = image
+    if img.dtype == np.uint16:
+        img = to_dtype(img.astype(np.float64) / 257.0, np.uint8)
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    scale = 1.0
+    side = max(img.shape[:2])
+    if max_side and side > max_side:
+        scale = max_side / side
+        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(img), scale
+
+
+def to_original(xy: np.ndarray, scale: float) -> np.ndarray:
+    """Detection pixels back to original pixels (pixel centres at integers)."""
+    return (np.asarray(xy, float) + 0.5) / scale - 0.5
+
+
+def check_pair(img_a: np.ndarray, img_b: np.ndarray) -> None:
+    """Reject pairs no detection can use: blank images, or the same image twice."""
+    for name, img in (("A", img_a), ("B", img_b)):
+        if float(img.std()) < 1.0:
+            raise InputError(f"image {name} is blank (all pixels within one level of {img.mean():.0f}); expected a photo")
+    if img_a.shape == img_b.shape and np.array_equal(img_a, img_b):
+        raise InputError("images A and B are identical; expected two photos from different viewpoints")

@@ -1,0 +1,467 @@
+"""The object steps of the automatic run: silhouettes, faces, the epipole and the vertices.
+
+    plane regions and object silhouettes (photometric consistency, graph cut)
+      -> faces of each object, their corners matched across views (detectors.faces)
+      -> epipole (a second plane's homology, else face corners, else off-plane matches)
+      -> object vertices (face corners that agree with the epipole, silhouette base
+         points), or a sheet for an object layer
+"""
+
+from __future__ import annotations
+
+
+import cv2
+import numpy as np
+
+from detectors.corners import fit_polygon, outline_distance
+from detectors.features import FeatureOptions
+from detectors.parallel import per_view
+from detectors.registry import detect_and_match
+from detectors.regions import PlaneEvidence, RegionOptions, object_masks, plane_around, recut_outline
+from detectors.robust import EpipoleOptions, fit_epipole_robust, homology_invariant, is_second_plane
+from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
+from detectors.silhouettes import (fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer,
+                                   triangulate_polygon)
+from shadow.epipolar import parallax_px
+from shadow.failure import Failed
+from shadow.scene import SceneObject
+
+from .config import Config
+from .detection import AutoFailure, Detection
+from .planes import FoundPlane
+
+__all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette", "face_pairs", "find_epipole",
+           "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions"]
+
+
+def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: Detection,
+                 layers: list[FoundPlane] = ()) -> tuple[np.ndarray, np.ndarray, PlaneEvidence]:
+    """Object silhouettes of both views (what the planes do not explain, and the object layers).
+
+    Raises:
+        AutoFailure: no object is found, or none is seen in both views.
+    """
+    Hs = [p.H_ab for p in planes]
+    cfg = config.detect
+    options = RegionOptions(grabcut_scale=cfg.grabcut_scale, grabcut_model_scale=cfg.grabcut_model_scale,
+                            bg_margin_px=cfg.bg_margin_px)
+    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, options, [p.H_ab for p in layers])
+    det.labels = (la, lb)
+    det.undecided = tuple(~ev.confirmed & ~ev.unexplained & (lab == 0) for ev, lab in ((ev_a, la), (ev_b, lb)))
+    det.plane_labels = (ev_a.label, ev_b.label)
+    det.confirmed_labels = tuple(np.where(ev.confirmed, ev.label, -1).astype(np.int8) for ev in (ev_a, ev_b))
+    det.counts["objects_a"], det.counts["objects_b"] = int(la.max()), int(lb.max())
+    if la.max() == 0 or lb.max() == 0:
+        raise AutoFailure(f"no object: {int(la.max())} regions off the planes in A, {int(lb.max())} in B; "
+                          "needs an object standing on a plane, seen in both views")
+    return la, lb, ev_a
+
+
+def base_plane(labels_a: np.ndarray, evidence: PlaneEvidence, n_planes: int) -> int:
+    """The plane the objects stand on: the commonest plane label in a ring around them."""
+    return max(plane_around(labels_a > 0, np.where(evidence.confirmed, evidence.label, -1), ring_px=4), 0)
+
+
+def object_regions(labels_a: np.ndarray, labels_b: np.ndarray, pairs: list[tuple[int, int]]) -> list[tuple]:
+    """Per paired object, its silhouettes in A and B, each filled to its convex hull.
+
+    The shadow core models an object by the convex hull of its vertices (DESIGN §6),
+    and a silhouette's concave notches are segmentation errors far more often than shape.
+    """
+    return [(fill_convex(labels_a == ia), fill_convex(labels_b == ib)) for ia, ib in pairs]
+
+
+# A solid's silhouette fills most of its convex hull: 0.84-0.98 on the bundled scenes.
+# A mask that fills less took floor with it: 0.39-0.41 at 3 px of blur (BENCHMARKS.md §7c).
+MIN_HULL_FILL = 0.67
+
+
+def is_solid_silhouette(masks: tuple, hulls: tuple, det: Detection, k: int) -> bool:
+    """Do an object's silhouettes (``masks``, A and B) fill at least :data:`MIN_HULL_FILL` of
+    their convex hulls (``hulls``)? If not, a warning says that the object is left out.
+
+    A region that fills less is floor taken with an object, or objects merged into one;
+    the photos cannot say which. Its hull would make floor an object, so it is not
+    modelled. Its faces still vote on the epipole, so that merged objects still stop
+    the run there as before (BENCHMARKS.md §7c measures both cases).
+    """
+    fill = [m.sum() / max(h.sum(), 1) for m, h in zip(masks, hulls)]
+    if min(fill) >= MIN_HULL_FILL:
+        return True
+    det.warnings.append(f"object object{k}: its silhouette fills {fill[0]:.0%} / {fill[1]:.0%} of its convex hull "
+                        f"in A / B, needs {MIN_HULL_FILL:.0%} to be one solid (floor taken with it, or objects "
+                        "merged?); left out, so it casts no shadow")
+    return False
+
+
+def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detection,
+               skip: tuple[bool, ...] = ()) -> list[Pairing]:
+    """The flat faces of every object in both views, and their corner matchings (``detectors.faces``);
+    each matching's ``group`` is its object's index. Objects flagged in ``skip`` (layer objects,
+    modelled by :func:`object_from_layer`) are not searched for faces."""
+    pairings: list[Pairing] = []
+    for k, (ma, mb) in enumerate(regions):
+        if k < len(skip) and skip[k]:
+            det.objects.append({"id": f"object{k}", "faces": [0, 0], "face_pairs": 0})
+            continue
+        fa, fb = per_view(face_polygons, (img_a, ma), (img_b, mb))
+        found = face_pairings(fa, fb, H_ab, face_offset=pairings[-1].face + 1 if pairings else 0, group=k)
+        det.objects.append({"id": f"object{k}", "faces": [len(fa), len(fb)], "face_pairs": len({p.face for p in found}),
+                            "_faces_a": [f.polygon for f in fa], "_faces_b": [f.polygon for f in fb]})
+        pairings += found
+    det.counts["face_matchings"] = len(pairings)
+    return pairings
+
+
+def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, regions: list[tuple],
+                 pairings: list[Pairing], config: Config, det: Detection) -> np.ndarray:
+    """The epipole ``e_b``: a second plane's homology with the base plane, else the objects' face
+    corners, else off-plane descriptor matches.
+
+    Raises:
+        AutoFailure: none gives a reliable epipole.
+    """
+    H0 = planes[base].H_ab
+    for k, p in enumerate(planes):
+        if k == base:
+            continue
+        if is_second_plane(H0, p.H_ab):
+            mu, vertex, split = homology_invariant(H0, p.H_ab)
+            e_b = H0 @ vertex
+            det.epipole = {"source": f"homology of planes {planes[base].id} and {p.id}", "mu": mu, "split": split}
+            return e_b / np.linalg.norm(e_b)
+    la, lb = labels
+    ys, xs = np.nonzero(lb > 0)
+    hulls = [tuple(mask_hull(m) for m in r) for r in regions]
+    faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]), hulls=hulls)
+    unreliable = None
+    if not isinstance(faces, Failed):
+        det.epipole = {"source": "object face corners", "support": faces.support, "rival_support": faces.rival_support,
+                       "hypotheses": faces.hypotheses, "tangency_px": round(faces.tangency_px, 3),
+                       "tie_margin_px": None if not np.isfinite(faces.tie_margin_px) else round(faces.tie_margin_px, 3)}
+        unreliable = _unreliable_faces(faces, len(hulls))
+        if unreliable is None:
+            det.warnings.extend(_face_epipole_warnings(faces))
+            return faces.e_b
+    face_reason = unreliable or faces.reason
+    near_a = cv2.dilate((la > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
+    near_b = cv2.dilate((lb > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
+    _, _, m = detect_and_match(img_a, img_b, config.detect.features,
+                               FeatureOptions(max_keypoints=config.detect.max_keypoints, contrast_threshold=0.01),
+                               mask_a=near_a, mask_b=near_b)
+    need = config.detect.epipole_min_inliers
+    fit = fit_epipole_robust(H0, m.xy_a, m.xy_b, EpipoleOptions(min_inliers=need)) if len(m) else Failed("no matches")
+    det.counts["object_matches"] = len(m)
+    if isinstance(fit, Failed):
+        if unreliable is not None:
+            raise AutoFailure(f"unreliable epipole: {unreliable}; {len(m)} descriptor matches on the objects, {fit.reason}")
+        raise AutoFailure(f"unreliable epipole: no second plane gives a homology ({len(planes)} plane(s) found); "
+                          f"face corners: {face_reason}; {len(m)} descriptor matches on the objects, {fit.reason}")
+    if unreliable is not None:
+        det.warnings.append(f"epipole: the face corners' was unreliable ({unreliable}); off-plane matches used")
+    det.epipole = {"source": "off-plane matches", "inliers": int(fit.inliers.sum()), "matches": len(m),
+                   "median_residual_px": float(np.median(fit.residuals_px[fit.inliers]))}
+    return fit.e_b
+
+
+def _unreliable_faces(faces, n_objects: int) -> str | None:
+    """Why the face corners' epipole cannot be trusted, or None."""
+    per_tangent = faces.tangency_px / (2 * n_objects)
+    if per_tangent > MAX_TANGENCY_PX:
+        return (f"{faces.support} face corners agree on it, but the objects' silhouettes miss its epipolar tangents "
+                f"by {per_tangent:.1f} px on average (allows {MAX_TANGENCY_PX}); see overlay_a.png and overlay_b.png")
+    if faces.tie_margin_px < TIE_MARGIN_PX:
+        return (f"two directions more than 5 degrees apart are each supported by {faces.support} face corners, and "
+                f"the silhouettes' tangency tells them apart by only {faces.tie_margin_px:.2f} px (needs "
+                f"{TIE_MARGIN_PX}); see overlay_a.png and overlay_b.png")
+    return None
+
+
+def _face_epipole_warnings(faces) -> list[str]:
+    out = []
+    if len({p.face for p in faces.chosen}) == 1:
+        out.append(f"epipole: its {faces.support} agreeing corners all come from one face seen in both "
+                   "views; with one face a wrong corner matching cannot be outvoted")
+    if faces.rival_support >= faces.support:
+        out.append(f"epipole: a direction more than 5 degrees away is supported by {faces.rival_support} "
+                   f"face corners, as many as the chosen one ({faces.support}); the silhouettes' tangency "
+                   f"chose, by {faces.tie_margin_px:.2f} px")
+    return out
+
+
+CORNER_TOL_PX = 6.0
+TIE_MARGIN_PX = 1.0  # tangency (px) that must separate equally supported epipole directions
+MAX_TANGENCY_PX = 5.0  # mean miss per silhouette tangent; 0.4-1.5 px on the bundled scenes
+# A base point needs this fraction of the pixels outside its silhouette within the radius to be its plane's.
+TOUCH_RADIUS_PX = 6
+TOUCH_FRACTION = 0.25
+# A hidden contact corner is judged over a wider ring: the dark, untextured contact band beside
+# it is rarely confirmed as plane (6 px found 4 true corners on the bundled scenes, 9 px 9 of 10).
+HIDDEN_TOUCH_RADIUS_PX = 9
+
+
+def onto_epipolar_lines(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray) -> np.ndarray:
+    """(N, 2) each ``x_b`` moved to the nearest point of its epipolar line ``e_b x H x_a``."""
+    if not len(x_a):
+        return x_b
+    lines = np.cross(np.c_[transfer(H_ab, x_a), np.ones(len(x_a))], e_b)
+    norm = np.linalg.norm(lines[:, :2], axis=1)
+    ok = norm > 1e-12  # a base corner at the epipole's own image: leave it
+    n = lines[ok, :2] / norm[ok, None]
+    d = (np.c_[x_b[ok], np.ones(ok.sum())] * lines[ok]).sum(axis=1) / norm[ok]
+    out = x_b.copy()
+    out[ok] = x_b[ok] - d[:, None] * n
+    return out
+
+
+def touches_plane(points: np.ndarray, mask: np.ndarray, labels: np.ndarray | None, plane: int,
+                  radius: int = TOUCH_RADIUS_PX) -> np.ndarray:
+    """(N,) bool: is plane ``plane`` what the image shows just outside the silhouette near each point?
+
+    A contact point of an object with its plane has that plane beside it. A silhouette
+    vertex higher up can transfer onto the other view's outline by chance (the plane's
+    homography maps it to the plane point hidden behind the object); beside it is a
+    wall or another object. At least :data:`TOUCH_FRACTION` of the pixels outside the
+    mask within ``radius`` must be ones the plane explains (``labels``: the plane's
+    index where ``PlaneEvidence.confirmed``, else -1). A point with nothing outside
+    the mask around it, or off the image, is kept (nothing to judge by).
+    """
+    out = np.ones(len(points), bool)
+    if labels is None:
+        return out
+    h, w = mask.shape
+    for i, (x, y) in enumerate(np.rint(points)):
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        x0, x1, y0, y1 = max(int(x) - radius, 0), min(int(x) + radius + 1, w), max(int(y) - radius, 0), min(int(y) + radius + 1, h)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        outside = ~mask[y0:y1, x0:x1]
+        if outside.any():
+            out[i] = (labels[y0:y1, x0:x1][outside] == plane).mean() >= TOUCH_FRACTION
+    return out
+
+
+def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndarray, config: Config,
+                           labels: tuple | None = None, plane: int = 0) -> tuple:
+    """Silhouette polygon vertices on the plane: a vertex of A whose transfer lies on B's outline, and
+    the other way round, where the plane is seen beside them in both views (:func:`touches_plane`,
+    with ``labels`` the views' plane labels). Returns matching (N, 2) points in A and B, and the
+    two polygon fits."""
+    tol = config.detect.polygon_tol_px
+    polys = per_view(lambda m: fit_polygon(m, tol, max_vertices=24), (mask_a,), (mask_b,))
+    if any(isinstance(p, Failed) for p in polys):
+        return np.zeros((0, 2)), np.zeros((0, 2)), polys
+    pa, pb = polys[0].vertices, polys[1].vertices
+    H_ba = np.linalg.inv(H_ab)
+    ta, tb = transfer(H_ab, pa), transfer(H_ba, pb)  # each view's vertices in the other view
+    da, db = outline_distance(ta, pb), outline_distance(tb, pa)  # ... and how far off its outline
+    on_b, on_a = da < config.detect.base_px, db < config.detect.base_px
+    xa, xb = np.vstack([pa[on_b], tb[on_a]]), np.vstack([ta[on_b], pb[on_a]])
+    keep = _distinct(xa, 3.0)
+    if labels is None:
+        return xa[keep], xb[keep], polys
+    keep &= touches_plane(xa, mask_a, labels[0], plane) & touches_plane(xb, mask_b, labels[1], plane)
+    # contact corners hidden in the other view: their transfer falls inside its silhouette
+    hid_a = hidden_contacts(pa, mask_a, ta, da, mask_b, labels[0], plane, config.detect.base_px)
+    hid_b = hidden_contacts(pb, mask_b, tb, db, mask_a, labels[1], plane, config.detect.base_px)
+    xa = np.vstack([xa[keep], pa[hid_a], tb[hid_b]])
+    xb = np.vstack([xb[keep], ta[hid_a], pb[hid_b]])
+    keep = _distinct(xa, 3.0)
+    return xa[keep], xb[keep], polys
+
+
+def hidden_contacts(poly: np.ndarray, mask: np.ndarray, transferred: np.ndarray, off_outline_px: np.ndarray,
+                    other_mask: np.ndarray, labels: np.ndarray | None, plane: int, depth_px: float) -> np.ndarray:
+    """(V,) bool: silhouette vertices that look like contact corners hidden in the other view.
+
+    A contact corner is on the plane, so the plane's homography maps it to its own
+    image in the other view (``transferred``, ``off_outline_px`` from that view's
+    silhouette outline); where that view's silhouette covers the image by more than
+    ``depth_px``, the object hides the corner there and no outline matching can find
+    it. The vertex must also have its plane beside it (:func:`touches_plane`, within
+    :data:`HIDDEN_TOUCH_RADIUS_PX`). A vertex higher up maps to the plane point
+    behind it, which lies further from the other view's epipole and so usually
+    outside that silhouette (BENCHMARKS.md §7b measures what this adds).
+    """
+    if labels is None or not len(poly):
+        return np.zeros(len(poly), bool)
+    h, w = other_mask.shape
+    xi, yi = np.rint(transferred[:, 0]).astype(int), np.rint(transferred[:, 1]).astype(int)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    inside[inside] = other_mask[yi[inside], xi[inside]]
+    deep = np.asarray(off_outline_px) >= depth_px
+    return inside & deep & touches_plane(poly, mask, labels, plane, radius=HIDDEN_TOUCH_RADIUS_PX)
+
+
+def _distinct(xy: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool keeping the first of points closer than ``radius`` to an earlier one."""
+    keep = np.ones(len(xy), bool)
+    for i in range(len(xy)):
+        if keep[i] and i + 1 < len(xy):
+            keep[i + 1:] &= np.linalg.norm(xy[i + 1:] - xy[i], axis=1) >= radius
+    return keep
+
+
+# An object layer maps A's silhouette onto B's with at least this IoU to be the object's.
+LAYER_MIN_IOU = 0.5
+# A silhouette vertex the layer puts within this of B's outline (along its epipolar line)
+# takes the outline's point; the layer's own fit is good to about 2 px on its inliers.
+LAYER_REACH_PX = 12.0
+
+
+def object_layer(mask_a: np.ndarray, mask_b: np.ndarray, layers: list[FoundPlane]) -> FoundPlane | None:
+    """The object layer that maps the object's A silhouette best onto its B silhouette
+    (IoU at least :data:`LAYER_MIN_IOU`), else None."""
+    best, best_iou = None, LAYER_MIN_IOU
+    h, w = mask_b.shape
+    for layer in layers:
+        warped = cv2.warpPerspective(mask_a.astype(np.uint8), layer.H_ab, (w, h), flags=cv2.INTER_NEAREST) > 0
+        iou = (warped & mask_b).sum() / max((warped | mask_b).sum(), 1)
+        if iou >= best_iou:
+            best, best_iou = layer, iou
+    return best
+
+
+# Each piece of a layer object (a motorcycle's front wheel apart from the rest) of at least
+# this fraction of its area is a sheet of its own.
+LAYER_PIECE_FRACTION = 0.02
+
+
+def object_from_layer(k: int, silhouettes: tuple, layer: FoundPlane, H_ab: np.ndarray, e_b: np.ndarray,
+                      config: Config, det: Detection) -> SceneObject | None:
+    """An object of no flat faces, seen over a small range of depths (a layer), as a sheet.
+
+    Its "face corners" would be corners of colour patches, and its convex hull would
+    cover the floor seen through it (between a motorcycle's wheels). So it is modelled
+    by its own silhouette in A, not filled: the outline's vertices (simplified to
+    ``detect.layer_outline_px``), matched along their
+    epipolar lines onto B's outline (:func:`layer_vertices`), triangulated as a sheet
+    (:func:`detectors.silhouettes.triangulate_polygon`); vertices with less parallax than
+    ``detect.base_px`` are its base points. A light between the camera centres sees the
+    object much as the cameras do, so its silhouette is what casts the shadow.
+    """
+    name = f"object{k}"
+    record = det.objects[k]
+    min_area = LAYER_PIECE_FRACTION * silhouettes[0].sum()
+    tol = config.detect.layer_outline_px
+    pieces_a = outline_polygons(silhouettes[0], tol, min_area)
+    pieces_b = outline_polygons(silhouettes[1], tol, LAYER_PIECE_FRACTION * silhouettes[1].sum())
+    faces, start = [], 0
+    for piece in pieces_a:
+        faces += [tuple(int(i) + start for i in f) for f in triangulate_polygon(piece)]
+        start += len(piece)
+    if not faces or not pieces_b:
+        det.warnings.append(f"object {name}: its layer {layer.id} matches it, but its outline cannot be triangulated; left out")
+        return None
+    pa = np.vstack(pieces_a)
+    xb = layer_vertices(pa, pieces_b, layer, H_ab, e_b)
+    is_base = parallax_px(H_ab, pa, xb) < config.detect.base_px
+    record.update(layer=layer.id, pieces=len(pieces_a), vertices=len(pa), base=int(is_base.sum()),
+                  off_plane=int((~is_base).sum()), triangles=len(faces), _x_a=pa, _x_b=xb, _base=is_base)
+    if is_base.all():
+        det.warnings.append(f"object {name}: no vertex of its outline has parallax; left out")
+        return None
+    return SceneObject(name, 0, tuple(f"v{i}" for i in range(len(pa))), pa, xb, is_base, tuple(faces))
+
+
+def layer_vertices(poly_a: np.ndarray, poly_b, layer: FoundPlane, H_ab: np.ndarray,
+                   e_b: np.ndarray) -> np.ndarray:
+    """(V, 2) B's points of A's silhouette vertices ``poly_a``, matched along their epipolar lines
+    onto B's outline(s) ``poly_b``.
+
+    An object with no flat faces has no corners to match, but its silhouette's vertices
+    lie on their epipolar lines in B, near where the object's layer maps them, on
+    B's outline ``poly_b`` (:func:`detectors.silhouettes.outline_on_lines`).
+    """
+    near = onto_epipolar_lines(H_ab, e_b, poly_a, transfer(layer.H_ab, poly_a))
+    lines = np.cross(np.c_[transfer(H_ab, poly_a), np.ones(len(poly_a))], e_b)
+    return outline_on_lines(poly_b, lines, near, LAYER_REACH_PX)
+
+
+def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray,
+                        e_b: np.ndarray, config: Config, det: Detection, base: int = 0) -> SceneObject | None:
+    """One object: its face corners that agree with the epipole, and its silhouette's base points.
+
+    ``regions`` are the object's silhouettes with their outlines recut by colour
+    (:func:`recut_regions`). The base points are the silhouette polygon's vertices on
+    the plane; a face corner within ``detect.corner_snap_px`` of a silhouette vertex
+    takes the vertex's place (:func:`onto_silhouette_corners`). A hidden base corner
+    is not modelled; BENCHMARKS.md §7b measures what that costs.
+    """
+    name = f"object{k}"
+    record = det.objects[k]
+    # The epipole is fixed by now (by every object, or by a homology), so each object's
+    # faces may miss it by more than the voting tolerance; the B corners then move onto
+    # their epipolar lines, so that every vertex pair is consistent with e_b.
+    chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b, FaceOptions(tol_px=CORNER_TOL_PX))
+    ca, cb = merge_corners(chosen)
+    ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base)
+    if not any(isinstance(p, Failed) for p in polys):
+        ca = onto_silhouette_corners(ca, polys[0].vertices, config.detect.corner_snap_px)
+        cb = onto_silhouette_corners(cb, polys[1].vertices, config.detect.corner_snap_px)
+    cb = onto_epipolar_lines(H_ab, e_b, ca, cb)
+    off = parallax_px(H_ab, ca, cb) >= config.detect.base_px if len(ca) else np.zeros(0, bool)
+    record["_poly_a"], record["_poly_b"] = vertices_of(polys)
+    xa, xb = np.vstack([ca[off], ba]), np.vstack([cb[off], bb])
+    is_base = np.r_[np.zeros(int(off.sum()), bool), np.ones(len(ba), bool)]
+    record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()), _x_a=xa, _x_b=xb, _base=is_base)
+    if off.sum() < 1 or len(xa) < 4:
+        det.warnings.append(f"object {name}: {int(off.sum())} corners off the plane and {len(ba)} base points matched; "
+                            "a solid needs 4 vertices with at least one off the plane; left out")
+        return None
+    ids = tuple(f"v{i}" for i in range(len(xa)))
+    return SceneObject(name, 0, ids, xa, xb, is_base)
+
+
+def vertices_of(polys) -> list:
+    """Each polygon fit's vertices, or None where it failed (for the overlays)."""
+    return [None if isinstance(p, Failed) else p.vertices for p in polys]
+
+
+def onto_silhouette_corners(corners: np.ndarray, vertices: np.ndarray, radius: float) -> np.ndarray:
+    """(N, 2) ``corners`` each moved onto the nearest silhouette polygon vertex within ``radius`` px.
+
+    A face corner on the silhouette is where two face outlines and the object's outline
+    meet; the face outlines come from the image's edges inside the mask, and on blurred
+    or dark faces they stop a few pixels short of the corner. The silhouette polygon of
+    the recut mask (:func:`recut_regions`) puts its corners within about a pixel of
+    the true ones (BENCHMARKS.md §7b), so a face corner that close to one is that
+    corner. Corners inside the silhouette (a box's nearest top corner) have no vertex
+    near them and stay, and a vertex takes the nearest corner only, so that two
+    corners never become one.
+    """
+    if not radius or not len(corners) or not len(vertices):
+        return corners
+    d = np.linalg.norm(corners[:, None, :] - vertices[None, :, :], axis=2)
+    out = corners.copy()
+    taken_c, taken_v = np.zeros(len(corners), bool), np.zeros(len(vertices), bool)
+    for flat in np.argsort(d, axis=None):  # nearest pairs first; a vertex takes one corner at most
+        c, v = np.unravel_index(flat, d.shape)
+        if d[c, v] >= radius:
+            break
+        if not taken_c[c] and not taken_v[v]:
+            out[c], taken_c[c], taken_v[v] = vertices[v], True, True
+    return out
+
+
+def recut_regions(img_a: np.ndarray, img_b: np.ndarray, region: tuple, band_px: int) -> tuple:
+    """An object's two convex silhouettes, each outline recut by colour within ``band_px``
+    (:func:`detectors.regions.recut_outline`: the foot reaches the contact) and filled to
+    its convex hull again; a view whose recut loses the object keeps its silhouette."""
+    if not band_px:
+        return region
+    recut = per_view(lambda image, mask: recut_outline(image, mask, band_px), (img_a, region[0]), (img_b, region[1]))
+    return tuple(fill_convex(cut) if cut.any() else mask for cut, mask in zip(recut, region))
+
+
+def model_object(k: int, regions: tuple, labels: tuple, pair: tuple[int, int], pairings: list[Pairing],
+                 H_ab: np.ndarray, e_b: np.ndarray, config: Config, det: Detection, base: int,
+                 layer: FoundPlane | None) -> SceneObject | None:
+    """Object ``k`` (labels ``pair`` of the views' ``labels``) from its layer if one relates its
+    silhouettes (:func:`object_layer`; :func:`object_from_layer`, on the unfilled silhouettes),
+    else from its face corners (:func:`object_from_corners`)."""
+    if layer is not None:
+        silhouettes = (labels[0] == pair[0], labels[1] == pair[1])
+        return object_from_layer(k, silhouettes, layer, H_ab, e_b, config, det)
+    return object_from_corners(k, regions, pairings, H_ab, e_b, config, det, base)

@@ -1,0 +1,163 @@
+"""The plane step of the automatic run: marker groups first, then MAGSAC planes over the matches.
+
+Each marker group seeds a plane, refitted with the matches it explains; sequential
+MAGSAC fits with model selection add only the planes the evidence supports
+(``detectors.robust.fit_planes``); fits much looser than the tightest plane are object
+layers (:func:`split_layers`), not planes.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from detectors.features import FeatureOptions
+from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
+from detectors.parallel import per_view
+from detectors.registry import detect_and_match
+from detectors.robust import HomographyOptions, MultiPlaneOptions, fit_planes, is_layer, is_second_plane
+from detectors.types import Matches
+from shadow.failure import Failed
+from shadow.homography import fit_homography, transfer_error
+
+from .config import Config
+from .detection import AutoFailure, Detection
+
+__all__ = ["FoundPlane", "PLANE_POINTS", "find_planes", "split_layers"]
+
+
+def _marker_planes(img_a, img_b, det: Detection) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """(name, ids, x_a, x_b) per plane of markers seen in both views."""
+    ma, mb = per_view(detect_markers, (img_a,), (img_b,))
+    det.markers = {"a": 0 if isinstance(ma, Failed) else len(ma), "b": 0 if isinstance(mb, Failed) else len(mb)}
+    det.squares = tuple(np.zeros((0, 4, 2)) if isinstance(m, Failed) else m.corners for m in (ma, mb))
+    if isinstance(ma, Failed) or isinstance(mb, Failed) or ma.dictionary != mb.dictionary:
+        return []
+    det.markers["dictionary"] = ma.dictionary
+    names, xa, xb = marker_correspondences(ma, mb)
+    ids = np.array([int(n[1:].split("_")[0]) for n in names])
+    out = []
+    for group in group_markers_by_plane(ma, mb):
+        keep = np.isin(ids, group)
+        out.append((f"markers {','.join(map(str, group))}", np.array(names)[keep], xa[keep], xb[keep]))
+    return out
+
+
+# A plane keeps at most this many of its matches as reference points (a random subset, the
+# same for every run): its homography is fitted on all of them, and more points would only
+# slow the refinement and its bootstrap, whose cost grows with the number of points.
+PLANE_POINTS = 200
+
+
+def _spread(n: int, k: int, seed: int = 0) -> np.ndarray:
+    return np.sort(np.random.default_rng(seed).choice(n, size=k, replace=False)) if n > k else np.arange(n)
+
+
+@dataclass(frozen=True)
+class FoundPlane:
+    """A plane: its homography A -> B and reference points (detection pixels)."""
+
+    id: str
+    H_ab: np.ndarray
+    ids: tuple[str, ...]
+    x_a: np.ndarray
+    x_b: np.ndarray
+    markers: int
+    matches: int
+
+    @property
+    def residual_px(self) -> float:
+        """Median transfer error of its reference points under its homography (detection px)."""
+        return float(np.median(transfer_error(self.H_ab, self.x_a, self.x_b)))
+
+
+def split_layers(planes: list[FoundPlane]) -> tuple[list[FoundPlane], list[FoundPlane]]:
+    """(planes, layers): the fits whose residuals are far wider than the tightest plane's are
+    object layers (:func:`detectors.robust.is_layer`); marker planes and the tightest fit are
+    always planes."""
+    if len(planes) < 2:
+        return planes, []
+    tight = min(p.residual_px for p in planes)
+    loose = [p.markers == 0 and is_layer(p.residual_px, tight) for p in planes]
+    return [p for p, l in zip(planes, loose) if not l], [p for p, l in zip(planes, loose) if l]
+
+
+def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: float) -> tuple[FoundPlane, np.ndarray] | None:
+    """A marker group's plane refitted with the unclaimed matches it explains, and those matches (a mask)."""
+    H = fit_homography(xa, xb)
+    if isinstance(H, Failed):
+        return None
+    near = (transfer_error(H, matches.xy_a, matches.xy_b) < threshold) & ~claimed
+    H = fit_homography(np.concatenate([xa, matches.xy_a[near]]), np.concatenate([xb, matches.xy_b[near]]))
+    if isinstance(H, Failed):
+        return None
+    keep = np.flatnonzero(near)[_spread(int(near.sum()), PLANE_POINTS)]
+    names = tuple(ids) + tuple(f"f{i}" for i in keep)
+    return FoundPlane(name, H, names, np.concatenate([xa, matches.xy_a[keep]]), np.concatenate([xb, matches.xy_b[keep]]),
+                      len(ids) // 4, int(near.sum())), near
+
+
+def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
+                det: Detection) -> tuple[list[FoundPlane], list[FoundPlane]]:
+    """Planes: marker groups first (each refitted with the matches it explains), then MAGSAC planes;
+    and the object layers among those fits (:func:`split_layers`).
+
+    Raises:
+        AutoFailure: no plane has enough support.
+    """
+    cfg = config.detect
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the markers are found while SIFT runs: its serial parts leave a core idle
+        groups = pool.submit(_marker_planes, img_a, img_b, det) if cfg.markers else None
+        _, _, matches = detect_and_match(img_a, img_b, cfg.features,
+                                         FeatureOptions(max_keypoints=cfg.max_keypoints, contrast_threshold=cfg.contrast_threshold))
+        groups = groups.result() if groups is not None else []
+    det.counts["matches"] = len(matches)
+    claimed = np.zeros(len(matches), bool)
+    planes = []
+    if cfg.markers:
+        for name, ids, xa, xb in groups:
+            found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
+            if found is None:
+                continue
+            p, near = found
+            # one marker's four corners extrapolate poorly: it needs the matches to confirm it
+            if p.markers >= 2 or p.matches >= cfg.min_plane_inliers:
+                planes.append(p)
+                claimed |= near
+            else:  # its matches stay free for the MAGSAC planes below
+                det.warnings.append(f"plane of {name} left out: one marker, confirmed by {p.matches} matches, "
+                                    f"needs {cfg.min_plane_inliers} (detect.min_plane_inliers)")
+    rest = np.flatnonzero(~claimed)
+    fit_reason = f"{len(rest)} matches left by the markers, a plane needs {cfg.min_plane_inliers}"
+    if len(planes) < cfg.max_planes and len(rest) >= cfg.min_plane_inliers:
+        options = MultiPlaneOptions(homography=HomographyOptions(min_inliers=cfg.min_plane_inliers),
+                                    max_planes=cfg.max_planes - len(planes))
+        fits = fit_planes(matches.subset(rest), options)
+        if not isinstance(fits, Failed):
+            marker_planes = list(planes)  # fit_planes has vetted its own fits against each other
+            tightest = min((p.residual_px for p in marker_planes), default=np.inf)
+            for k, fit in enumerate(fits):
+                idx = rest[fit.inliers]
+                layer = is_layer(fit.spread_px, min(tightest, fit.spread_px))  # no homology partner needed
+                if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
+                       or (not layer and not is_second_plane(p.H_ab, fit.H_ab)) for p in marker_planes):
+                    continue  # the same plane as a marker plane, or a repeated-texture copy of it
+                sel = idx[_spread(len(idx), PLANE_POINTS)]
+                planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),
+                                         matches.xy_a[sel], matches.xy_b[sel], 0, len(idx)))
+        else:
+            fit_reason = fits.reason
+    planes, layers = split_layers(planes)
+    det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches, "residual_px": round(p.residual_px, 3)}
+                  for p in planes]
+    det.layers = [{"id": p.id, "matches": p.matches, "residual_px": round(p.residual_px, 3)} for p in layers]
+    if not planes:
+        raise AutoFailure(
+            f"no receiving plane: {det.markers.get('a', 0)} markers in A, {det.markers.get('b', 0)} in B; "
+            f"best homography: {fit_reason}")
+    for p in planes:
+        det.inliers.append((p.x_a, p.x_b))
+    return planes, layers
