@@ -2,10 +2,10 @@
 
 For each scene: ``run_auto`` on ``a.png`` and ``b.png`` with no points (the balanced
 preset), then ``pipeline.evaluate.evaluate_run`` against the rendered truth: any-shadow
-IoU and shadow-region MAE per view; each plane's homography error as the run reports
-it (the median transfer error in B over the pixels of A of the truth plane it fits
-best); the epipole's source and its direction error; the seconds per stage. A scene
-whose run fails prints the failure line.
+IoU and shadow-region MAE per view; each truth plane's homography error under the
+run's plane that fits it best (the median transfer error in B over its pixels of A,
+``evaluate_run``'s ``planes``); the epipole's source and its direction error; the
+seconds per stage. A scene whose run fails prints the failure line.
 
     python bench/auto_run.py [--scenes box_markers hard ...] [--preset balanced] [--out DIR]
 """
@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.auto import AutoFailure, run_auto  # noqa: E402
 from pipeline.config import resolve  # noqa: E402
-from pipeline.evaluate import evaluate_run, score_homography  # noqa: E402
+from pipeline.evaluate import evaluate_run  # noqa: E402
 from pipeline.scenes import list_scenes, load_scene  # noqa: E402
 
 
@@ -40,17 +40,6 @@ def _epipole_error_deg(report: dict, scene) -> float:
     return float(np.degrees(np.arccos(min(1.0, abs(d1 @ d2) / np.linalg.norm(d1) / np.linalg.norm(d2)))))
 
 
-def plane_errors_px(report: dict, scene) -> list[float]:
-    """Per plane of the run: the median transfer error (B px) of its homography against the truth
-    plane it fits best, over that truth plane's pixels of A (``pipeline.evaluate.score_homography``)."""
-    out = []
-    for plane in report["planes"]:
-        errors = [score_homography(plane["homography_ab"], truth.homography_ab, scene.truth.plane_id_a == k)["median"]
-                  for k, truth in enumerate(scene.planes) if (scene.truth.plane_id_a == k).any()]
-        out.append(min(errors, default=float("nan")))
-    return out
-
-
 def score(name: str, preset: str, out_root: Path, assignments: list[str] = ()) -> dict:
     sc = load_scene(name)
     out = out_root / name
@@ -62,8 +51,9 @@ def score(name: str, preset: str, out_root: Path, assignments: list[str] = ()) -
     row = {"scene": name, "seconds": time.perf_counter() - start, "stages": result.report.get("timings_s", {}),
            "epipole": result.report["detection"]["epipole"].get("source", "-"),
            "epipole_deg": _epipole_error_deg(result.report, sc)}
-    row["plane_px"] = plane_errors_px(result.report, sc)
-    views = evaluate_run(out, sc)["views"]
+    scored = evaluate_run(out, sc)
+    views = scored["views"]
+    row["plane_px"] = [p.get("median", float("nan")) for p in scored["planes"].values()]
     for v in "ab":
         row[f"iou_{v}"], row[f"mae_{v}"] = views[v]["iou_shadow"], views[v]["mae_shadow"]
     return row

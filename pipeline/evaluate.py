@@ -109,7 +109,9 @@ def evaluate_run(out_dir, scene) -> dict:
     """Score the run in `out_dir` against `scene` (a pipeline.scenes.Scene).
 
     Returns {"scene", "out_dir", "views": {v: scores}, "baseline_point_b": {v: scores},
-    "planes": {plane id: transfer error dict or {"missing": True}}}."""
+    "planes": {plane id: transfer error dict or {"missing": True}}}: each truth plane is
+    scored under the run's plane of the same id, else under the one of the run's other
+    planes that fits it best (``found_as`` names it)."""
     out_dir = Path(out_dir)
     vis, report = _load_run(out_dir, (scene.height, scene.width))
     result = {"scene": scene.name, "out_dir": str(out_dir), "views": {}, "baseline_point_b": {}, "planes": {}}
@@ -127,20 +129,32 @@ def evaluate_run(out_dir, scene) -> dict:
     for p in report.get("planes", []) or []:
         if isinstance(p, dict) and "id" in p and p.get("homography_ab") is not None:
             pred_planes[str(p["id"])] = p["homography_ab"]
-    plane_id_a = tr.plane_id_a
-    for k, pl in enumerate(scene.planes):
-        if pl.id not in pred_planes:
-            result["planes"][pl.id] = {"missing": True}
-            continue
-        if plane_id_a is not None:
-            mask = plane_id_a == k
-        else:
-            mask = np.ones((scene.height, scene.width), bool)
-        result["planes"][pl.id] = score_homography(pred_planes[pl.id], pl.homography_ab, mask)
-    extra = sorted(set(pred_planes) - set(scene.plane_ids))
+    result["planes"], extra = _match_planes(scene, pred_planes)
     if extra:
         result["unmatched_planes"] = extra
     return result
+
+
+def _match_planes(scene, pred_planes: dict) -> tuple[dict, list[str]]:
+    """Each truth plane's transfer error under the run's plane of the same id, else under the
+    run's remaining plane that fits its pixels best (an automatic run names its planes after
+    what found them: ``markers 0,1``, ``plane1``); and the run's planes left unmatched."""
+    masks = [scene.truth.plane_id_a == k if scene.truth.plane_id_a is not None
+             else np.ones((scene.height, scene.width), bool) for k in range(len(scene.planes))]
+    left = dict(pred_planes)
+    out = {pl.id: score_homography(left.pop(pl.id), pl.homography_ab, masks[k])
+           for k, pl in enumerate(scene.planes) if pl.id in pred_planes}
+    for k, pl in enumerate(scene.planes):
+        if pl.id in out:
+            continue
+        scores = {pid: score_homography(H, pl.homography_ab, masks[k]) for pid, H in left.items()}
+        best = min(scores, key=lambda pid: scores[pid]["median"], default=None)
+        if best is None:
+            out[pl.id] = {"missing": True}
+        else:
+            out[pl.id] = {**scores[best], "found_as": best}
+            left.pop(best)
+    return {pl.id: out[pl.id] for pl in scene.planes}, sorted(left)
 
 
 def _f(x, nd=4):
@@ -173,7 +187,8 @@ def format_table(result: dict) -> str:
         if s.get("missing"):
             lines.append(f"{pid:<16}{'(not in report)':>24}")
         else:
-            lines.append(f"{pid:<16}" + "".join(f"{_f(s[c], 3):>12}" for c in ("mean", "median", "max", "n")))
+            found = f"  (the run's {s['found_as']})" if "found_as" in s else ""
+            lines.append(f"{pid:<16}" + "".join(f"{_f(s[c], 3):>12}" for c in ("mean", "median", "max", "n")) + found)
     if result.get("unmatched_planes"):
         lines.append(f"planes in the report but not in the scene: {', '.join(result['unmatched_planes'])}")
     return "\n".join(lines)

@@ -57,3 +57,24 @@ def test_score_homography_by_hand():
     # projective scale of H does not matter
     assert score_homography(7 * Ht, Ht, mask)["max"] == pytest.approx(0.0)
     assert score_homography(Hp, Ht, np.zeros((4, 5), bool))["n"] == 0
+
+
+def test_planes_named_by_the_run_are_matched_to_the_truth_planes_they_fit():
+    """An automatic run names its planes after what found them ("markers 0,1", "plane1"): each
+    truth plane is scored under the run's plane that fits it best, and an extra one is listed."""
+    from pipeline.evaluate import _match_planes
+    from pipeline.scenes import load_scene
+
+    sc = load_scene("slab")
+    shift = np.array([[1.0, 0, 0.5], [0, 1, 0], [0, 0, 1]])  # 0.5 px right in B
+    pred = {"plane1": (shift @ sc.planes[1].homography_ab).tolist(), "markers 0": sc.planes[0].homography_ab.tolist(),
+            "plane2": np.eye(3).tolist()}
+    planes, extra = _match_planes(sc, pred)
+    assert list(planes) == sc.plane_ids
+    assert planes[sc.planes[0].id]["found_as"] == "markers 0" and planes[sc.planes[0].id]["median"] < 1e-9
+    assert planes[sc.planes[1].id]["found_as"] == "plane1"
+    assert planes[sc.planes[1].id]["median"] == pytest.approx(0.5, abs=1e-6)
+    assert extra == ["plane2"]
+    same_ids = {p.id: p.homography_ab.tolist() for p in sc.planes}
+    planes, extra = _match_planes(sc, same_ids)
+    assert not extra and all("found_as" not in s for s in planes.values())

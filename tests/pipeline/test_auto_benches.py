@@ -51,16 +51,6 @@ def test_epipole_error_is_zero_for_the_true_epipole_and_90_for_a_turned_one():
     assert np.isnan(auto_run._epipole_error_deg({}, sc))
 
 
-def test_plane_error_is_zero_for_the_true_homographies_and_grows_with_a_shift():
-    auto_run = _load("auto_run")
-    sc = load_scene("slab")
-    report = {"planes": [{"homography_ab": p.homography_ab.tolist()} for p in sc.planes]}
-    assert np.allclose(auto_run.plane_errors_px(report, sc), 0.0, atol=1e-9)
-    shifted = np.array([[1.0, 0, 2.0], [0, 1, 0], [0, 0, 1]]) @ sc.planes[0].homography_ab  # 2 px right in B
-    errors = auto_run.plane_errors_px({"planes": [{"homography_ab": shifted.tolist()}]}, sc)
-    assert 1.0 < errors[0] <= 2.0 + 1e-9  # the other plane may fit it a little better
-
-
 def test_degradation_run_one_reports_a_failure_line(tmp_path, degradation):
     """Blur of 6 px: no plane is found, and the row carries the failure, not a score (at 3 px the
     default contrast threshold of 0.01 still finds the ground)."""
