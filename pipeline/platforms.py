@@ -4,15 +4,14 @@ A slab or a low table on the floor shows its top as a plane of its own. Two thin
 follow, and the automatic run needs both, or the platform casts no shadow and its plane
 covers the whole image:
 
-* **The top plane is bounded.** Two planes meet in a line, and the homology between
-  them (``H_j^-1 H_i``, in A) has that line as its axis. On one side of the axis plane
-  i is nearer the cameras, and on the other side plane j is. A room's floor and wall
-  meet inside the image, and a z-buffer over the two unbounded planes shows each where
-  it is seen. A platform's top is parallel to the floor, or nearly so, and the axis
-  lies beyond the image (:func:`axis_misses_image`). One of the two is then nearer
-  at every pixel; the top is the nearer when it is raised, not sunk (a pit), which
-  :func:`parallax_side` tells. The top then needs its region (:func:`plane_region`),
-  its image polygon in both views.
+* **The top plane is bounded.** Two planes meet in a line, and on either side of it a
+  different one is nearer the cameras. A room's floor and wall meet inside the image,
+  along the wall region's edge, and a z-buffer over the two unbounded planes shows each
+  where it is seen. A platform's top is parallel to the floor, or nearly so: around its
+  region its plane is still above the floor, where the floor is seen
+  (:func:`stays_on_its_side`), so it must end at the region's edge; it is raised, not
+  sunk (a pit), which :func:`parallax_side` tells. The top then needs its region
+  (:func:`plane_region`), its image polygon in both views.
 * **The platform is an object.** Its top corners are the region polygon's vertices,
   and B's are exact through the top's homology. Its base points are where its outline
   meets the supporting plane: the silhouette is the top region and the untextured side
@@ -36,7 +35,7 @@ from .detection import Detection
 from .objects import recut_regions, silhouette_base_points, vertices_of
 from .planes import FoundPlane
 
-__all__ = ["homology_axis", "axis_misses_image", "plane_region", "touches_border", "parallax_side",
+__all__ = ["stays_on_its_side", "plane_region", "touches_border", "parallax_side",
            "platform_silhouette", "outside_top", "top_polygon", "find_platforms", "platform_object"]
 
 # Confirmed pixels of a platform's top lie in strands (the plane test needs texture); closing
@@ -56,24 +55,36 @@ TOP_TOL_PX = 3.0
 TOP_MAX_VERTICES = 12
 
 
-def homology_axis(H_i: np.ndarray, H_j: np.ndarray) -> np.ndarray:
-    """(3,) the line of A where planes i and j meet: the axis of the homology ``G = H_j^-1 H_i``.
+def stays_on_its_side(H_top: np.ndarray, H_below: np.ndarray, e_b: np.ndarray, region: np.ndarray,
+                      around: np.ndarray) -> bool:
+    """Does plane ``top``, carried on over the pixels ``around`` its ``region`` (where plane
+    ``below`` is seen), stay on the side of ``below`` that it is on inside the region?
 
-    ``G`` fixes every point of the line, so as a line map ``G^T a = mu a``; ``mu`` is the
-    eigenvalue of ``G`` that differs from the other two, which are equal up to noise.
+    Two planes meet in a line, and on either side of it a different one is nearer the
+    cameras. A wall meets the floor along its region's lower edge; past that edge the
+    wall's plane runs under the floor, so unbounded planes already show each where it is
+    seen. A slab's top meets the floor far away, if anywhere: around its region the top's
+    plane is still above the floor, where the floor is seen, so the top must end at its
+    region's edge. The sides come from :func:`parallax_side` on A's pixels and their
+    transfers by ``H_top``, the majority inside against at least :data:`RING_SIDE_FRACTION`
+    of the pixels around. This is judged next to the region, where it matters: where
+    the meeting line lies, the homology of two nearly parallel planes cannot tell
+    (at ``detect.max_side`` 400 the slab's axis crossed the image).
     """
-    G = np.linalg.solve(H_j, H_i)
-    values, vectors = np.linalg.eig(G.T)
-    apart = [min(abs(values[k] - values[m]) for m in range(3) if m != k) for k in range(3)]
-    return np.real(vectors[:, int(np.argmax(apart))])
+    inside = np.argwhere(region)[::97, ::-1].astype(float)  # a sample of the pixels
+    ring = np.argwhere(around)[::7, ::-1].astype(float)
+    if not len(inside) or not len(ring):
+        return False
+    side = np.sign(np.sum(parallax_side(H_below, inside, transfer(H_top, inside), e_b)))
+    return bool(side != 0 and np.mean(parallax_side(H_below, ring, transfer(H_top, ring), e_b) == side)
+                >= RING_SIDE_FRACTION)
 
 
-def axis_misses_image(line: np.ndarray, shape: tuple[int, int]) -> bool:
-    """Is the line outside the image rectangle (all four corners on one side)?"""
-    h, w = shape
-    corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, h - 0.5, 1], [-0.5, h - 0.5, 1]])
-    side = corners @ line
-    return bool((side > 0).all() or (side < 0).all())
+# stays_on_its_side: the share of the pixels around a top's region at which its plane must
+# stay on its inside's side of the plane seen there (at most a few noisy pixels may not)
+RING_SIDE_FRACTION = 0.9
+# ... and how far around the region those pixels are (as detectors.regions.plane_around)
+RING_PX = 9
 
 
 def _largest(mask: np.ndarray) -> np.ndarray:
@@ -152,13 +163,13 @@ def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane
     """Planes that are the tops of platforms (``pipeline.platforms``): ``{(k, j): (top polygons
     (A, B), silhouettes (A, B))}`` for plane ``k`` standing on plane ``j``.
 
-    Plane ``k`` is a platform's top when the line where it meets plane ``j`` lies beyond
-    both images (so one of the two is nearer at every pixel), its region stays inside
-    both images, plane ``j`` is the commonest confirmed plane around it in A, and it
-    is raised above ``j``, not sunk below it (a pit's floor): its points' parallax from
-    ``j`` lies on the side of the modelled objects' corners from their own plane
-    (:func:`pipeline.platforms.parallax_side`). With no object to compare with, a plane
-    inside another is taken as raised.
+    Plane ``k`` is a platform's top when its region stays inside both images, plane ``j``
+    is the commonest confirmed plane around it in A, plane ``k`` carried on over ``j``
+    around its region stays on the side of ``j`` it is on inside
+    (:func:`stays_on_its_side`: so it must end there), and it is raised above ``j``, not
+    sunk below it (a pit's floor): its points' parallax from ``j`` lies on the side of the
+    modelled objects' corners from their own plane (:func:`pipeline.platforms.parallax_side`).
+    With no object to compare with, a plane inside another is taken as raised.
     """
     out = {}
     if len(planes) < 2 or det.confirmed_labels is None or det.undecided is None:
@@ -168,30 +179,29 @@ def find_platforms(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane
     above = np.concatenate([parallax_side(planes[base].H_ab, xa, xb, e_b) for xa, xb in corners]) \
         if corners else np.zeros(0)
     for k in range(len(planes)):
-        for j in range(len(planes)):
-            if j != k and (found := _platform_top(k, j, (img_a, img_b), planes, above, e_b, det)) is not None:
-                out[(k, j)] = found
-                break
+        if (found := _platform_top(k, (img_a, img_b), planes, above, e_b, det)) is not None:
+            out[found[0]] = found[1]
     return out
 
 
-def _platform_top(k: int, j: int, images: tuple, planes: list[FoundPlane], above: np.ndarray, e_b: np.ndarray,
+def _platform_top(k: int, images: tuple, planes: list[FoundPlane], above: np.ndarray, e_b: np.ndarray,
                   det: Detection) -> tuple | None:
-    """Plane ``k`` as a platform's top on plane ``j`` (:func:`find_platforms`' tests): its top
-    polygons (A, B) and the platform's silhouettes (A, B), or None."""
-    top, below = planes[k], planes[j]
-    axis_a = homology_axis(top.H_ab, below.H_ab)
-    axis_b = np.linalg.solve(top.H_ab.T, axis_a)  # the same line in B (it lies on plane k)
-    if not (axis_misses_image(axis_a, images[0].shape[:2]) and axis_misses_image(axis_b, images[1].shape[:2])):
-        return None
+    """Plane ``k`` as a platform's top (:func:`find_platforms`' tests): ``((k, j), (its top
+    polygons (A, B), the platform's silhouettes (A, B)))`` with ``j`` the plane it stands
+    on, or None."""
     # an object on the top agrees with the top's plane near its foot: its pixels, and
     # 2 px beside them (the cut's outline tolerance), are not the top's
     regions = tuple(plane_region(np.where(dilated(lab > 0, 2), -1, c), k)
                     for c, lab in zip(det.confirmed_labels, det.labels))
     if not all(r.any() for r in regions) or any(touches_border(r) for r in regions):
         return None
-    if plane_around(regions[0], det.confirmed_labels[0]) != j:
+    j = plane_around(regions[0], det.confirmed_labels[0], RING_PX)
+    if j < 0 or j == k:
         return None
+    top, below = planes[k], planes[j]
+    around = dilated(regions[0], RING_PX) & ~regions[0] & (det.confirmed_labels[0] == j)
+    if not stays_on_its_side(top.H_ab, below.H_ab, e_b, regions[0], around):
+        return None  # the planes meet beside it (a wall on the floor): both stay unbounded
     inside = np.argwhere(regions[0])[::97, ::-1].astype(float)  # a sample of the top's pixels
     side = parallax_side(below.H_ab, inside, transfer(top.H_ab, inside), e_b)
     if len(above) and np.median(side) * np.median(above) < 0:
@@ -206,7 +216,7 @@ def _platform_top(k: int, j: int, images: tuple, planes: list[FoundPlane], above
                             f"at most {TOP_MAX_VERTICES} vertices fits its region; its top is left unbounded")
         return None
     sils = tuple(platform_silhouette(r, u, local_texture(im)) for r, u, im in zip(regions, det.undecided, images))
-    return (poly.vertices, transfer(top.H_ab, poly.vertices)), sils
+    return (k, j), ((poly.vertices, transfer(top.H_ab, poly.vertices)), sils)
 
 
 def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], order: list[int], config: Config,

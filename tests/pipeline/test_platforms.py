@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from detectors.regions import plane_around
-from pipeline.platforms import (axis_misses_image, homology_axis, outside_top, parallax_side, plane_region,
-                                platform_silhouette, touches_border)
+from pipeline.platforms import (outside_top, parallax_side, plane_region, platform_silhouette, stays_on_its_side,
+                                touches_border)
 from tests.detectors.det_synth import rig
 
 
@@ -20,21 +20,36 @@ def _plane_homography(r, origin, e1, e2):
     return H / H[2, 2]
 
 
-def test_a_raised_parallel_plane_meets_the_floor_beyond_the_image_and_a_wall_inside_it():
+def _image_mask(r, world_polygon, shape=(240, 320)):
+    """(H, W) bool: the A pixels inside the image of a planar world polygon."""
+    import cv2
+
+    K, R, t = r.cam_a
+    p = np.stack([K @ (R @ X + t) for X in world_polygon])
+    mask = np.zeros(shape, np.uint8)
+    cv2.fillPoly(mask, [np.rint(p[:, :2] / p[:, 2:]).astype(np.int32)], 1)
+    return mask > 0
+
+
+def test_a_raised_top_stays_above_the_floor_around_it_and_a_wall_does_not():
+    """Around a slab's top (20 cm up) the top's plane is still above the floor, so the top must
+    end at its region's edge; past a wall's lower edge the wall's plane runs under the floor."""
     r = rig((320, 240))
     x, y, z = np.eye(3)
     floor = _plane_homography(r, np.zeros(3), x, y)
-    top = _plane_homography(r, np.array([0, 0, 0.2]), x, y)  # a slab's top, 20 cm up
-    wall = _plane_homography(r, np.array([0, 0.5, 0]), x, z)  # a wall across the floor's middle
-    assert axis_misses_image(homology_axis(top, floor), (240, 320))
-    assert axis_misses_image(homology_axis(floor, top), (240, 320))
-    line = homology_axis(wall, floor)
-    assert not axis_misses_image(line, (240, 320))
-    # the axis is where the wall meets the floor: the image of the world line y = 0.5, z = 0
-    K, R, t = r.cam_a
-    for X in (np.array([-0.5, 0.5, 0]), np.array([0.5, 0.5, 0])):
-        p = K @ (R @ X + t)
-        assert abs(line @ p) / np.linalg.norm(line[:2]) / p[2] < 1e-6
+    K, R, t = r.cam_b
+    e_b = K @ (R @ r.centre("a") + t)
+    top = _plane_homography(r, np.array([0, 0, 0.2]), x, y)
+    square = [np.array([u, v, 0.2]) for u, v in ((-0.2, -0.2), (0.2, -0.2), (0.2, 0.2), (-0.2, 0.2))]
+    region = _image_mask(r, square)
+    ring = _image_mask(r, [np.array([2 * X[0], 2 * X[1], 0.0]) for X in square]) & ~region
+    assert region.any() and ring.any()
+    assert stays_on_its_side(top, floor, e_b, region, ring)
+    wall = _plane_homography(r, np.array([0, 0.3, 0]), x, z)  # a wall standing on the floor's y = 0.3 line
+    wall_region = _image_mask(r, [np.array([u, 0.3, h]) for u, h in ((-0.4, 0.0), (0.4, 0.0), (0.4, 0.3), (-0.4, 0.3))])
+    in_front = _image_mask(r, [np.array([u, v, 0.0]) for u, v in ((-0.4, 0.0), (0.4, 0.0), (0.4, 0.3), (-0.4, 0.3))])
+    assert wall_region.any() and (in_front & ~wall_region).any()
+    assert not stays_on_its_side(wall, floor, e_b, wall_region, in_front & ~wall_region)
 
 
 def test_parallax_side_tells_raised_points_from_sunken_ones():
@@ -114,8 +129,8 @@ def test_base_points_lie_outside_the_top():
 
 def test_the_slab_is_modelled_as_a_platform_and_casts_its_shadow(tmp_path):
     """The bundled slab: the slab's top is found as a plane, bounded by its region, and the slab
-    as an object on the ground (BENCHMARKS.md §7b: 0.900 / 0.917 any-shadow IoU; before, 0.344 /
-    0.458, with only the box on it modelled)."""
+    as an object on the ground (BENCHMARKS.md §7b: 0.922 / 0.942 any-shadow IoU; before
+    platforms, 0.344 / 0.458, with only the box on it modelled)."""
     from pipeline.auto import run_auto
     from pipeline.config import resolve
     from pipeline.evaluate import evaluate_run
@@ -134,6 +149,22 @@ def test_the_slab_is_modelled_as_a_platform_and_casts_its_shadow(tmp_path):
     views = evaluate_run(tmp_path / "out", sc)["views"]
     for v in "ab":
         assert views[v]["iou_shadow"] > 0.85 and views[v]["mae_shadow"] < 0.08, views[v]
+
+
+def test_the_slab_is_a_platform_at_a_low_detection_resolution_too(tmp_path):
+    """At detect.max_side 400 the homology of the top and the ground put their meeting line
+    across the image, and the top was taken as unbounded (0.32 / 0.44 any-shadow IoU, no
+    warning). Judged around the top's region, it is bounded there (0.70 / 0.58)."""
+    from pipeline.auto import run_auto
+    from pipeline.config import resolve
+    from pipeline.evaluate import evaluate_run
+    from pipeline.scenes import load_scene
+
+    sc = load_scene("slab")
+    result = run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve(assignments=["detect.max_side=400"]))
+    assert [o["id"] for o in result.report["detection"]["objects"]] == ["object0", "platform0"]
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.5
 
 
 @pytest.mark.parametrize("name", ["room_corner", "box_markers"])
