@@ -310,8 +310,20 @@ class _Corners:
 
 
 def _hypotheses(H_ab: np.ndarray, pairings: list[Pairing], max_pairs: int, rng: np.random.Generator) -> np.ndarray:
-    """Epipoles from single pairings and from two pairings of different faces."""
-    lines = [parallax_lines(H_ab, p.x_a[p.off], p.x_b[p.off]) for p in pairings]
+    """Epipoles from single pairings and from two pairings of different faces.
+
+    Each is the least-squares meet of the pairings' parallax lines, each line weighted by
+    its corner's parallax, as :func:`_refit` weights them: a corner's distance to its
+    epipolar line is its parallax times the sine of its line's angle to the true one, so
+    the weighted meet nearly minimizes the pixel residuals that the support counts. Unweighted,
+    a corner a few pixels off the plane (a base corner the outline fit put 3-10 px from
+    the contact) has a line that points anywhere, and it tilts the meet as much as a
+    corner of 75 px parallax: the long corners then miss by more than ``tol_px``, and no
+    hypothesis near the true epipole has any support (multi_objects with noise of sd 8:
+    none of 2228 did, under 15 corners that agree with the cameras' epipole within 3 px).
+    """
+    lines = [parallax_lines(H_ab, p.x_a[p.off], p.x_b[p.off]) * parallax_px(H_ab, p.x_a[p.off], p.x_b[p.off])[:, None]
+             for p in pairings]
     width = max(len(x) for x in lines)
     singles = np.zeros((len(lines), 2 * width, 3))
     for i, ln in enumerate(lines):

@@ -236,3 +236,58 @@ def test_the_refit_never_loses_a_hypothesis_support():
             errors.append(_angle(fit.e_b, e_true, centre))
     assert found >= 20
     assert np.median(errors) < 4.0  # 1.2 px corner noise on a 40 px box
+
+
+def _two_boxes_with_lifted_base_corners(seed: int, along_px: float = 7.0, off_px: float = 2.4):
+    """The side faces of two boxes (0.3 px corner noise), each base corner of B fitted ``along_px``
+    up its true epipolar line and ``off_px`` off it (alternating sides), as outline fits of blurred or
+    noisy contacts put them: within the 3 px tolerance of the cameras' epipole, but with parallax
+    lines that point anywhere."""
+    from detectors.faces import Face
+
+    scene = make_scene("two_boxes", seed=seed, size=(640, 480))
+    H = _ground_homography(scene)
+    e = np.append(scene.cameras[1].project(scene.cameras[0].centre[None])[0], 1.0)
+    e /= np.linalg.norm(e)
+    rng = np.random.default_rng(seed)
+    pairings = []
+    for k, box in enumerate(scene.objects):
+        va, vb = (c.project(box.vertices) + rng.normal(0, 0.3, (8, 2)) for c in scene.cameras)
+        for i in range(4):
+            h = transfer(H, va[i:i + 1])[0]
+            line = np.cross(np.append(h, 1.0), e)
+            n = line[:2] / np.linalg.norm(line[:2])
+            up = np.array([-n[1], n[0]]) * np.sign(np.array([-n[1], n[0]]) @ (vb[i + 4] - vb[i]))
+            vb[i] = h + along_px * up + off_px * (-1) ** i * n
+        fa, fb = [], []
+        for j, f in enumerate(box.faces[2:]):  # the sides seen by both cameras
+            X = box.vertices[list(f)]
+            normal = np.cross(X[1] - X[0], X[2] - X[0])
+            normal *= np.sign(normal @ (X.mean(axis=0) - box.vertices.mean(axis=0)))
+            if all(normal @ (c.centre - X[0]) > 0 for c in scene.cameras):
+                colour = np.array([40.0 * j + 150 * k, 120, 130])
+                fa.append(Face(va[list(f)], colour))
+                fb.append(Face(vb[list(f)], colour))
+        pairings += face_pairings(fa, fb, H, face_offset=pairings[-1].face + 1 if pairings else 0, group=k)
+    centre = np.mean([scene.cameras[1].project(o.vertices).mean(axis=0) for o in scene.objects], axis=0)
+    return H, pairings, e, centre
+
+
+def test_hypotheses_weight_corners_by_parallax():
+    """A base corner a few px off the plane has a parallax line in any direction; in an unweighted
+    meet it tilts the epipole as much as a top corner does, the top corners then miss by more than
+    3 px and no hypothesis near the true epipole has support (multi_objects with noise of sd 8
+    failed so). Weighted by parallax, as the refit is, the meets find it: unweighted, none of these
+    20 scenes came within 2 degrees of it, nor reached the support the cameras' epipole has."""
+    from detectors.faces import _Corners
+
+    near, full = 0, 0
+    for seed in range(20):
+        H, pairings, e_true, centre = _two_boxes_with_lifted_base_corners(seed)
+        truth_support = _Corners(H, pairings).support(e_true[None], FaceOptions().tol_px)[0]
+        fit = epipole_from_faces(H, pairings, centre)
+        if isinstance(fit, Failed):
+            continue
+        near += _angle(fit.e_b, e_true, centre) < 2.0
+        full += fit.support >= truth_support
+    assert near >= 12 and full >= 8  # 14 and 10 of 20

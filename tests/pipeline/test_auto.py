@@ -140,8 +140,10 @@ def _blurred_pair(scene, sigma: float, folder) -> list:
 
 
 def test_blurred_pair_fails_clearly_instead_of_a_wrong_shadow(tmp_path, capsys):
-    """Gaussian blur of 2 px merges the objects' faces: the face corners then agree on a wrong
-    epipole that the silhouettes' tangency rejects (BENCHMARKS.md §7c). Exit 4, one line."""
+    """Gaussian blur of 2 px: the cut takes blobs of floor with the cube, whose silhouette's tangents
+    then miss even the cameras' epipole by 47 px. The face corners find that epipole (0.3 degrees
+    off; before their hypotheses were weighted by parallax they agreed on one 83 degrees off), but
+    the silhouettes cannot confirm it, and the run stops (BENCHMARKS.md §7c). Exit 4, one line."""
     paths = _blurred_pair(load_scene("multi_objects"), 2.0, tmp_path)
     out = tmp_path / "out"
     assert main(["run", str(paths[0]), str(paths[1]), "--out", str(out)]) == EXIT_DETECTION_FAILED
@@ -243,6 +245,31 @@ def test_a_region_filling_little_of_its_hull_is_left_out_with_a_warning():
     assert not det.warnings
     assert not is_solid_silhouette((square, ring), (fill_convex(square), fill_convex(ring)), det, 1)
     assert len(det.warnings) == 1 and "object1" in det.warnings[0] and "100% / 44%" in det.warnings[0]
+
+
+def test_noisy_photos_give_the_face_corners_epipole(tmp_path):
+    """multi_objects with sensor noise of sd 8 (bench/auto_degradation.py's pair): 15 face corners of
+    three objects agree with the cameras' epipole within 3 px, but no unweighted hypothesis came
+    near it and 6 corners of one face chose a direction 8 degrees off, which the tangency
+    rejected. With the hypotheses weighted by parallax the run completes on the right epipole."""
+    from pipeline.auto import run_auto
+    from pipeline.stability import degrade
+
+    sc = load_scene("multi_objects")
+    paths = []
+    for k, src in enumerate((sc.image_a_path, sc.image_b_path)):
+        paths.append(tmp_path / f"{'ab'[k]}.png")
+        cv2.imwrite(str(paths[-1]), degrade(cv2.imread(str(src)), "noise", 8.0, seed=k))
+    result = run_auto(paths[0], paths[1], tmp_path / "out", resolve())
+    epipole = result.report["detection"]["epipole"]
+    assert epipole["source"] == "object face corners" and epipole["support"] >= 12
+    e = np.asarray(result.report["epipole_b"], float)
+    truth = np.append(sc.cameras["b"].project(sc.cameras["a"].centre[None])[0], 1.0)
+    c = np.array([sc.width / 2, sc.height / 2])
+    d1, d2 = e[:2] - c * e[2], truth[:2] - c * truth[2]
+    assert np.degrees(np.arccos(min(1.0, abs(d1 @ d2) / np.linalg.norm(d1) / np.linalg.norm(d2)))) < 2.0
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.85  # 0.896 / 0.865
 
 
 def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
