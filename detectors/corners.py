@@ -23,7 +23,7 @@ from .features import check_mask, to_gray
 from .masks import window
 from .types import Polygon
 
-__all__ = ["CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon", "outline_distance"]
+__all__ = ["nearest_edge", "CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon", "outline_distance"]
 
 
 @dataclass(frozen=True)
@@ -130,15 +130,25 @@ def _densify(poly: np.ndarray, step_px: float) -> np.ndarray:
     return poly[edge] + (k / counts[edge])[:, None] * (nxt - poly)[edge]
 
 
-def outline_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """(N,) exact distance of (N, 2) points to the closed (V, 2) polygon outline."""
+def _edge_distances_sq(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """(N, V) squared distance of (N, 2) points to each edge ``k -> k+1`` of the closed (V, 2) polygon."""
     a, b = poly, np.roll(poly, -1, axis=0)
     abx, aby = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
     # per coordinate, (N, V): a polygon fit asks this ~100 times per mask
     px, py = points[:, 0, None] - a[None, :, 0], points[:, 1, None] - a[None, :, 1]
     t = np.clip((px * abx + py * aby) / np.maximum(abx * abx + aby * aby, 1e-12), 0, 1)
     dx, dy = px - t * abx, py - t * aby
-    return np.sqrt((dx * dx + dy * dy).min(axis=1))
+    return dx * dx + dy * dy
+
+
+def outline_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """(N,) exact distance of (N, 2) points to the closed (V, 2) polygon outline."""
+    return np.sqrt(_edge_distances_sq(points, poly).min(axis=1))
+
+
+def nearest_edge(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """(N,) index ``k`` of the edge ``k -> k+1`` of the closed (V, 2) polygon nearest each (N, 2) point."""
+    return np.argmin(_edge_distances_sq(points, poly), axis=1)
 
 
 class _Boundary:

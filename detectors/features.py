@@ -193,18 +193,22 @@ def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
 
 
 def _mutual(cost: np.ndarray, nn_ab: np.ndarray, c1: np.ndarray) -> np.ndarray:
-    """(Na,) bool: A's keypoint ``i`` is also the nearest of ``nn_ab[i]`` among A's keypoints.
+    """(Na,) bool: A's keypoint ``i`` is also the nearest of ``nn_ab[i]`` among A's keypoints,
+    as ``np.argmin(cost, axis=0)[nn_ab] == arange(Na)``: where several rows tie for a
+    column's minimum, only the first is its nearest.
 
     By the columns' minima (a row-wise reduction) rather than their argmin, which numpy
-    computes across the rows, 4x slower on 4000 x 4000. Where several keypoints of A tie
-    for one of B's, the first is kept, as ``argmin`` would.
+    computes across the rows, 4x slower on 4000 x 4000; only the columns whose minimum
+    is tied (integer Hamming distances tie often) look up their first row.
     """
     low = cost.min(axis=0)
-    mutual = c1 <= low[nn_ab]
-    idx = np.flatnonzero(mutual)
-    _, first = np.unique(nn_ab[idx], return_index=True)
-    out = np.zeros(len(nn_ab), bool)
-    out[idx[first]] = True
+    out = c1 <= low[nn_ab]
+    ties = np.count_nonzero(cost == low[None], axis=0) > 1
+    tied = np.flatnonzero(out & ties[nn_ab])
+    if len(tied):
+        cols = np.unique(nn_ab[tied])
+        first = np.argmax(cost[:, cols] == low[cols][None], axis=0)  # the first row at each minimum
+        out[tied] = first[np.searchsorted(cols, nn_ab[tied])] == tied
     return out
 
 

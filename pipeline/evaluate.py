@@ -22,6 +22,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 UMBRA = 0.5
 SHADOW = 0.98
@@ -110,8 +111,8 @@ def evaluate_run(out_dir, scene) -> dict:
 
     Returns {"scene", "out_dir", "views": {v: scores}, "baseline_point_b": {v: scores},
     "planes": {plane id: transfer error dict or {"missing": True}}}: each truth plane is
-    scored under the run's plane of the same id, else under the one of the run's other
-    planes that fits it best (``found_as`` names it)."""
+    scored under the run's plane of the same id, else under the run's plane assigned to it
+    (:func:`_match_planes`; ``found_as`` names it)."""
     out_dir = Path(out_dir)
     vis, report = _load_run(out_dir, (scene.height, scene.width))
     result = {"scene": scene.name, "out_dir": str(out_dir), "views": {}, "baseline_point_b": {}, "planes": {}}
@@ -135,26 +136,36 @@ def evaluate_run(out_dir, scene) -> dict:
     return result
 
 
+# A truth plane is matched to a plane of the run only if that plane transfers its pixels
+# within this (median, B px): a run that missed a plane must not be scored on another's.
+MATCH_PX = 10.0
+
+
 def _match_planes(scene, pred_planes: dict) -> tuple[dict, list[str]]:
     """Each truth plane's transfer error under the run's plane of the same id, else under the
-    run's remaining plane that fits its pixels best (an automatic run names its planes after
-    what found them: ``markers 0,1``, ``plane1``); and the run's planes left unmatched."""
+    run's plane assigned to it: the assignment of the remaining planes with the least total
+    median error (``scipy.optimize.linear_sum_assignment``), kept where that is within
+    :data:`MATCH_PX` (an automatic run names its planes after what found them: ``markers 0,1``,
+    ``plane1``). Returns the scores per truth plane and the run's planes left unmatched."""
     masks = [scene.truth.plane_id_a == k if scene.truth.plane_id_a is not None
              else np.ones((scene.height, scene.width), bool) for k in range(len(scene.planes))]
-    left = dict(pred_planes)
-    out = {pl.id: score_homography(left.pop(pl.id), pl.homography_ab, masks[k])
+    out = {pl.id: score_homography(pred_planes[pl.id], pl.homography_ab, masks[k])
            for k, pl in enumerate(scene.planes) if pl.id in pred_planes}
-    for k, pl in enumerate(scene.planes):
-        if pl.id in out:
-            continue
-        scores = {pid: score_homography(H, pl.homography_ab, masks[k]) for pid, H in left.items()}
-        best = min(scores, key=lambda pid: scores[pid]["median"], default=None)
-        if best is None:
-            out[pl.id] = {"missing": True}
-        else:
-            out[pl.id] = {**scores[best], "found_as": best}
-            left.pop(best)
-    return {pl.id: out[pl.id] for pl in scene.planes}, sorted(left)
+    truths = [k for k, pl in enumerate(scene.planes) if pl.id not in out]
+    left = [pid for pid in pred_planes if pid not in out]
+    scores = {(k, pid): score_homography(pred_planes[pid], scene.planes[k].homography_ab, masks[k])
+              for k in truths for pid in left}
+    cost = np.array([[scores[k, pid]["median"] for pid in left] for k in truths]).reshape(len(truths), len(left))
+    cost = np.where(np.isfinite(cost), cost, np.inf)
+    used = set()
+    if cost.size:
+        rows, cols = linear_sum_assignment(np.minimum(cost, 1e12))
+        for r, c in zip(rows, cols):
+            if cost[r, c] <= MATCH_PX:
+                out[scene.planes[truths[r]].id] = {**scores[truths[r], left[c]], "found_as": left[c]}
+                used.add(left[c])
+    return ({pl.id: out.get(pl.id, {"missing": True}) for pl in scene.planes},
+            sorted(pid for pid in pred_planes if pid not in out and pid not in used))
 
 
 def _f(x, nd=4):

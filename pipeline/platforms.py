@@ -25,7 +25,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from detectors.corners import Polygon, fit_polygon
+from detectors.corners import Polygon, fit_polygon, nearest_edge
 from detectors.regions import closed, dilated, local_texture, plane_around
 from detectors.silhouettes import fill_convex, transfer
 from shadow.scene import SceneObject
@@ -58,31 +58,53 @@ TOP_MAX_VERTICES = 12
 def stays_on_its_side(H_top: np.ndarray, H_below: np.ndarray, e_b: np.ndarray, region: np.ndarray,
                       around: np.ndarray) -> bool:
     """Does plane ``top``, carried on over the pixels ``around`` its ``region`` (where plane
-    ``below`` is seen), stay on the side of ``below`` that it is on inside the region?
+    ``below`` is seen), stay on the side of ``below`` that it is on inside the region, past
+    every edge of the region?
 
     Two planes meet in a line, and on either side of it a different one is nearer the
     cameras. A wall meets the floor along its region's lower edge; past that edge the
     wall's plane runs under the floor, so unbounded planes already show each where it is
-    seen. A slab's top meets the floor far away, if anywhere: around its region the top's
-    plane is still above the floor, where the floor is seen, so the top must end at its
-    region's edge. The sides come from :func:`parallax_side` on A's pixels and their
-    transfers by ``H_top``, the majority inside against at least :data:`RING_SIDE_FRACTION`
-    of the pixels around. This is judged next to the region, where it matters: where
-    the meeting line lies, the homology of two nearly parallel planes cannot tell
-    (at ``detect.max_side`` 400 the slab's axis crossed the image).
+    seen. A slab's top meets the floor far away, if anywhere: past each of its edges the
+    top's plane is still above the floor, where the floor is seen, so the top must end
+    there. The sides come from :func:`parallax_side` on A's pixels and their transfers by
+    ``H_top``. The pixels around are grouped by the edge of the region's outline they are
+    nearest; each edge with at least :data:`EDGE_RING_PX` of them (where a side face hides
+    the floor there are none) must agree with the inside at :data:`RING_SIDE_FRACTION`
+    of them. Judged edge by edge, a tall board standing on the floor fails at its foot,
+    however much floor it has beside it. This is judged next to the region: where the
+    meeting line lies, the homology of two nearly parallel planes cannot tell (at
+    ``detect.max_side`` 400 the slab's axis estimate crossed the image).
     """
+    outline = _outline(region)
     inside = np.argwhere(region)[::97, ::-1].astype(float)  # a sample of the pixels
-    ring = np.argwhere(around)[::7, ::-1].astype(float)
-    if not len(inside) or not len(ring):
+    ring = np.argwhere(around)[::3, ::-1].astype(float)
+    if outline is None or not len(inside) or not len(ring):
         return False
     side = np.sign(np.sum(parallax_side(H_below, inside, transfer(H_top, inside), e_b)))
-    return bool(side != 0 and np.mean(parallax_side(H_below, ring, transfer(H_top, ring), e_b) == side)
-                >= RING_SIDE_FRACTION)
+    agrees = parallax_side(H_below, ring, transfer(H_top, ring), e_b) == side
+    edge = nearest_edge(ring, outline)
+    counts = np.bincount(edge, minlength=len(outline))
+    judged = counts * 3 >= EDGE_RING_PX  # the ring was sampled every 3rd pixel
+    if side == 0 or not judged.any():
+        return False
+    agreeing = np.bincount(edge, weights=agrees, minlength=len(outline))
+    return bool(np.all(agreeing[judged] >= RING_SIDE_FRACTION * counts[judged]))
 
 
-# stays_on_its_side: the share of the pixels around a top's region at which its plane must
-# stay on its inside's side of the plane seen there (at most a few noisy pixels may not)
+def _outline(region: np.ndarray) -> np.ndarray | None:
+    """(V, 2) the outline polygon of a (convex) region, simplified within 2 px; None if empty."""
+    contours, _ = cv2.findContours(region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return None
+    poly = cv2.approxPolyDP(max(contours, key=cv2.contourArea), 2.0, True).reshape(-1, 2).astype(float)
+    return poly if len(poly) >= 3 else None
+
+
+# stays_on_its_side: past each edge of a top's region, the share of the pixels around it at
+# which its plane must stay on its inside's side of the plane seen there (a few noisy ones
+# may not), and the fewest such pixels that let an edge be judged
 RING_SIDE_FRACTION = 0.9
+EDGE_RING_PX = 30
 # ... and how far around the region those pixels are (as detectors.regions.plane_around)
 RING_PX = 9
 
@@ -199,7 +221,8 @@ def _platform_top(k: int, images: tuple, planes: list[FoundPlane], above: np.nda
     if j < 0 or j == k:
         return None
     top, below = planes[k], planes[j]
-    around = dilated(regions[0], RING_PX) & ~regions[0] & (det.confirmed_labels[0] == j)
+    square = np.ones((2 * RING_PX + 1,) * 2, np.uint8)  # plane_around's ring
+    around = (cv2.dilate(regions[0].astype(np.uint8), square) > 0) & ~regions[0] & (det.confirmed_labels[0] == j)
     if not stays_on_its_side(top.H_ab, below.H_ab, e_b, regions[0], around):
         return None  # the planes meet beside it (a wall on the floor): both stay unbounded
     inside = np.argwhere(regions[0])[::97, ::-1].astype(float)  # a sample of the top's pixels

@@ -147,21 +147,24 @@ def _parse_object(data: Any, n: int, plane_ids: list[str]) -> SceneObject:
     x_a = np.array([verts["a"].get(i, nan) for i in ids])
     x_b = np.array([verts["b"].get(i, nan) for i in ids])
     faces = _parse_faces(data.get("faces", []), f"{where}.faces", ids)
-    on_plane = _parse_on_plane(data.get("on_plane", {}), f"{where}.on_plane", ids, base, plane_ids)
+    on_plane = _parse_on_plane(data.get("on_plane", {}), f"{where}.on_plane", ids, base, plane_ids, plane_name)
     return SceneObject(oid, plane_ids.index(plane_name), tuple(ids), x_a, x_b, np.array([i in base for i in ids]), faces,
                        on_plane)
 
 
-def _parse_on_plane(value: Any, where: str, ids: list[str], base: list[str], plane_ids: list[str]) -> np.ndarray | None:
-    """``{vertex id: plane id}`` of vertices (not base ones) that lie in a receiving plane: (V,) plane indices, -1
-    elsewhere, or None when empty."""
+def _parse_on_plane(value: Any, where: str, ids: list[str], base: list[str], plane_ids: list[str],
+                    own_plane: str) -> np.ndarray | None:
+    """``{vertex id: plane id}`` of vertices (not base ones) that lie in another receiving plane than the
+    object's own (a vertex in that one is a base point): (V,) plane indices, -1 elsewhere, or None when empty."""
     _expect(isinstance(value, dict), where, "an object of vertex id: plane id", value)
     if not value:
         return None
     out = np.full(len(ids), -1, dtype=np.int64)
     for vid, pid in value.items():
         _expect(vid in ids and vid not in base, f"{where}.{vid}", "a known vertex id that is not a base point", vid)
-        _expect(pid in plane_ids, f"{where}.{vid}", f"one of the plane ids {plane_ids}", pid)
+        _expect(pid in plane_ids and pid != own_plane, f"{where}.{vid}",
+                f"one of the plane ids {[p for p in plane_ids if p != own_plane]} (a vertex in the object's own "
+                f"plane {own_plane!r} is a base point: list it in base)", pid)
         out[ids.index(vid)] = plane_ids.index(pid)
     return out
 

@@ -78,3 +78,7 @@ def test_planes_named_by_the_run_are_matched_to_the_truth_planes_they_fit():
     same_ids = {p.id: p.homography_ab.tolist() for p in sc.planes}
     planes, extra = _match_planes(sc, same_ids)
     assert not extra and all("found_as" not in s for s in planes.values())
+    # a run that found only the top: the ground is missing, not scored on the top's plane
+    planes, extra = _match_planes(sc, {"plane1": sc.planes[1].homography_ab.tolist()})
+    assert planes[sc.planes[0].id] == {"missing": True} and planes[sc.planes[1].id]["found_as"] == "plane1"
+    assert not extra

@@ -136,6 +136,57 @@ def test_coarse_to_fine_backward_half_is_the_largest_sample_distance():
         assert boundary.hausdorff(poly) == max(forward, brute)
 
 
+def test_the_largest_sample_distance_in_the_last_run_is_found_too():
+    """The coarse-to-fine search's last run wraps round to the first sample. Here the outline's
+    farthest sample from the boundary is its last vertex, 0.5 px outside a circle, between the
+    last searched sample and the first: the coarse samples alone give 0.37 px."""
+    from detectors.corners import COARSE, _Boundary, _densify, outline_distance
+
+    t = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    ring = np.c_[50 + 20 * np.cos(t), 50 + 20 * np.sin(t)]
+    boundary = _Boundary(ring, step_px=0.25)
+    a = np.linspace(0, 2 * np.pi, 102, endpoint=False)
+    poly = np.vstack([np.c_[50 + 20 * np.cos(a), 50 + 20 * np.sin(a)], 50 + 20.5 * np.array([np.cos(-0.02), np.sin(-0.02)])])
+    samples = _densify(poly, 0.25)
+    distances = boundary.tree.query(samples)[0]
+    far = int(np.argmax(distances))
+    assert far > (len(samples) - 1) // COARSE * COARSE and far % COARSE  # in the last run, not searched coarsely
+    assert distances[far] > outline_distance(ring, poly).max()  # the backward half decides
+    assert boundary.hausdorff(poly) == distances[far]
+
+
+def test_mask_boundaries_are_those_of_the_whole_image():
+    """mask_boundary traces the mask's bounding box only: the same iso-line, point for point,
+    as tracing the whole image, also for masks against the border."""
+    import skimage.measure
+
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        mask = np.zeros((int(rng.integers(5, 80)), int(rng.integers(5, 80))), np.uint8)
+        cv2.fillPoly(mask, [rng.integers(-10, 90, (int(rng.integers(3, 7)), 2)).astype(np.int32)], 1)
+        if not mask.any():
+            continue
+        contours = skimage.measure.find_contours(np.pad(mask > 0, 1).astype(float), 0.5)
+        area = lambda c: abs(np.dot(c[:, 0], np.roll(c[:, 1], 1)) - np.dot(c[:, 1], np.roll(c[:, 0], 1)))  # noqa: E731
+        want = max(contours, key=area)[:, ::-1] - 1.0
+        want = want[:-1] if np.allclose(want[0], want[-1]) else want
+        assert np.array_equal(mask_boundary(mask > 0), want)
+
+
+def test_vertex_refinement_meets_the_edges_lines():
+    """Each refined vertex is the meet of lines fitted to the boundary runs of its two edges:
+    a square's boundary with rounded corners gives its true corners back."""
+    from detectors.corners import _refine_vertices
+
+    mask = np.zeros((80, 80), np.uint8)
+    cv2.rectangle(mask, (20, 15), (60, 55), 1, -1)
+    boundary = mask_boundary(cv2.GaussianBlur(mask * 255, (0, 0), 1.0) > 127)
+    rough = np.array([[19.0, 15.0], [61.0, 14.0], [61.0, 56.0], [19.0, 55.0]])  # off by about a pixel
+    refined = _refine_vertices(boundary, rough)
+    truth = np.array([[19.5, 14.5], [60.5, 14.5], [60.5, 55.5], [19.5, 55.5]])  # the pixels' area outline
+    assert np.abs(refined - truth).max() < 0.15
+
+
 def test_outline_distance_is_the_distance_to_the_nearest_edge():
     from detectors.corners import outline_distance
 

@@ -159,3 +159,23 @@ def test_matching_on_squared_distances_equals_the_plain_matcher_even_with_tied_k
     assert np.allclose(m.score, score, atol=1e-6)
     if method != "ratio":
         assert len(np.unique(m.idx_b)) == len(m.idx_b)
+
+
+@pytest.mark.parametrize("method", ["mutual", "ratio_mutual"])
+def test_binary_matching_with_tied_hamming_distances_equals_the_plain_matcher(method, rng):
+    """Hamming distances are integers and tie often: a keypoint of A is mutual only if it is the
+    first of A's keypoints at its match's minimum, tied rows whose own nearest is elsewhere included."""
+    for _ in range(20):
+        desc_a = rng.integers(0, 256, (100, 2), dtype=np.uint8)  # 16-bit descriptors: distances 0-16, many ties
+        desc_b = rng.integers(0, 256, (120, 2), dtype=np.uint8)
+        options = MatchOptions(method=method)
+        m = match_keypoints(_keypoints(desc_a), _keypoints(desc_b), options)
+        ia, ib, _ = _reference_matches(desc_a, desc_b, options)
+        assert np.array_equal(m.idx_a, ia) and np.array_equal(m.idx_b, ib)
+
+
+def test_the_first_of_tied_rows_is_a_columns_nearest_even_when_its_own_nearest_is_elsewhere():
+    from detectors.features import _mutual
+
+    cost = np.array([[10.0, 5.0], [10.0, 20.0]], np.float32)  # rows 0 and 1 tie for column 0
+    assert _mutual(cost, np.array([1, 0]), np.array([5.0, 10.0], np.float32)).tolist() == [True, False]

@@ -291,3 +291,34 @@ def test_hypotheses_weight_corners_by_parallax():
         near += _angle(fit.e_b, e_true, centre) < 2.0
         full += fit.support >= truth_support
     assert near >= 12 and full >= 8  # 14 and 10 of 20
+
+
+def test_faces_are_found_on_the_masks_window_as_on_the_whole_image(box_pair):
+    """face_polygons works on the crop about the mask (FACE_WINDOW_PX beyond it); its faces are
+    those of the same steps on the whole image, with the object far from the border or against it."""
+    from detectors.corners import fit_polygon
+    from detectors.faces import _face_regions, without_flat_vertices
+
+    _, img_a, mask_a, *_ = box_pair
+    options = FaceOptions()
+    ys, xs = np.nonzero(mask_a)
+    for dx, dy in ((0, 0), (-int(xs.min()), -int(ys.min()))):  # in place, and against the top-left border
+        image, mask = np.roll(img_a, (dy, dx), axis=(0, 1)), np.roll(mask_a, (dy, dx), axis=(0, 1))
+        whole = [(without_flat_vertices(fit_polygon(r, options.polygon_tol_px, max_vertices=12).vertices,
+                                        options.polygon_tol_px), c) for r, c in _face_regions(image, mask, options)]
+        found = face_polygons(image, mask, options)
+        assert len(found) == len(whole) == 3
+        for f, (polygon, colour) in zip(found, whole):
+            assert np.array_equal(f.polygon, polygon) and np.array_equal(f.colour, colour)
+
+
+def test_epipolar_residuals_by_matrix_products_equal_the_cross_products(box_pair):
+    from detectors.faces import _Corners
+
+    scene, img_a, mask_a, _, img_b, mask_b, _, H, e_b = box_pair
+    pairings = face_pairings(face_polygons(img_a, mask_a), face_polygons(img_b, mask_b), H)
+    corners = _Corners(H, pairings)
+    E = np.random.default_rng(1).normal(size=(50, 3))
+    L = np.cross(corners.hxa[None], E[:, None])
+    want = np.abs((L * corners.xb[None]).sum(axis=2)) / np.linalg.norm(L[..., :2], axis=2)
+    assert np.allclose(corners.residuals(E), want, rtol=1e-9, atol=1e-9)

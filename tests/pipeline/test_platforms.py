@@ -52,6 +52,42 @@ def test_a_raised_top_stays_above_the_floor_around_it_and_a_wall_does_not():
     assert not stays_on_its_side(wall, floor, e_b, wall_region, in_front & ~wall_region)
 
 
+def test_a_board_standing_on_the_floor_is_not_a_top_however_tall_and_narrow():
+    """Beside a tall, narrow board most of the floor around it lies where the board's plane is
+    still on its own side of the floor; only past its foot does the plane run under the floor.
+    Judged edge by edge, the foot decides; judged by the share of the whole ring (90 %), the
+    8 x 300 px and 20 x 300 px boards passed as tops. A slab's top passes either way."""
+    import cv2
+
+    f, w, h = 500.0, 640, 480
+    K = np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1]])
+    t = np.array([-0.5, 0.0, 0.0])  # camera B = camera A moved 0.5 m along x; y points down
+
+    def plane(n, d):  # the homography A -> B of the plane n . X = d (A's frame)
+        return K @ (np.eye(3) - np.outer(t, n) / d) @ np.linalg.inv(K)
+
+    def proj(X):
+        x = K @ X
+        return x[:2] / x[2]
+
+    e_b, floor = K @ t, plane(np.array([0, 1.0, 0]), 1.0)  # the floor is y = 1, seen below the horizon
+    yy, xx = np.mgrid[0:h, 0:w]
+    floor_seen = yy > h / 2 + 1
+    square = np.ones((19, 19), np.uint8)
+    for half_width in (0.02, 0.05):  # boards 8 and 20 px wide, 300 px tall, at 2.5 m
+        (x0, y0), (x1, y1) = proj(np.array([-half_width, -0.5, 2.5])), proj(np.array([half_width, 1.0, 2.5]))
+        region = (xx >= x0) & (xx <= x1) & (yy >= y0) & (yy <= y1)
+        ring = (cv2.dilate(region.astype(np.uint8), square) > 0) & ~region & floor_seen
+        assert not touches_border(region)
+        assert not stays_on_its_side(plane(np.array([0, 0, 1.0]), 2.5), floor, e_b, region, ring), half_width
+    top = np.array([proj(np.array([u, 0.9, v])) for u, v in ((-0.5, 4), (0.5, 4), (0.5, 6), (-0.5, 6))])
+    region = np.zeros((h, w), np.uint8)
+    cv2.fillConvexPoly(region, np.rint(top).astype(np.int32), 1)
+    region = region > 0
+    ring = (cv2.dilate(region.astype(np.uint8), square) > 0) & ~region & floor_seen
+    assert stays_on_its_side(plane(np.array([0, 1.0, 0]), 0.9), floor, e_b, region, ring)  # a slab 10 cm high
+
+
 def test_parallax_side_tells_raised_points_from_sunken_ones():
     """Points 0.1-0.5 m above the floor get one sign, points below it the other, in both
     orders of the cameras (the epipole's side flips with them)."""

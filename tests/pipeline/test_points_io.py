@@ -70,6 +70,7 @@ def first_ids(doc, n):
         (("objects", 0, "on_plane"), ["slab_4"], "on_plane: expected an object of vertex id: plane id"),
         (("objects", 0, "on_plane"), {"slab_0": "slab"}, "on_plane.slab_0: expected a known vertex id that is not a base"),
         (("objects", 0, "on_plane"), {"slab_4": "roof"}, "on_plane.slab_4: expected one of the plane ids"),
+        (("objects", 0, "on_plane"), {"slab_4": "ground"}, "is a base point: list it in base"),
         (("schema",), "other/2", "schema: expected"),
         (("intrinsics", "a"), [[1, 0], [0, 1]], "3x3 matrix"),
     ],
