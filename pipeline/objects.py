@@ -169,7 +169,8 @@ def _unreliable_faces(faces, n_objects: int) -> str | None:
     per_tangent = faces.tangency_px / (2 * n_objects)
     if per_tangent > MAX_TANGENCY_PX:
         return (f"{faces.support} face corners agree on it, but the objects' silhouettes miss its epipolar tangents "
-                f"by {per_tangent:.1f} px on average (allows {MAX_TANGENCY_PX}); see overlay_a.png and overlay_b.png")
+                f"by {per_tangent:.1f} px on average (allows {MAX_TANGENCY_PX}): the corners or the silhouettes are "
+                "wrong (an outline that took in some floor does this); see overlay_a.png and overlay_b.png")
     if faces.tie_margin_px < TIE_MARGIN_PX:
         return (f"two directions more than 5 degrees apart are each supported by {faces.support} face corners, and "
                 f"the silhouettes' tangency tells them apart by only {faces.tie_margin_px:.2f} px (needs "
