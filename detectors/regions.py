@@ -29,7 +29,7 @@ from .masks import window
 from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
-           "recut_outline", "local_texture", "dilated", "closed", "plane_around"]
+           "recut_outline", "local_texture", "dilated", "closed", "ring_around", "plane_around"]
 
 
 @dataclass(frozen=True)
@@ -483,8 +483,13 @@ def _with_layer_objects(labels: np.ndarray, objects: list[np.ndarray]) -> np.nda
     return lut[out]
 
 
+def ring_around(region: np.ndarray, ring_px: int) -> np.ndarray:
+    """(H, W) bool: the pixels within ``ring_px`` (a square) of ``region`` but not in it."""
+    return (cv2.dilate(region.astype(np.uint8), np.ones((2 * ring_px + 1,) * 2, np.uint8)) > 0) & ~region
+
+
 def plane_around(region: np.ndarray, confirmed_labels: np.ndarray, ring_px: int = 9) -> int:
     """The commonest confirmed plane label in a ``ring_px`` ring around ``region`` (-1: none)."""
-    ring = (cv2.dilate(region.astype(np.uint8), np.ones((2 * ring_px + 1,) * 2, np.uint8)) > 0) & ~region
+    ring = ring_around(region, ring_px)
     labels = confirmed_labels[ring & (confirmed_labels >= 0)].astype(np.int64)
     return int(np.bincount(labels).argmax()) if len(labels) else -1

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from detectors.corners import Polygon, fit_polygon, nearest_edge
-from detectors.regions import closed, dilated, local_texture, plane_around
+from detectors.regions import closed, dilated, local_texture, plane_around, ring_around
 from detectors.silhouettes import fill_convex, transfer
 from shadow.scene import SceneObject
 
@@ -35,7 +35,7 @@ from .detection import Detection
 from .objects import recut_regions, silhouette_base_points, vertices_of
 from .planes import FoundPlane
 
-__all__ = ["stays_on_its_side", "plane_region", "touches_border", "parallax_side",
+__all__ = ["stays_on_its_side", "sides_inside", "plane_region", "touches_border", "parallax_side",
            "platform_silhouette", "outside_top", "top_polygon", "find_platforms", "platform_object"]
 
 # Confirmed pixels of a platform's top lie in strands (the plane test needs texture); closing
@@ -76,11 +76,10 @@ def stays_on_its_side(H_top: np.ndarray, H_below: np.ndarray, e_b: np.ndarray, r
     ``detect.max_side`` 400 the slab's axis estimate crossed the image).
     """
     outline = _outline(region)
-    inside = np.argwhere(region)[::97, ::-1].astype(float)  # a sample of the pixels
     ring = np.argwhere(around)[::3, ::-1].astype(float)
-    if outline is None or not len(inside) or not len(ring):
+    if outline is None or not region.any() or not len(ring):
         return False
-    side = np.sign(np.sum(parallax_side(H_below, inside, transfer(H_top, inside), e_b)))
+    side = np.sign(np.sum(sides_inside(H_top, H_below, e_b, region)))
     agrees = parallax_side(H_below, ring, transfer(H_top, ring), e_b) == side
     edge = nearest_edge(ring, outline)
     counts = np.bincount(edge, minlength=len(outline))
@@ -89,6 +88,13 @@ def stays_on_its_side(H_top: np.ndarray, H_below: np.ndarray, e_b: np.ndarray, r
         return False
     agreeing = np.bincount(edge, weights=agrees, minlength=len(outline))
     return bool(np.all(agreeing[judged] >= RING_SIDE_FRACTION * counts[judged]))
+
+
+def sides_inside(H_top: np.ndarray, H_below: np.ndarray, e_b: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """(N,) :func:`parallax_side` of plane ``top`` from plane ``below`` at a sample of ``region``'s pixels
+    (every 97th)."""
+    inside = np.argwhere(region)[::97, ::-1].astype(float)
+    return parallax_side(H_below, inside, transfer(H_top, inside), e_b)
 
 
 def _outline(region: np.ndarray) -> np.ndarray | None:
@@ -221,13 +227,10 @@ def _platform_top(k: int, images: tuple, planes: list[FoundPlane], above: np.nda
     if j < 0 or j == k:
         return None
     top, below = planes[k], planes[j]
-    square = np.ones((2 * RING_PX + 1,) * 2, np.uint8)  # plane_around's ring
-    around = (cv2.dilate(regions[0].astype(np.uint8), square) > 0) & ~regions[0] & (det.confirmed_labels[0] == j)
+    around = ring_around(regions[0], RING_PX) & (det.confirmed_labels[0] == j)  # plane_around's ring
     if not stays_on_its_side(top.H_ab, below.H_ab, e_b, regions[0], around):
         return None  # the planes meet beside it (a wall on the floor): both stay unbounded
-    inside = np.argwhere(regions[0])[::97, ::-1].astype(float)  # a sample of the top's pixels
-    side = parallax_side(below.H_ab, inside, transfer(top.H_ab, inside), e_b)
-    if len(above) and np.median(side) * np.median(above) < 0:
+    if len(above) and np.median(sides_inside(top.H_ab, below.H_ab, e_b, regions[0])) * np.median(above) < 0:
         det.warnings.append(f"plane {top.id}: inside plane {below.id} but below it (a pit?); not a platform")
         return None
     # the confirmed pixels stop short of the top's edges (the plane test's windows
@@ -255,9 +258,10 @@ def platform_object(k: int, j: int, found: tuple, planes: list[FoundPlane], orde
     ba, bb = ba[keep], bb[keep]
     xa, xb = np.vstack([top_a, ba]), np.vstack([top_b, bb])
     is_base = np.r_[np.zeros(len(top_a), bool), np.ones(len(ba), bool)]
+    poly_a, poly_b = vertices_of(polys)
     record = {"id": name, "top_plane": planes[k].id, "plane": planes[j].id, "vertices": len(xa),
               "base": int(is_base.sum()), "off_plane": len(top_a), "_x_a": xa, "_x_b": xb, "_base": is_base,
-              "_poly_a": vertices_of(polys)[0], "_poly_b": vertices_of(polys)[1]}
+              "_poly_a": poly_a, "_poly_b": poly_b}
     det.objects.append(record)
     if not len(ba):
         det.warnings.append(f"object {name}: the top of plane {planes[k].id} on plane {planes[j].id}, but no point "
