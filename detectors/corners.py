@@ -219,21 +219,27 @@ def _refine_vertices(boundary: np.ndarray, poly: np.ndarray, trim_px: float = 1.
     """Vertices as meets of total-least-squares lines fitted to each edge's boundary run.
 
     Boundary points within ``trim_px`` of a vertex (the rounded corner) are left out.
+    Each edge's line is through its run's mean, normal to the run's principal direction:
+    all edges at once, from the runs' 2x2 scatter matrices (the closed-form eigenvector
+    of the larger eigenvalue), which is the SVD's line without a loop over the edges.
     """
     ab = np.roll(poly, -1, axis=0) - poly
     length = np.maximum(np.hypot(ab[:, 0], ab[:, 1]), 1e-12)
     relx, rely = boundary[None, :, 0] - poly[:, None, 0], boundary[None, :, 1] - poly[:, None, 1]  # (V, K)
     along = (relx * ab[:, 0, None] + rely * ab[:, 1, None]) / length[:, None]
     across = np.abs(ab[:, 0, None] * rely - ab[:, 1, None] * relx) / length[:, None]
-    runs = (along > trim_px) & (length[:, None] - along > trim_px) & (across < 2.0)
-    lines = np.empty((len(poly), 3))
-    for k, run in enumerate(runs):
-        pts = boundary[run]
-        if len(pts) < 3:
-            return poly
-        mean = pts.mean(axis=0)
-        normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
-        lines[k] = normal[0], normal[1], -normal @ mean
+    runs = ((along > trim_px) & (length[:, None] - along > trim_px) & (across < 2.0)).astype(np.float64)
+    count = runs.sum(axis=1)
+    if np.any(count < 3):
+        return poly
+    # moments about each edge's start vertex (the runs lie within the edge's length of it)
+    mx, my = (runs * relx).sum(axis=1) / count, (runs * rely).sum(axis=1) / count
+    dx, dy = relx - mx[:, None], rely - my[:, None]
+    sxx, syy, sxy = (runs * dx * dx).sum(axis=1), (runs * dy * dy).sum(axis=1), (runs * dx * dy).sum(axis=1)
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the principal direction of each run
+    normal = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
+    mean = poly + np.stack([mx, my], axis=1)
+    lines = np.concatenate([normal, -(normal * mean).sum(axis=1, keepdims=True)], axis=1)
     meets = np.cross(np.roll(lines, 1, axis=0), lines)  # vertex k on edges k - 1 and k
     if np.any(np.abs(meets[:, 2]) < 1e-9):
         return poly

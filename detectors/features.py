@@ -14,11 +14,12 @@ from __future__ import annotations
 
 
 from dataclasses import dataclass
-from typing import Callable, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
+from .parallel import per_rows
 from .types import Keypoints, Matches
 
 __all__ = [
@@ -162,23 +163,31 @@ def top_k(kp: Keypoints, k: int) -> Keypoints:
     return Keypoints(kp.xy[order], kp.descriptors[order], kp.scores[order], kp.scales[order])
 
 
-def _distance_costs(desc_a: np.ndarray, desc_b: np.ndarray) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
-    """(Na, Nb) float32 costs that order like the distances, and the map from costs to distances.
-
-    For L2 the costs are the squared distances: the nearest neighbours are found on
-    them and only the few that are kept pay the square root (on 4000 x 4000 SIFT
-    descriptors the full root is a third of the matching's time).
-    """
+def _cost_inputs(desc_a: np.ndarray, desc_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """``(a, b, |a|^2, |b|^2, binary)``: float32 rows whose costs ``|a|^2 + |b|^2 - 2 a.b`` order
+    like the distances (unpacked bits for uint8 descriptors, whose costs are then the Hamming distances)."""
     if desc_a.shape[1:] != desc_b.shape[1:] or desc_a.dtype != desc_b.dtype:
         raise ValueError(f"descriptors differ: {desc_a.shape} {desc_a.dtype} vs {desc_b.shape} {desc_b.dtype}")
-    if desc_a.dtype == np.uint8:
-        bits_a = np.unpackbits(desc_a, axis=1).astype(np.float32)
-        bits_b = np.unpackbits(desc_b, axis=1).astype(np.float32)
-        # Hamming = |a| + |b| - 2 a.b for 0/1 vectors (exact in float32 below 2^24 bits)
-        return bits_a.sum(1)[:, None] + bits_b.sum(1)[None] - 2.0 * bits_a @ bits_b.T, lambda c: c
-    a = np.asarray(desc_a, dtype=np.float32)
-    b = np.asarray(desc_b, dtype=np.float32)
-    return (a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2.0 * a @ b.T, lambda c: np.sqrt(np.maximum(c, 0.0))
+    binary = desc_a.dtype == np.uint8
+    if binary:
+        a = np.unpackbits(desc_a, axis=1).astype(np.float32)
+        b = np.unpackbits(desc_b, axis=1).astype(np.float32)
+    else:
+        a = np.asarray(desc_a, dtype=np.float32)
+        b = np.asarray(desc_b, dtype=np.float32)
+    return a, b, (a * a).sum(1), (b * b).sum(1), binary
+
+
+def _fill_costs(out: np.ndarray, a: np.ndarray, b: np.ndarray, norm_a: np.ndarray, norm_b: np.ndarray) -> None:
+    """``out[:] = (|a|^2 + |b|^2) - 2 a.b`` in place. Hamming costs are exact in float32 (below 2^24 bits)."""
+    np.matmul(a, b.T, out=out)
+    out *= -2.0
+    out += norm_a[:, None] + norm_b[None]
+
+
+def _to_distance(cost: np.ndarray, binary: bool) -> np.ndarray:
+    """Costs as distances: Hamming costs already are; L2 costs are squared distances."""
+    return cost if binary else np.sqrt(np.maximum(cost, 0.0))
 
 
 def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
@@ -188,23 +197,82 @@ def descriptor_distances(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
         desc_a: (Na, D) descriptors of A.
         desc_b: (Nb, D) descriptors of B, same dtype and width.
     """
-    cost, to_distance = _distance_costs(desc_a, desc_b)
-    return to_distance(cost)
+    a, b, na, nb, binary = _cost_inputs(desc_a, desc_b)
+    cost = np.empty((len(a), len(b)), np.float32)
+    _fill_costs(cost, a, b, na, nb)
+    return _to_distance(cost, binary)
 
 
-def _mutual(cost: np.ndarray, nn_ab: np.ndarray, c1: np.ndarray) -> np.ndarray:
+@dataclass
+class _Nearest:
+    """What matching needs from the cost matrix: each row's nearest column ``nn`` and its cost
+    ``c1``, the second-nearest cost ``c2``, and each column's minimum ``low`` and how many rows
+    reach it (``at_low``)."""
+
+    nn: np.ndarray
+    c1: np.ndarray
+    c2: np.ndarray
+    low: np.ndarray
+    at_low: np.ndarray
+
+
+def _nearest_rows(cost: np.ndarray) -> _Nearest:
+    """:class:`_Nearest` of a block of rows (``cost`` is restored after its second-nearest search)."""
+    rows = np.arange(len(cost))
+    nn = np.argmin(cost, axis=1)
+    c1 = cost[rows, nn]
+    if cost.shape[1] > 1:
+        cost[rows, nn] = np.inf  # the second nearest is the nearest of the rest
+        c2 = cost.min(axis=1)
+        cost[rows, nn] = c1
+    else:
+        c2 = np.full(len(cost), np.inf, np.float32)
+    low = cost.min(axis=0)
+    return _Nearest(nn, c1, c2, low, np.count_nonzero(cost == low[None], axis=0))
+
+
+def _joined(blocks: list[_Nearest]) -> _Nearest:
+    """The row blocks' :class:`_Nearest` as one: rows concatenated, column minima and their counts combined."""
+    low = np.min([b.low for b in blocks], axis=0)
+    at_low = np.sum([np.where(b.low == low, b.at_low, 0) for b in blocks], axis=0)
+    return _Nearest(*(np.concatenate([getattr(b, k) for b in blocks]) for k in ("nn", "c1", "c2")), low, at_low)
+
+
+def _nearest(desc_a: np.ndarray, desc_b: np.ndarray) -> tuple[np.ndarray, _Nearest, bool]:
+    """The (Na, Nb) float32 cost matrix, its :class:`_Nearest`, and whether the descriptors are binary.
+
+    The cost matrix and every row reduction are computed in row blocks, one per thread
+    (``detectors.parallel.per_rows``: numpy's products and reductions release the GIL);
+    the column minima are combined across blocks exactly. Costs are squared distances
+    for L2: the nearest neighbours are found on them, and only the few kept pay the
+    square root (on 4000 x 4000 SIFT descriptors the full root is a third of the work).
+    """
+    a, b, na, nb, binary = _cost_inputs(desc_a, desc_b)
+    cost = np.empty((len(a), len(b)), np.float32)
+
+    def block(rows: slice) -> _Nearest:
+        _fill_costs(cost[rows], a[rows], b, na[rows], nb)
+        return _nearest_rows(cost[rows])
+
+    return cost, _joined(per_rows(block, len(a))), binary
+
+
+def _mutual(cost: np.ndarray, nn_ab: np.ndarray, c1: np.ndarray, low: np.ndarray | None = None,
+            at_low: np.ndarray | None = None) -> np.ndarray:
     """(Na,) bool: A's keypoint ``i`` is also the nearest of ``nn_ab[i]`` among A's keypoints,
     as ``np.argmin(cost, axis=0)[nn_ab] == arange(Na)``: where several rows tie for a
     column's minimum, only the first is its nearest.
 
-    By the columns' minima (a row-wise reduction) rather than their argmin, which numpy
-    computes across the rows, 4x slower on 4000 x 4000; only the columns whose minimum
-    is tied (integer Hamming distances tie often) look up their first row.
+    By the columns' minima ``low`` (a row-wise reduction) rather than their argmin, which
+    numpy computes across the rows, 4x slower on 4000 x 4000; only the columns whose
+    minimum is tied (``at_low`` > 1 rows reach it; integer Hamming distances tie often)
+    look up their first row. ``low`` and ``at_low`` are computed here when not given.
     """
-    low = cost.min(axis=0)
+    if low is None:
+        low = cost.min(axis=0)
+        at_low = np.count_nonzero(cost == low[None], axis=0)
     out = c1 <= low[nn_ab]
-    ties = np.count_nonzero(cost == low[None], axis=0) > 1
-    tied = np.flatnonzero(out & ties[nn_ab])
+    tied = np.flatnonzero(out & (at_low[nn_ab] > 1))
     if len(tied):
         cols = np.unique(nn_ab[tied])
         first = np.argmax(cost[:, cols] == low[cols][None], axis=0)  # the first row at each minimum
@@ -226,26 +294,18 @@ def match_keypoints(kp_a: Keypoints, kp_b: Keypoints, options: MatchOptions = Ma
     """
     if len(kp_a) == 0 or len(kp_b) == 0:
         return _empty_matches()
-    cost, to_distance = _distance_costs(kp_a.descriptors, kp_b.descriptors)
+    cost, near, binary = _nearest(kp_a.descriptors, kp_b.descriptors)
     rows = np.arange(len(kp_a))
-    nn_ab = np.argmin(cost, axis=1)
-    c1 = cost[rows, nn_ab]
-    if cost.shape[1] > 1:
-        cost[rows, nn_ab] = np.inf  # the second nearest is the nearest of the rest
-        c2 = cost.min(axis=1)
-        cost[rows, nn_ab] = c1
-    else:
-        c2 = np.full(len(kp_a), np.inf, np.float32)
-    d1, d2 = to_distance(c1), to_distance(c2)
+    d1, d2 = _to_distance(near.c1, binary), _to_distance(near.c2, binary)
     ratio = np.where(d2 > 0, d1 / np.where(d2 > 0, d2, 1.0), 1.0)
     keep = np.ones(len(kp_a), dtype=bool)
     if options.method in ("ratio", "ratio_mutual"):
         keep &= ratio <= options.ratio
     if options.method in ("mutual", "ratio_mutual"):
-        keep &= _mutual(cost, nn_ab, c1)
+        keep &= _mutual(cost, near.nn, near.c1, near.low, near.at_low)
     if options.max_distance is not None:
         keep &= d1 <= options.max_distance
-    ia, ib = rows[keep], nn_ab[keep]
+    ia, ib = rows[keep], near.nn[keep]
     return Matches(kp_a.xy[ia], kp_b.xy[ib], (1.0 - ratio[keep]).astype(np.float64), ia.astype(np.int64), ib.astype(np.int64))
 
 

@@ -111,10 +111,30 @@ class MarkerOptions:
             raise ValueError(f"edge_iterations {self.edge_iterations} must be in [1, 10]")
 
 
-def srgb_to_linear(gray: np.ndarray) -> np.ndarray:
-    """Linear intensity in [0, 1] from an sRGB-encoded uint8 image (IEC 61966-2-1), float32."""
+def _srgb_curve(gray: np.ndarray) -> np.ndarray:
     c = np.asarray(gray, dtype=np.float32) / 255.0
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+_SRGB_LUT = _srgb_curve(np.arange(256, dtype=np.uint8))
+
+
+def srgb_to_linear(gray: np.ndarray) -> np.ndarray:
+    """Linear intensity in [0, 1] from an sRGB-encoded uint8 image (IEC 61966-2-1), float32.
+
+    uint8 images look their 256 values up (the same numbers as the curve, 15x faster on
+    a photo); other integer images go through the curve itself.
+    """
+    gray = np.asarray(gray)
+    return _SRGB_LUT[gray] if gray.dtype == np.uint8 else _srgb_curve(gray)
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a short 1-D array, without its general machinery (the edge fits ask
+    it ~8 times per marker edge): the middle value, or the mean of the middle two."""
+    s = np.sort(x)
+    n = len(s)
+    return float(s[n // 2]) if n % 2 else float((s[n // 2 - 1] + s[n // 2]) / 2)
 
 
 def _smallest_prefix(name: str, max_id: int) -> str:
@@ -218,7 +238,7 @@ def _fit_line(pts: np.ndarray) -> np.ndarray | None:
         mean = pts.mean(axis=0)
         normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
         dist = (pts - mean) @ normal
-        mad = np.median(np.abs(dist - np.median(dist)))
+        mad = _median(np.abs(dist - _median(dist)))
         pts = pts[np.abs(dist) <= max(4.0 * 1.4826 * mad, 0.05)]
     if len(pts) < 3:
         return None
@@ -255,7 +275,7 @@ def _edge_line(linear: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndar
         clean = (inner_end < lo + 0.25 * (hi - lo)) & (outer_end > hi - 0.25 * (hi - lo))
         if clean.sum() < 3:
             return None
-        lo, hi = np.median(inner_end[clean]), np.median(outer_end[clean])
+        lo, hi = _median(inner_end[clean]), _median(outer_end[clean])
     f = (vals - lo) / (hi - lo)  # no clipping: it would bias noisy profiles
     clean = (f[:, 0] < 0.25) & (f[:, -1] > 0.75)
     if clean.sum() < 3:

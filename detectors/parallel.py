@@ -5,14 +5,28 @@ do not depend on each other until they are matched. OpenCV's functions and numpy
 large array operations release the GIL, so two threads run the two views on two
 cores, and the results come back the same as when run one after the other
 (``cv2.grabCut`` is reseeded in its own thread, since OpenCV's RNG is per thread).
+
+While a run parallelises its views itself, the math libraries' own thread pools only
+compete with it: OpenBLAS's idle threads spin after each call, and on two cores that
+took 5-12 % of the automatic run's wall time (BENCHMARKS.md §7e). :func:`own_threads`
+holds them at one thread for the run; the one large product (descriptor distances) is
+split over :func:`per_rows` instead.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Callable
+import os
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
 
-__all__ = ["per_view"]
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+__all__ = ["per_view", "per_rows", "in_thread", "own_threads", "THREADS"]
+
+# Threads for the work this package splits itself: the two views, or the rows of a product.
+THREADS = max(1, min(2, os.cpu_count() or 1))
 
 
 def per_view(fn: Callable[..., Any], *views: tuple) -> tuple:
@@ -22,3 +36,32 @@ def per_view(fn: Callable[..., Any], *views: tuple) -> tuple:
         return tuple(fn(*v) for v in views)
     with ThreadPoolExecutor(max_workers=len(views)) as pool:
         return tuple(pool.map(lambda args: fn(*args), views))
+
+
+def per_rows(fn: Callable[[slice], Any], n: int, min_rows: int = 512) -> list:
+    """``[fn(rows) for rows in chunks]``: ``range(n)`` in :data:`THREADS` contiguous slices, each
+    in its own thread (one slice when ``n < min_rows``, where a thread costs more than it saves)."""
+    k = THREADS if n >= min_rows else 1
+    bounds = np.linspace(0, n, k + 1).round().astype(int)
+    chunks = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+    return list(per_view(fn, *((c,) for c in chunks)))
+
+
+@contextmanager
+def own_threads() -> Iterator[None]:
+    """BLAS and OpenMP (torch's CPU pool) at one thread each inside the block, restored after."""
+    with threadpool_limits(limits=1):
+        yield
+
+
+def in_thread(fn: Callable[..., Any], *args: Any) -> Future:
+    """``fn(*args)`` started in a thread of its own, with the math pools at one thread
+    (:func:`own_threads`); ``.result()`` joins it and raises what it raised."""
+    def call() -> Any:
+        with own_threads():
+            return fn(*args)
+
+    pool = ThreadPoolExecutor(max_workers=1)
+    future = pool.submit(call)
+    pool.shutdown(wait=False)
+    return future

@@ -335,7 +335,12 @@ def _components(mask: np.ndarray, min_area: float) -> np.ndarray:
     order = sorted((i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_area),
                    key=lambda i: -stats[i, cv2.CC_STAT_AREA])
     for k, i in enumerate(order, start=1):
-        out[binary_fill_holes(lab == i) & (out == 0)] = k
+        x, y, w, h = stats[i, :4]
+        # Holes are what the outside cannot reach: on the component's box padded by a free
+        # pixel, the same as on the whole image, and objects are small beside it.
+        box = np.s_[y:y + h, x:x + w]
+        filled = binary_fill_holes(np.pad(lab[box] == i, 1))[1:-1, 1:-1]
+        out[box][filled & (out[box] == 0)] = k
     return out
 
 

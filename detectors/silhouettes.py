@@ -46,9 +46,8 @@ def pair_objects(labels_a: np.ndarray, labels_b: np.ndarray, H_ab: np.ndarray,
     na, nb = int(labels_a.max()), int(labels_b.max())
     if na == 0 or nb == 0:
         return []
-    overlap = np.zeros((na + 1, nb + 1))
-    np.add.at(overlap, (warped.ravel(), labels_b.ravel()), 1)
-    overlap = overlap[1:, 1:]
+    cells = warped.ravel() * (nb + 1) + labels_b.ravel().astype(np.int64)
+    overlap = np.bincount(cells, minlength=(na + 1) * (nb + 1)).reshape(na + 1, nb + 1)[1:, 1:].astype(np.float64)
     area_a = np.bincount(labels_a.ravel(), minlength=na + 1)[1:]
     area_b = np.bincount(labels_b.ravel(), minlength=nb + 1)[1:]
     frac = overlap / np.maximum(np.minimum.outer(area_a, area_b), 1)

@@ -17,20 +17,22 @@ diagnostics so far) and the overlays, and nothing else.
 from __future__ import annotations
 
 import json
+from concurrent.futures import wait
 from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from detectors.parallel import per_view
+from detectors.parallel import in_thread, own_threads, per_view
 from detectors.silhouettes import pair_objects
 from shadow.homography import focal_from_squares
 from shadow.scene import Correspondences, Plane
 
 from .config import Config, to_dict, to_toml
-from .imageio import read_image
-from .run import RunResult, Timer, composite, report_dict, solve_pair, staged_output, write_shadow_outputs
+from .imageio import PNG_PARAMS, read_image
+from .run import (RunResult, Timer, composite, render_views, report_dict, solve_geometry, stability_beside,
+                  staged_output, write_shadow_outputs)
 from .synthetic import points_document
 from .detection import AutoFailure, Detection, check_pair, detection_image, to_original
 from .objects import (base_plane, face_pairs, find_epipole, find_objects, is_solid_silhouette, model_object,
@@ -105,9 +107,8 @@ def draw_overlay(image: np.ndarray, det: Detection, view: int, e_other_view: np.
     colours = [(0, 200, 0), (200, 120, 0), (0, 160, 255), (200, 0, 200)]
     if det.plane_labels is not None:
         lab = det.plane_labels[view]
-        tint = out.copy()
-        for k in range(int(lab.max()) + 1):
-            tint[lab == k] = colours[k % len(colours)]
+        palette = np.array(colours, np.uint8)[np.maximum(lab, 0) % len(colours)]
+        tint = np.where((lab >= 0)[..., None], palette, out)
         out = cv2.addWeighted(out, 0.75, tint, 0.25, 0)
     for k, (xa, xb) in enumerate(det.inliers):
         for x in (xa, xb)[view]:
@@ -141,9 +142,14 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
         AutoFailure: a step failed; ``report.json`` and the overlays were written.
         InputError: unusable images (nothing written).
     """
+    with own_threads():  # the run splits its own work over the cores (detectors.parallel)
+        return _run_auto(image_a, image_b, Path(out_dir), config)
+
+
+def _run_auto(image_a: str | Path, image_b: str | Path, out_dir: Path, config: Config) -> RunResult:
     timer = Timer()
     with timer.stage("load"):
-        orig_a, orig_b = read_image(image_a), read_image(image_b)
+        orig_a, orig_b = per_view(read_image, (image_a,), (image_b,))  # PNG and JPEG decoding release the GIL
         det_a, scale_a = detection_image(orig_a, config.detect.max_side)
         det_b, scale_b = detection_image(orig_b, config.detect.max_side)
     check_pair(det_a, det_b)
@@ -158,7 +164,6 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
         det.warnings.append(f"images differ in size ({orig_a.shape[1]}x{orig_a.shape[0]} and "
                             f"{orig_b.shape[1]}x{orig_b.shape[0]}); each view keeps its own pixels")
     inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": None}
-    out_dir = Path(out_dir)
     try:
         corr = detect_correspondences(det_a, det_b, config, det, timer)
     except AutoFailure as exc:
@@ -167,19 +172,30 @@ def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, conf
     corr = _rescale(corr, scale)
     shapes = (orig_a.shape[:2], orig_b.shape[:2])
     intrinsics = marker_intrinsics(det, shapes)
-    solution = solve_pair(corr, shapes, config, intrinsics, timer, intrinsics_source="marker squares")
-    solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
-                                             for v, lab, mine in zip(solution.views, det.labels, det.modelled)))
-    with timer.stage("composite"):
-        shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((orig_a, orig_b), solution.views)]
-    warnings = (*det.warnings, *solution.warnings)
-    solution = replace(solution, warnings=tuple(warnings))
-    e_b = solution.geometry[0].frame.e_other
-    e_a = solution.geometry[0].frame.e_own
-    with staged_output(out_dir) as scratch, timer.stage("write"):
-        write_shadow_outputs(scratch, solution, shadowed, config)
-        _write_overlays(scratch, det, (det_a, det_b), (_to_detection(e_a, scale), _to_detection(e_b, scale)))
-        (scratch / "points.json").write_text(json.dumps(points_document(solution.correspondences or corr), indent=1))
+    solved = solve_geometry(corr, config, intrinsics, timer, intrinsics_source="marker squares")
+    # Beside the shadow's drawing and writing, two threads: the stability check (small-array
+    # work) and the overlays (PNG encoding, which releases the GIL).
+    checked = stability_beside(solved, corr, config, shapes[0], timer)
+    frame = solved.geometry[0].frame
+    with staged_output(out_dir) as scratch:
+        overlays = in_thread(_write_overlays, scratch, det, (det_a, det_b),
+                             (_to_detection(frame.e_own, scale), _to_detection(frame.e_other, scale)))
+        try:
+            solution = render_views(solved, shapes, config, timer)
+            solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
+                                                     for v, lab, mine in zip(solution.views, det.labels, det.modelled)))
+            with timer.stage("composite"):
+                shadowed = [composite(img, v.visibility, config.shadow.strength)
+                            for img, v in zip((orig_a, orig_b), solution.views)]
+            with timer.stage("write"):
+                write_shadow_outputs(scratch, solution, shadowed, config)
+                (scratch / "points.json").write_text(json.dumps(points_document(solution.correspondences or corr), indent=1))
+        finally:
+            wait([overlays])  # it writes into the scratch folder: done before that is kept or removed
+        overlays.result()
+        spread, stability_warnings = checked.result()
+        warnings = tuple(dict.fromkeys((*det.warnings, *solution.warnings, *stability_warnings)))
+        solution = replace(solution, stability=spread, warnings=warnings)
         report = report_dict(solution, solution.correspondences or corr, inputs, config, timer.seconds)
         report["status"] = "ok"
         report["detection"] = det.report()
@@ -247,7 +263,7 @@ def _to_detection(e: np.ndarray, scale: float) -> np.ndarray:
 def _write_overlays(folder: Path, det: Detection, images, epipoles) -> None:
     # cv2.imwrite, not write_image: an overlay that cannot be written must not hide the run's own failure
     per_view(lambda view: cv2.imwrite(str(folder / f"overlay_{'ab'[view]}.png"),
-                                      draw_overlay(images[view], det, view, epipoles[view])), (0,), (1,))
+                                      draw_overlay(images[view], det, view, epipoles[view]), PNG_PARAMS), (0,), (1,))
 
 
 def _write_failure(out_dir: Path, reason: str, det: Detection, images, inputs, config: Config, timer: Timer) -> None:

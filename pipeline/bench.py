@@ -58,10 +58,13 @@ FIELDS = ("scene", "method", "lights", "refine", "shadow_s", "full_s", *SCORES)
 # detectors.registry.FEATURE_BACKENDS can be asked for).
 AUTO_BACKENDS = ("opencv_sift", "opencv_orb", "kornia_dog")
 # Stages of run_auto's report, in run order; "visibility" is both views together and
-# "other" every stage the report has and this list does not name.
+# "other" every stage the report has and this list does not name, except the stages that
+# run beside the others (BESIDE_STAGES), which the stacked chart cannot show.
 AUTO_STAGES = ("load", "planes", "objects", "faces", "epipole", "vertices", "refine", "geometry", "visibility", "composite",
                "other")
 AUTO_FIELDS = ("scene", "backend", "preset", "status", "message", "full_s", *(f"{s}_s" for s in AUTO_STAGES), *SCORES)
+# The stability check runs in a thread beside the visibility and the writes (pipeline.run.stability_beside).
+BESIDE_STAGES = ("stability",)
 
 
 @dataclass(frozen=True)
@@ -291,7 +294,8 @@ def _stage_seconds(timings: list[dict]) -> dict[str, float]:
         if stage == "visibility":
             return t.get("visibility_a", 0.0) + t.get("visibility_b", 0.0)
         if stage == "other":
-            return sum(v for k, v in t.items() if k not in AUTO_STAGES and k not in ("visibility_a", "visibility_b"))
+            return sum(v for k, v in t.items()
+                       if k not in AUTO_STAGES and k not in ("visibility_a", "visibility_b", *BESIDE_STAGES))
         return t.get(stage, 0.0)
 
     return {f"{stage}_s": statistics.median(seconds(t, stage) for t in timings) for stage in AUTO_STAGES}

@@ -39,8 +39,13 @@ def to_dtype(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
     return np.clip(np.rint(values), info.min, info.max).astype(dtype)
 
 
+# PNG: Huffman coding after OpenCV's default filter. On an 800x600 photo it encodes in
+# 19 ms against 25 ms for OpenCV 5.1's defaults, for a file 1 % larger; explicit zlib
+# levels are slower still (level 1: 36 ms, 18 % smaller). BENCHMARKS.md §7e.
+PNG_PARAMS = (cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY)
+
+
 def write_image(path: str | Path, image: np.ndarray) -> None:
-    """Write a PNG (OpenCV's default settings: in 5.1 they beat an explicit zlib level on
-    time); raise OSError when OpenCV cannot."""
-    if not cv2.imwrite(str(path), image):
+    """Write a PNG (:data:`PNG_PARAMS`); raise OSError when OpenCV cannot."""
+    if not cv2.imwrite(str(path), image, PNG_PARAMS):
         raise OSError(f"cannot write image '{path}'")

@@ -11,6 +11,7 @@ import os
 import shutil
 import tempfile
 import time
+from concurrent.futures import Future
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Iterator
 
 import numpy as np
 
-from detectors.parallel import per_view
+from detectors.parallel import in_thread, own_threads, per_view
 from shadow.composite import darken
 from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
@@ -33,14 +34,16 @@ from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype, write_image
 from .points_io import InputError, PointsFile, read_points
 
-__all__ = ["RunResult", "run_with_points", "solve_pair", "OUTPUT_FILES", "Timer", "composite", "report_dict",
+__all__ = ["RunResult", "run_with_points", "solve_pair", "solve_geometry", "render_views", "with_stability",
+           "check_stability", "stability_beside", "OUTPUT_FILES", "Timer", "composite", "report_dict",
            "write_shadow_outputs", "staged_output"]
 
 OUTPUT_FILES = ("visibility_a.npy", "visibility_b.npy", "shadowed_a.png", "shadowed_b.png", "report.json", "config.toml")
 
 
 class Timer:
-    """Wall-clock seconds per named stage."""
+    """Wall-clock seconds per named stage. A stage run in a thread beside others (the
+    stability check) overlaps them: the stages can add up to more than the run."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
@@ -56,16 +59,21 @@ class Timer:
 
 @dataclass(frozen=True)
 class PairSolution:
-    """Both views solved: geometry, visibility, and the height ratio used."""
+    """Both views solved: geometry, visibility, and the height ratio used.
+
+    :func:`solve_geometry` fills everything but ``views`` (empty) and ``stability``;
+    :func:`render_views` and :func:`with_stability` add those.
+    """
 
     geometry: tuple[ViewGeometry, ViewGeometry]
-    views: tuple[ViewResult, ViewResult]
+    views: tuple[ViewResult, ...]
     height_ratio: float
     height_ratio_source: str
     warnings: tuple[str, ...]
     refinement: RefineResult | None = None
     correspondences: Correspondences | None = None  # as used (refined when refinement is on)
     stability: Spread | None = None
+    lifted: tuple[list, ...] = ()  # per view, the objects placed in its frame (shadow.scene.lift_objects)
 
 
 @dataclass(frozen=True)
@@ -106,7 +114,7 @@ def solve_pair(
     timer: Timer | None = None,
     intrinsics_source: str = "intrinsics",
 ) -> PairSolution:
-    """Geometry and visibility of both views from correspondences.
+    """Geometry and visibility of both views from correspondences, and the shadow's stability.
 
     Args:
         corr: correspondences (A = first image).
@@ -117,7 +125,20 @@ def solve_pair(
             ``height_ratio_source`` (the automatic run estimates them from marker squares).
     """
     timer = timer or Timer()
-    raw = corr
+    solved = solve_geometry(corr, config, intrinsics, timer, intrinsics_source)
+    return with_stability(render_views(solved, shapes, config, timer), corr, config, shapes[0], timer)
+
+
+def solve_geometry(
+    corr: Correspondences,
+    config: Config,
+    intrinsics: dict | None = None,
+    timer: Timer | None = None,
+    intrinsics_source: str = "intrinsics",
+) -> PairSolution:
+    """The refinement (when on), the height ratio and both views' geometry and lifted objects:
+    :func:`solve_pair` up to the visibility (``views`` is empty)."""
+    timer = timer or Timer()
     refinement, raw_warnings = None, []
     if config.refine.enabled:
         with timer.stage("refine"):
@@ -128,28 +149,67 @@ def solve_pair(
         corr = refinement.correspondences
     rho, source, warnings = _height_ratio(config, corr, intrinsics, intrinsics_source)
     warnings = raw_warnings + [f"refine: {w}" for w in (refinement.warnings if refinement else ())] + warnings
-    mu0, mu1 = config.shadow.light_range
-    method = _method(config)
-    geoms, views = [], []
-    for view, (c, r, mus, shape) in enumerate(
-        ((corr, rho, (mu0, mu1), shapes[0]), (corr.swapped(), 1.0 / rho, (1.0 - mu1, 1.0 - mu0), shapes[1]))
-    ):
-        name = "ab"[view]
+    geoms, lifted = [], []
+    for view, (c, r) in enumerate(((corr, rho), (corr.swapped(), 1.0 / rho))):
         with timer.stage("geometry"):
             geom = solve_view(c, r, config.refine.sigma_px)
-            lifted, lift_warnings = lift_objects(geom, c)
-        with timer.stage(f"visibility_{name}"):
-            result = view_visibility(geom, c, lifted, shape, mus, method, config.shadow.lights)
-        tag = f"view {name}: "
-        warnings += [tag + w for w in (*geom.warnings, *lift_warnings, *result.warnings)]
+            objects, lift_warnings = lift_objects(geom, c)
+        warnings += [f"view {'ab'[view]}: " + w for w in (*geom.warnings, *lift_warnings)]
         if view == 0:
             warnings += check_plane_consistency(geom, c)
         geoms.append(geom)
+        lifted.append(objects)
+    return PairSolution(tuple(geoms), (), rho, source, tuple(dict.fromkeys(warnings)), refinement, corr,
+                        lifted=tuple(lifted))
+
+
+def render_views(solved: PairSolution, shapes: tuple[tuple[int, int], tuple[int, int]], config: Config,
+                 timer: Timer | None = None) -> PairSolution:
+    """``solved`` (from :func:`solve_geometry`) with both views' visibility and its warnings."""
+    timer = timer or Timer()
+    mu0, mu1 = config.shadow.light_range
+    corr = solved.correspondences
+    views, warnings = [], list(solved.warnings)
+    for view, (c, mus) in enumerate(((corr, (mu0, mu1)), (corr.swapped(), (1.0 - mu1, 1.0 - mu0)))):
+        name = "ab"[view]
+        with timer.stage(f"visibility_{name}"):
+            result = view_visibility(solved.geometry[view], c, solved.lifted[view], shapes[view], mus, _method(config),
+                                     config.shadow.lights)
         views.append(result)
-    with timer.stage("stability"):
-        spread, unchecked = _stability(raw, corr, geoms[0], rho, shapes[0], config, refinement)
-    warnings += (spread_warnings(spread) if spread else []) + unchecked
-    return PairSolution(tuple(geoms), tuple(views), rho, source, tuple(dict.fromkeys(warnings)), refinement, corr, spread)
+        warnings += [f"view {name}: " + w for w in result.warnings]
+    return replace(solved, views=tuple(views), warnings=tuple(dict.fromkeys(warnings)))
+
+
+def with_stability(solution: PairSolution, raw: Correspondences, config: Config, shape: tuple[int, int],
+                   timer: Timer | None = None) -> PairSolution:
+    """``solution`` with the shadow's stability checked (view A, of ``shape``), and its warnings added.
+
+    ``raw``: the correspondences as measured, before the refinement (:func:`solve_geometry`'s
+    input). It needs only the geometry, so a run can draw and write its images meanwhile
+    (:func:`stability_beside`).
+    """
+    spread, added = check_stability(solution, raw, config, shape, timer)
+    return replace(solution, stability=spread, warnings=tuple(dict.fromkeys((*solution.warnings, *added))))
+
+
+def check_stability(solution: PairSolution, raw: Correspondences, config: Config, shape: tuple[int, int],
+                    timer: Timer | None = None) -> tuple[Spread | None, list[str]]:
+    """The shadow's spread under the points' own noise (None when not checked), and its warnings."""
+    with (timer or Timer()).stage("stability"):
+        spread, unchecked = _stability(raw, solution.correspondences, solution.geometry[0], solution.height_ratio,
+                                       shape, config, solution.refinement)
+    return spread, (spread_warnings(spread) if spread else []) + unchecked
+
+
+def stability_beside(solution: PairSolution, raw: Correspondences, config: Config, shape: tuple[int, int],
+                     timer: Timer) -> Future:
+    """:func:`check_stability` in a thread of its own (``detectors.parallel.in_thread``); ``.result()`` joins it.
+
+    The check is small-array work, and what the run does meanwhile (the visibility, the
+    composites and PNG encoding) is mostly large-array work that releases the GIL: side
+    by side they take about 0.1 s less on two cores (BENCHMARKS.md §7e).
+    """
+    return in_thread(check_stability, solution, raw, config, shape, timer)
 
 
 def _raw_base_point_warnings(corr: Correspondences, sigma_px: float) -> list[str]:
@@ -327,20 +387,29 @@ def run_with_points(
     Args:
         intrinsics: optional {"a": K_a, "b": K_b}; overrides the points file's.
     """
+    with own_threads():  # the run splits its own work over the cores (detectors.parallel)
+        return _run_with_points(image_a, image_b, points, Path(out_dir), config, intrinsics)
+
+
+def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Path, out_dir: Path, config: Config,
+                     intrinsics: dict[str, np.ndarray] | None) -> RunResult:
     timer = Timer()
     with timer.stage("load"):
         img_a, img_b = read_image(image_a), read_image(image_b)
         pf = read_points(points)
     shapes = (img_a.shape[:2], img_b.shape[:2])
-    solution = solve_pair(pf.correspondences, shapes, config, intrinsics or pf.intrinsics, timer)
+    solved = solve_geometry(pf.correspondences, config, intrinsics or pf.intrinsics, timer)
+    checked = stability_beside(solved, pf.correspondences, config, shapes[0], timer)  # while the views are drawn
+    solution = render_views(solved, shapes, config, timer)
+    inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
     with timer.stage("composite"):
         shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
-    inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
-    warnings = (*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings)
-    solution = replace(solution, warnings=tuple(warnings))
-    out_dir = Path(out_dir)
     with staged_output(out_dir) as scratch, timer.stage("write"):
         write_shadow_outputs(scratch, solution, shadowed, config)
+        spread, stability_warnings = checked.result()
+        warnings = tuple(dict.fromkeys((*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings,
+                                        *stability_warnings)))
+        solution = replace(solution, stability=spread, warnings=warnings)
         report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
     return RunResult(out_dir, report, tuple(warnings))

@@ -179,3 +179,22 @@ def test_the_first_of_tied_rows_is_a_columns_nearest_even_when_its_own_nearest_i
 
     cost = np.array([[10.0, 5.0], [10.0, 20.0]], np.float32)  # rows 0 and 1 tie for column 0
     assert _mutual(cost, np.array([1, 0]), np.array([5.0, 10.0], np.float32)).tolist() == [True, False]
+
+
+@pytest.mark.parametrize("binary", [False, True])
+def test_matching_in_row_blocks_equals_the_plain_matcher_with_ties_across_blocks(binary, rng):
+    """Above 512 rows the cost matrix is built and reduced in one block per thread; the column
+    minima and their ties are combined across blocks (rows 0-9 and 1190-1199 are twins here)."""
+    if binary:
+        desc_b = rng.integers(0, 256, (900, 2), dtype=np.uint8)
+        desc_a = rng.integers(0, 256, (1200, 2), dtype=np.uint8)
+    else:
+        desc_b = rng.standard_normal((900, 32)).astype(np.float32)
+        desc_a = desc_b[rng.integers(0, 900, 1200)] + 0.3 * rng.standard_normal((1200, 32)).astype(np.float32)
+    desc_a[1190:] = desc_a[:10]
+    for method in ("ratio", "mutual", "ratio_mutual"):
+        options = MatchOptions(method=method)
+        m = match_keypoints(_keypoints(desc_a), _keypoints(desc_b), options)
+        ia, ib, score = _reference_matches(desc_a, desc_b, options)
+        assert np.array_equal(m.idx_a, ia) and np.array_equal(m.idx_b, ib)
+        assert np.allclose(m.score, score, atol=1e-6)

@@ -38,7 +38,7 @@ def test_tiny_auto_bench_runs_the_pipeline_and_scores_it(tmp_path):
     assert (row["backend"], row["preset"], row["status"], row["message"]) == ("opencv_sift", "fast", "ok", "")
     assert float(row["iou_shadow"]) > 0.85
     assert float(row["mae_shadow"]) < 0.2
-    # The report's stages add up to most of the wall time; fast skips the refinement.
+    # The report's stages in line add up to most of the wall time; fast skips the refinement.
     stages = sum(float(row[f"{s}_s"]) for s in AUTO_STAGES)
     assert float(row["planes_s"]) > 0 and float(row["refine_s"]) == 0
     assert 0.5 * float(row["full_s"]) < stages <= float(row["full_s"])
