@@ -14,12 +14,12 @@ from __future__ import annotations
 
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
-from .parallel import per_rows
+from .parallel import per_chunks
 from .types import Keypoints, Matches
 
 __all__ = [
@@ -228,7 +228,7 @@ def _nearest_rows(cost: np.ndarray) -> _Nearest:
     else:
         c2 = np.full(len(cost), np.inf, np.float32)
     low = cost.min(axis=0)
-    return _Nearest(nn, c1, c2, low, np.count_nonzero(cost == low[None], axis=0))
+    return _Nearest(nn, c1, c2, low, (cost == low[None]).sum(axis=0, dtype=np.int32))
 
 
 def _joined(blocks: list[_Nearest]) -> _Nearest:
@@ -238,27 +238,51 @@ def _joined(blocks: list[_Nearest]) -> _Nearest:
     return _Nearest(*(np.concatenate([getattr(b, k) for b in blocks]) for k in ("nn", "c1", "c2")), low, at_low)
 
 
-def _nearest(desc_a: np.ndarray, desc_b: np.ndarray) -> tuple[np.ndarray, _Nearest, bool]:
-    """The (Na, Nb) float32 cost matrix, its :class:`_Nearest`, and whether the descriptors are binary.
+# Rows of the cost matrix computed at once: 256 x 4000 SIFT costs are 4 MB. The whole
+# matrix (64 MB) is never made: arrays that large are fresh pages on every call, and on
+# the shared machines first touching them cost 0.2-0.9 s at times (BENCHMARKS.md §7e).
+BLOCK_ROWS = 256
 
-    The cost matrix and every row reduction are computed in row blocks, one per thread
-    (``detectors.parallel.per_rows``: numpy's products and reductions release the GIL);
-    the column minima are combined across blocks exactly. Costs are squared distances
-    for L2: the nearest neighbours are found on them, and only the few kept pay the
-    square root (on 4000 x 4000 SIFT descriptors the full root is a third of the work).
+
+class _Costs:
+    """The (Na, Nb) float32 cost matrix of two descriptor sets, computed block by block.
+
+    Costs are squared distances for L2 (Hamming distances for binary descriptors): the
+    nearest neighbours are found on them, and only the few kept pay the square root.
+    The blocks are split over two threads (``detectors.parallel.per_chunks``: numpy's
+    products and reductions release the GIL). A block is always the same rows computed
+    by the same call, so a second pass (:meth:`columns`) sees bit-identical costs.
     """
-    a, b, na, nb, binary = _cost_inputs(desc_a, desc_b)
-    cost = np.empty((len(a), len(b)), np.float32)
 
-    def block(rows: slice) -> _Nearest:
-        _fill_costs(cost[rows], a[rows], b, na[rows], nb)
-        return _nearest_rows(cost[rows])
+    def __init__(self, desc_a: np.ndarray, desc_b: np.ndarray) -> None:
+        self.a, self.b, self.norm_a, self.norm_b, self.binary = _cost_inputs(desc_a, desc_b)
+        n = len(self.a)
+        self.blocks = [slice(s, min(s + BLOCK_ROWS, n)) for s in range(0, n, BLOCK_ROWS)]
 
-    return cost, _joined(per_rows(block, len(a))), binary
+    def _scan(self, fn: Callable[[np.ndarray], Any]) -> list:
+        """``[fn(costs of block) for block in self.blocks]``."""
+        def run(blocks: list[slice]) -> list:
+            buffer = np.empty((BLOCK_ROWS, len(self.b)), np.float32)
+            out = []
+            for rows in blocks:
+                cost = buffer[: rows.stop - rows.start]
+                _fill_costs(cost, self.a[rows], self.b, self.norm_a[rows], self.norm_b)
+                out.append(fn(cost))
+            return out
+
+        return per_chunks(run, self.blocks)
+
+    def nearest(self) -> _Nearest:
+        """Every row's nearest and second nearest, and every column's minimum (exact across blocks)."""
+        return _joined(self._scan(_nearest_rows))
+
+    def columns(self, cols: np.ndarray) -> np.ndarray:
+        """(Na, len(cols)) costs of the given columns."""
+        return np.concatenate(self._scan(lambda cost: cost[:, cols]))
 
 
-def _mutual(cost: np.ndarray, nn_ab: np.ndarray, c1: np.ndarray, low: np.ndarray | None = None,
-            at_low: np.ndarray | None = None) -> np.ndarray:
+def _mutual(cost: np.ndarray | Callable[[np.ndarray], np.ndarray], nn_ab: np.ndarray, c1: np.ndarray,
+            low: np.ndarray | None = None, at_low: np.ndarray | None = None) -> np.ndarray:
     """(Na,) bool: A's keypoint ``i`` is also the nearest of ``nn_ab[i]`` among A's keypoints,
     as ``np.argmin(cost, axis=0)[nn_ab] == arange(Na)``: where several rows tie for a
     column's minimum, only the first is its nearest.
@@ -266,7 +290,9 @@ def _mutual(cost: np.ndarray, nn_ab: np.ndarray, c1: np.ndarray, low: np.ndarray
     By the columns' minima ``low`` (a row-wise reduction) rather than their argmin, which
     numpy computes across the rows, 4x slower on 4000 x 4000; only the columns whose
     minimum is tied (``at_low`` > 1 rows reach it; integer Hamming distances tie often)
-    look up their first row. ``low`` and ``at_low`` are computed here when not given.
+    look up their first row. ``cost`` is the matrix, or the map from column indices to
+    its columns (:meth:`_Costs.columns`); ``low`` and ``at_low`` are computed from the
+    matrix when not given.
     """
     if low is None:
         low = cost.min(axis=0)
@@ -275,7 +301,8 @@ def _mutual(cost: np.ndarray, nn_ab: np.ndarray, c1: np.ndarray, low: np.ndarray
     tied = np.flatnonzero(out & (at_low[nn_ab] > 1))
     if len(tied):
         cols = np.unique(nn_ab[tied])
-        first = np.argmax(cost[:, cols] == low[cols][None], axis=0)  # the first row at each minimum
+        values = cost(cols) if callable(cost) else cost[:, cols]
+        first = np.argmax(values == low[cols][None], axis=0)  # the first row at each minimum
         out[tied] = first[np.searchsorted(cols, nn_ab[tied])] == tied
     return out
 
@@ -294,15 +321,16 @@ def match_keypoints(kp_a: Keypoints, kp_b: Keypoints, options: MatchOptions = Ma
     """
     if len(kp_a) == 0 or len(kp_b) == 0:
         return _empty_matches()
-    cost, near, binary = _nearest(kp_a.descriptors, kp_b.descriptors)
+    costs = _Costs(kp_a.descriptors, kp_b.descriptors)
+    near = costs.nearest()
     rows = np.arange(len(kp_a))
-    d1, d2 = _to_distance(near.c1, binary), _to_distance(near.c2, binary)
+    d1, d2 = _to_distance(near.c1, costs.binary), _to_distance(near.c2, costs.binary)
     ratio = np.where(d2 > 0, d1 / np.where(d2 > 0, d2, 1.0), 1.0)
     keep = np.ones(len(kp_a), dtype=bool)
     if options.method in ("ratio", "ratio_mutual"):
         keep &= ratio <= options.ratio
     if options.method in ("mutual", "ratio_mutual"):
-        keep &= _mutual(cost, near.nn, near.c1, near.low, near.at_low)
+        keep &= _mutual(costs.columns, near.nn, near.c1, near.low, near.at_low)
     if options.max_distance is not None:
         keep &= d1 <= options.max_distance
     ia, ib = rows[keep], near.nn[keep]

@@ -10,7 +10,7 @@ While a run parallelises its views itself, the math libraries' own thread pools 
 compete with it: OpenBLAS's idle threads spin after each call, and on two cores that
 took 5-12 % of the automatic run's wall time (BENCHMARKS.md §7e). :func:`own_threads`
 holds them at one thread for the run; the one large product (descriptor distances) is
-split over :func:`per_rows` instead.
+split over :func:`per_chunks` instead.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-__all__ = ["per_view", "per_rows", "in_thread", "own_threads", "THREADS"]
+__all__ = ["per_view", "per_chunks", "in_thread", "own_threads", "THREADS"]
 
 # Threads for the work this package splits itself: the two views, or the rows of a product.
 THREADS = max(1, min(2, os.cpu_count() or 1))
@@ -38,13 +38,15 @@ def per_view(fn: Callable[..., Any], *views: tuple) -> tuple:
         return tuple(pool.map(lambda args: fn(*args), views))
 
 
-def per_rows(fn: Callable[[slice], Any], n: int, min_rows: int = 512) -> list:
-    """``[fn(rows) for rows in chunks]``: ``range(n)`` in :data:`THREADS` contiguous slices, each
-    in its own thread (one slice when ``n < min_rows``, where a thread costs more than it saves)."""
-    k = THREADS if n >= min_rows else 1
-    bounds = np.linspace(0, n, k + 1).round().astype(int)
-    chunks = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
-    return list(per_view(fn, *((c,) for c in chunks)))
+def per_chunks(fn: Callable[[list], list], items: list) -> list:
+    """``fn(items)`` with ``items`` split into :data:`THREADS` contiguous groups, each in its own
+    thread; the groups' result lists joined in order. One group when there are fewer items."""
+    k = min(THREADS, len(items))
+    if k < 2:
+        return list(fn(items))
+    bounds = np.linspace(0, len(items), k + 1).round().astype(int)
+    groups = per_view(fn, *((items[a:b],) for a, b in zip(bounds[:-1], bounds[1:])))
+    return [r for group in groups for r in group]
 
 
 @contextmanager

@@ -183,8 +183,9 @@ def test_the_first_of_tied_rows_is_a_columns_nearest_even_when_its_own_nearest_i
 
 @pytest.mark.parametrize("binary", [False, True])
 def test_matching_in_row_blocks_equals_the_plain_matcher_with_ties_across_blocks(binary, rng):
-    """Above 512 rows the cost matrix is built and reduced in one block per thread; the column
-    minima and their ties are combined across blocks (rows 0-9 and 1190-1199 are twins here)."""
+    """The cost matrix is built and reduced in blocks of 256 rows, split over two threads; the
+    column minima and their ties are combined across blocks (rows 0-9 and 1190-1199 are twins
+    here, five blocks apart)."""
     if binary:
         desc_b = rng.integers(0, 256, (900, 2), dtype=np.uint8)
         desc_a = rng.integers(0, 256, (1200, 2), dtype=np.uint8)
