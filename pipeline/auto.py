@@ -17,7 +17,7 @@ diagnostics so far) and the overlays, and nothing else.
 from __future__ import annotations
 
 import json
-from concurrent.futures import wait
+from concurrent.futures import Future, wait
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,7 +31,7 @@ from shadow.scene import Correspondences, Plane
 
 from .config import Config, to_dict, to_toml
 from .imageio import PNG_PARAMS, read_image
-from .run import (RunResult, Timer, composite, render_views, report_dict, solve_geometry, stability_beside,
+from .run import (PairSolution, RunResult, Timer, composite, render_views, report_dict, solve_geometry, stability_beside,
                   staged_output, write_shadow_outputs)
 from .synthetic import points_document
 from .detection import AutoFailure, Detection, check_pair, detection_image, to_original
@@ -173,20 +173,31 @@ def _run_auto(image_a: str | Path, image_b: str | Path, out_dir: Path, config: C
     shapes = (orig_a.shape[:2], orig_b.shape[:2])
     intrinsics = marker_intrinsics(det, shapes)
     solved = solve_geometry(corr, config, intrinsics, timer, intrinsics_source="marker squares")
-    # Beside the shadow's drawing and writing, two threads: the stability check (small-array
-    # work) and the overlays (PNG encoding, which releases the GIL).
     checked = stability_beside(solved, corr, config, shapes[0], timer)
+    try:
+        return _draw_and_write(out_dir, solved, checked, corr, det, (orig_a, orig_b), (det_a, det_b), inputs, config, timer)
+    finally:
+        wait([checked])  # its thread restores the math pools as it ends: before this run does
+
+
+def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: Correspondences, det: Detection,
+                    originals: tuple, detection_images: tuple, inputs: dict, config: Config, timer: Timer) -> RunResult:
+    """Both views' visibility, composites and outputs, written all at once, with the stability
+    check (``checked``, running beside) joined for the report.
+
+    The overlays are drawn and encoded in a thread of their own meanwhile: PNG encoding
+    releases the GIL, and the stability check is small-array work.
+    """
     frame = solved.geometry[0].frame
+    epipoles = (_to_detection(frame.e_own, det.scale), _to_detection(frame.e_other, det.scale))
     with staged_output(out_dir) as scratch:
-        overlays = in_thread(_write_overlays, scratch, det, (det_a, det_b),
-                             (_to_detection(frame.e_own, scale), _to_detection(frame.e_other, scale)))
+        overlays = in_thread(_write_overlays, scratch, det, detection_images, epipoles)
         try:
-            solution = render_views(solved, shapes, config, timer)
+            solution = render_views(solved, tuple(o.shape[:2] for o in originals), config, timer)
             solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
                                                      for v, lab, mine in zip(solution.views, det.labels, det.modelled)))
             with timer.stage("composite"):
-                shadowed = [composite(img, v.visibility, config.shadow.strength)
-                            for img, v in zip((orig_a, orig_b), solution.views)]
+                shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip(originals, solution.views)]
             with timer.stage("write"):
                 write_shadow_outputs(scratch, solution, shadowed, config)
                 (scratch / "points.json").write_text(json.dumps(points_document(solution.correspondences or corr), indent=1))
@@ -200,7 +211,7 @@ def _run_auto(image_a: str | Path, image_b: str | Path, out_dir: Path, config: C
         report["status"] = "ok"
         report["detection"] = det.report()
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
-    return RunResult(out_dir, report, tuple(warnings))
+    return RunResult(out_dir, report, warnings)
 
 
 # A view's focal length from its marker squares is used when it lies within these multiples

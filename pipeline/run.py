@@ -11,7 +11,7 @@ import os
 import shutil
 import tempfile
 import time
-from concurrent.futures import Future
+from concurrent.futures import Future, wait
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -400,16 +400,19 @@ def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Pat
     shapes = (img_a.shape[:2], img_b.shape[:2])
     solved = solve_geometry(pf.correspondences, config, intrinsics or pf.intrinsics, timer)
     checked = stability_beside(solved, pf.correspondences, config, shapes[0], timer)  # while the views are drawn
-    solution = render_views(solved, shapes, config, timer)
-    inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
-    with timer.stage("composite"):
-        shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
-    with staged_output(out_dir) as scratch, timer.stage("write"):
-        write_shadow_outputs(scratch, solution, shadowed, config)
-        spread, stability_warnings = checked.result()
-        warnings = tuple(dict.fromkeys((*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings,
-                                        *stability_warnings)))
-        solution = replace(solution, stability=spread, warnings=warnings)
-        report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
-        (scratch / "report.json").write_text(json.dumps(report, indent=2))
-    return RunResult(out_dir, report, tuple(warnings))
+    try:
+        solution = render_views(solved, shapes, config, timer)
+        with timer.stage("composite"):
+            shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
+        inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
+        with staged_output(out_dir) as scratch, timer.stage("write"):
+            write_shadow_outputs(scratch, solution, shadowed, config)
+            spread, stability_warnings = checked.result()
+            warnings = tuple(dict.fromkeys((*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings,
+                                            *stability_warnings)))
+            solution = replace(solution, stability=spread, warnings=warnings)
+            report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
+            (scratch / "report.json").write_text(json.dumps(report, indent=2))
+    finally:
+        wait([checked])  # its thread restores the math pools as it ends: before this run does
+    return RunResult(out_dir, report, warnings)

@@ -208,3 +208,31 @@ def test_per_view_keeps_the_order_and_raises_what_a_view_raised():
 
     with pytest.raises(ValueError, match="view b"):
         per_view(fail, ("a",), ("b",))
+
+
+def test_vertex_refinement_equals_the_per_edge_svd_fit(rng):
+    """The edges' lines from their runs' scatter matrices, all at once, are the total-least-squares
+    lines of an SVD per edge: the same vertices on a noisy irregular polygon."""
+    from detectors.corners import _refine_vertices
+
+    truth = np.array([[20.0, 18.0], [70.0, 12.0], [88.0, 50.0], [52.0, 80.0], [15.0, 60.0]])
+    mask = np.zeros((100, 100), np.uint8)
+    cv2.fillPoly(mask, [np.rint(truth).astype(np.int32)], 1)
+    boundary = mask_boundary(mask > 0) + 0.05 * rng.standard_normal((len(mask_boundary(mask > 0)), 2))
+    rough = truth + rng.uniform(-1.0, 1.0, truth.shape)
+
+    def per_edge(boundary, poly, trim_px=1.5):
+        lines = []
+        for k in range(len(poly)):
+            p, q = poly[k], poly[(k + 1) % len(poly)]
+            u = (q - p) / np.linalg.norm(q - p)
+            rel = boundary - p
+            along, across = rel @ u, np.abs(u[0] * rel[:, 1] - u[1] * rel[:, 0])
+            pts = boundary[(along > trim_px) & (np.linalg.norm(q - p) - along > trim_px) & (across < 2.0)]
+            mean = pts.mean(axis=0)
+            normal = np.linalg.svd(pts - mean, full_matrices=False)[2][1]
+            lines.append([normal[0], normal[1], -normal @ mean])
+        meets = np.cross(np.roll(lines, 1, axis=0), lines)
+        return meets[:, :2] / meets[:, 2:]
+
+    assert np.abs(_refine_vertices(boundary, rough) - per_edge(boundary, rough)).max() < 1e-9

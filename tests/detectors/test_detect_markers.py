@@ -228,3 +228,20 @@ def test_markers_without_the_multi_dictionary_call(monkeypatch):
     for name in together:
         assert np.array_equal(together[name][0], alone[name][0])
         assert np.allclose(together[name][1], alone[name][1])
+
+
+def test_srgb_lookup_equals_the_curve_on_every_level():
+    from detectors.markers import _srgb_curve
+
+    levels = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    assert np.array_equal(srgb_to_linear(levels), _srgb_curve(levels))
+    assert srgb_to_linear(levels).dtype == np.float32
+    assert np.array_equal(srgb_to_linear(levels.astype(np.uint16)), _srgb_curve(levels))
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 6])
+def test_short_median_is_numpys(n, rng):
+    from detectors.markers import _median
+
+    x = rng.standard_normal(n)
+    assert _median(x) == np.median(x)

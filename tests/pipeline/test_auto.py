@@ -297,8 +297,13 @@ def test_unequal_camera_heights_come_from_the_marker_squares(tmp_path):
     assuming 1 gave 0.111 / 0.082)."""
     from pipeline.auto import run_auto
 
+    from threadpoolctl import threadpool_info
+
     sc = load_scene("unequal_heights")
+    pools = [p["num_threads"] for p in threadpool_info()]
     result = run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    assert [p["num_threads"] for p in threadpool_info()] == pools  # the run's thread limits are undone
+    assert result.report["stability"]["checked"]  # the check that ran beside the writes is reported
     assert result.report["height_ratio_source"] == "marker squares"
     assert abs(result.report["height_ratio"] - 0.6) < 0.06
     assert set(result.report["detection"]["focal_px"]) == {"a", "b"}
