@@ -244,6 +244,23 @@ def _joined(blocks: list[_Nearest]) -> _Nearest:
 BLOCK_ROWS = 256
 
 
+def _row_blocks(n: int) -> list[tuple[slice, int]]:
+    """``(rows, first new row)`` per block: every block has :data:`BLOCK_ROWS` rows (one block
+    of ``n`` when there are fewer), the last one starting ``BLOCK_ROWS`` before the end and
+    keeping only the rows the others left. A row's cost can depend on the shape of the
+    product it is computed in (a one-row product is a matrix-vector product, with its
+    own rounding), and two equal descriptors must get equal costs wherever they fall:
+    that is what the mutual check's first-of-tied-rows rule needs."""
+    if n <= BLOCK_ROWS:
+        return [(slice(0, n), 0)]
+    starts = list(range(0, n - BLOCK_ROWS + 1, BLOCK_ROWS))
+    blocks = [(slice(s, s + BLOCK_ROWS), 0) for s in starts]
+    done = starts[-1] + BLOCK_ROWS
+    if done < n:
+        blocks.append((slice(n - BLOCK_ROWS, n), done - (n - BLOCK_ROWS)))
+    return blocks
+
+
 class _Costs:
     """The (Na, Nb) float32 cost matrix of two descriptor sets, computed block by block.
 
@@ -256,18 +273,16 @@ class _Costs:
 
     def __init__(self, desc_a: np.ndarray, desc_b: np.ndarray) -> None:
         self.a, self.b, self.norm_a, self.norm_b, self.binary = _cost_inputs(desc_a, desc_b)
-        n = len(self.a)
-        self.blocks = [slice(s, min(s + BLOCK_ROWS, n)) for s in range(0, n, BLOCK_ROWS)]
+        self.blocks = _row_blocks(len(self.a))
 
     def _scan(self, fn: Callable[[np.ndarray], Any]) -> list:
-        """``[fn(costs of block) for block in self.blocks]``."""
-        def run(blocks: list[slice]) -> list:
-            buffer = np.empty((BLOCK_ROWS, len(self.b)), np.float32)
+        """``[fn(costs of the block's new rows) for each block]``."""
+        def run(blocks: list[tuple[slice, int]]) -> list:
             out = []
-            for rows in blocks:
-                cost = buffer[: rows.stop - rows.start]
+            cost = np.empty((blocks[0][0].stop - blocks[0][0].start, len(self.b)), np.float32) if blocks else None
+            for rows, new in blocks:  # every block has the same shape: one buffer
                 _fill_costs(cost, self.a[rows], self.b, self.norm_a[rows], self.norm_b)
-                out.append(fn(cost))
+                out.append(fn(cost[new:]))
             return out
 
         return per_chunks(run, self.blocks)

@@ -6,16 +6,17 @@ large array operations release the GIL, so two threads run the two views on two
 cores, and the results come back the same as when run one after the other
 (``cv2.grabCut`` is reseeded in its own thread, since OpenCV's RNG is per thread).
 
-While a run parallelises its views itself, the math libraries' own thread pools only
-compete with it: OpenBLAS's idle threads spin after each call, and on two cores that
-took 5-12 % of the automatic run's wall time (BENCHMARKS.md §7e). :func:`own_threads`
-holds them at one thread for the run; the one large product (descriptor distances) is
-split over :func:`per_chunks` instead.
+While a run parallelises its views itself, OpenBLAS's own thread pool only competes
+with it: its idle threads spin after each call, and on two cores that took 5-12 % of
+the automatic run's wall time (BENCHMARKS.md §7e). :func:`own_threads` holds it at one
+thread for the run; the one large product (descriptor distances) is split over
+:func:`per_chunks` instead.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
@@ -49,21 +50,42 @@ def per_chunks(fn: Callable[[list], list], items: list) -> list:
     return [r for group in groups for r in group]
 
 
+_pools_users = 0
+_pools_limit = None
+
+
 @contextmanager
 def own_threads() -> Iterator[None]:
-    """BLAS and OpenMP (torch's CPU pool) at one thread each inside the block, restored after."""
-    with threadpool_limits(limits=1):
+    """The BLAS pools (numpy's and scipy's OpenBLAS) at one thread inside the block, restored after.
+
+    The limit is process-wide, and OpenBLAS takes a raise of its thread count back only
+    from the thread that lowered it, so only the main thread sets and restores it
+    (nested blocks count: the outermost one does both). A run in another thread leaves
+    the pools as they are; so do the run's own helper threads, which the main thread's
+    run waits for. OpenMP (torch's CPU pool) is left alone: its limit is per thread, and
+    the kornia backend's detection needs both cores (0.69 against 0.50 s per image when
+    held to one).
+    """
+    global _pools_users, _pools_limit
+    if threading.current_thread() is not threading.main_thread():
         yield
+        return
+    if _pools_users == 0:
+        _pools_limit = threadpool_limits(limits=1, user_api="blas")
+    _pools_users += 1
+    try:
+        yield
+    finally:
+        _pools_users -= 1
+        if _pools_users == 0:
+            _pools_limit.restore_original_limits()
+            _pools_limit = None
 
 
 def in_thread(fn: Callable[..., Any], *args: Any) -> Future:
-    """``fn(*args)`` started in a thread of its own, with the math pools at one thread
-    (:func:`own_threads`); ``.result()`` joins it and raises what it raised."""
-    def call() -> Any:
-        with own_threads():
-            return fn(*args)
-
+    """``fn(*args)`` started in a thread of its own; ``.result()`` joins it and raises what it raised.
+    The caller waits for it before it leaves its :func:`own_threads` block."""
     pool = ThreadPoolExecutor(max_workers=1)
-    future = pool.submit(call)
+    future = pool.submit(fn, *args)
     pool.shutdown(wait=False)
     return future

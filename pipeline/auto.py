@@ -177,7 +177,7 @@ def _run_auto(image_a: str | Path, image_b: str | Path, out_dir: Path, config: C
     try:
         return _draw_and_write(out_dir, solved, checked, corr, det, (orig_a, orig_b), (det_a, det_b), inputs, config, timer)
     finally:
-        wait([checked])  # its thread restores the math pools as it ends: before this run does
+        wait([checked])  # the check runs under this run's BLAS limit: done before the limit is undone
 
 
 def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: Correspondences, det: Detection,
@@ -190,8 +190,12 @@ def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: 
     """
     frame = solved.geometry[0].frame
     epipoles = (_to_detection(frame.e_own, det.scale), _to_detection(frame.e_other, det.scale))
+    def write_overlays() -> None:
+        with timer.stage("overlays"):
+            _write_overlays(scratch, det, detection_images, epipoles)
+
     with staged_output(out_dir) as scratch:
-        overlays = in_thread(_write_overlays, scratch, det, detection_images, epipoles)
+        overlays = in_thread(write_overlays)
         try:
             solution = render_views(solved, tuple(o.shape[:2] for o in originals), config, timer)
             solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))

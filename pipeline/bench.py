@@ -63,8 +63,9 @@ AUTO_BACKENDS = ("opencv_sift", "opencv_orb", "kornia_dog")
 AUTO_STAGES = ("load", "planes", "objects", "faces", "epipole", "vertices", "refine", "geometry", "visibility", "composite",
                "other")
 AUTO_FIELDS = ("scene", "backend", "preset", "status", "message", "full_s", *(f"{s}_s" for s in AUTO_STAGES), *SCORES)
-# The stability check runs in a thread beside the visibility and the writes (pipeline.run.stability_beside).
-BESIDE_STAGES = ("stability",)
+# The stability check and the overlays run in threads beside the visibility and the writes
+# (pipeline.run.stability_beside, pipeline.auto._draw_and_write).
+BESIDE_STAGES = ("stability", "overlays")
 
 
 @dataclass(frozen=True)

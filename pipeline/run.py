@@ -414,5 +414,5 @@ def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Pat
             report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
             (scratch / "report.json").write_text(json.dumps(report, indent=2))
     finally:
-        wait([checked])  # its thread restores the math pools as it ends: before this run does
+        wait([checked])  # the check runs under this run's BLAS limit: done before the limit is undone
     return RunResult(out_dir, report, warnings)

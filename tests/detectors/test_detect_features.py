@@ -199,3 +199,27 @@ def test_matching_in_row_blocks_equals_the_plain_matcher_with_ties_across_blocks
         ia, ib, score = _reference_matches(desc_a, desc_b, options)
         assert np.array_equal(m.idx_a, ia) and np.array_equal(m.idx_b, ib)
         assert np.allclose(m.score, score, atol=1e-6)
+
+
+@pytest.mark.parametrize("na,nb", [(257, 1), (257, 2), (513, 5), (300, 400), (1, 300)])
+def test_equal_descriptors_get_equal_costs_in_every_block(na, nb, rng):
+    """Blocks all have the same shape (the last one overlaps the one before), so a descriptor
+    repeated in another block gets bit-identical costs, and the mutual check keeps only the
+    first of the twins; the columns' second pass sees the same costs as the first."""
+    from detectors.features import _Costs, _row_blocks
+
+    desc_b = rng.standard_normal((nb, 16)).astype(np.float32)
+    desc_b /= np.linalg.norm(desc_b, axis=1, keepdims=True)  # unit rows, as RootSIFT's
+    desc_a = rng.standard_normal((na, 16)).astype(np.float32)
+    desc_a /= np.linalg.norm(desc_a, axis=1, keepdims=True)
+    desc_a[-1] = desc_a[0]
+    rows = np.concatenate([np.arange(r.start, r.stop)[new:] for r, new in _row_blocks(na)])
+    assert np.array_equal(rows, np.arange(na))  # every row once, in order
+    costs = _Costs(desc_a, desc_b)
+    full = costs.columns(np.arange(nb))
+    assert np.array_equal(full[0], full[-1]) or na == 1
+    near = costs.nearest()
+    assert np.array_equal(near.low, full.min(axis=0))
+    m = match_keypoints(_keypoints(desc_a), _keypoints(desc_b), MatchOptions(method="mutual"))
+    if na > 1:
+        assert na - 1 not in m.idx_a  # the later twin is never a column's nearest

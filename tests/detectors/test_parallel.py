@@ -1,4 +1,6 @@
-"""The run's own threads: chunked work in order, and the math pools held at one thread and restored."""
+"""The run's own threads: chunked work in order, and the BLAS pools held at one thread and restored."""
+
+import threading
 
 import numpy as np
 from threadpoolctl import threadpool_info
@@ -22,7 +24,7 @@ def test_own_threads_holds_blas_at_one_thread_and_restores_it():
     before = _blas_threads()
     with own_threads():
         assert set(_blas_threads()) == {1}
-        assert in_thread(_blas_threads).result() == [1] * len(before)
+        assert in_thread(_blas_threads).result() == [1] * len(before)  # the limit is process-wide
     assert _blas_threads() == before
 
 
@@ -37,3 +39,33 @@ def test_in_thread_raises_what_its_function_raised():
         assert str(exc) == "no"
     else:
         raise AssertionError("the exception was lost")
+
+
+def test_a_run_in_another_thread_leaves_the_pools_alone():
+    """Only the main thread limits the pools (OpenBLAS takes a raise back only from the thread
+    that lowered it): a run in a worker thread, overlapping the main thread's, changes nothing,
+    and the main thread's limit is undone when it leaves."""
+    np.ones((4, 4)) @ np.ones((4, 4))
+    before = _blas_threads()
+    inside, leave = threading.Event(), threading.Event()
+    seen = []
+
+    def worker():
+        with own_threads():
+            inside.set()
+            leave.wait(5)
+            seen.append(_blas_threads())
+
+    t = threading.Thread(target=worker)
+    t.start()
+    inside.wait(5)
+    assert _blas_threads() == before  # the worker's block set nothing
+    with own_threads():
+        assert set(_blas_threads()) == {1}
+        with own_threads():  # nested: the outer block restores
+            pass
+        assert set(_blas_threads()) == {1}
+    assert _blas_threads() == before
+    leave.set()
+    t.join(5)
+    assert seen == [before] and _blas_threads() == before
