@@ -214,6 +214,7 @@ def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: 
         report = report_dict(solution, solution.correspondences or corr, inputs, config, timer.seconds)
         report["status"] = "ok"
         report["detection"] = det.report()
+        report["total_s"] = round(timer.elapsed(), 6)
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
     return RunResult(out_dir, report, warnings)
 
@@ -284,7 +285,7 @@ def _write_overlays(folder: Path, det: Detection, images, epipoles) -> None:
 def _write_failure(out_dir: Path, reason: str, det: Detection, images, inputs, config: Config, timer: Timer) -> None:
     report = {"shadowpair": "report/1", "status": "failed", "error": reason, "inputs": inputs,
               "detection": det.report(), "warnings": det.warnings,
-              "timings_s": {k: round(v, 6) for k, v in timer.seconds.items()}}
+              "timings_s": {k: round(v, 6) for k, v in timer.seconds.items()}, "total_s": round(timer.elapsed(), 6)}
     report["config"] = to_dict(config)
     with staged_output(out_dir) as scratch:
         (scratch / "report.json").write_text(json.dumps(report, indent=2))

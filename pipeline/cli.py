@@ -149,9 +149,10 @@ def _print_result(result) -> None:
     for w in result.warnings:
         print(f"shadowpair: warning: {w}", file=sys.stderr)
     t = result.report["timings_s"]
-    total = sum(t.values())
     print(f"wrote {', '.join(sorted(p.name for p in result.out_dir.iterdir() if not p.name.startswith('.')))} to {result.out_dir}")
-    print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (total {total:.2f} s)")
+    # the run's own wall time: the stages that run beside the others overlap them
+    total = result.report.get("total_s", sum(t.values()))
+    print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (run {total:.2f} s)")
 
 
 def _automatic_run(image_a, image_b, out, config: Config):

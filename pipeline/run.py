@@ -47,6 +47,11 @@ class Timer:
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
+        self.start = time.perf_counter()
+
+    def elapsed(self) -> float:
+        """Wall-clock seconds since the timer was made (the run so far)."""
+        return time.perf_counter() - self.start
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -412,6 +417,7 @@ def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Pat
                                             *stability_warnings)))
             solution = replace(solution, stability=spread, warnings=warnings)
             report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
+            report["total_s"] = round(timer.elapsed(), 6)
             (scratch / "report.json").write_text(json.dumps(report, indent=2))
     finally:
         wait([checked])  # the check runs under this run's BLAS limit: done before the limit is undone

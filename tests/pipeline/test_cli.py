@@ -59,6 +59,8 @@ def test_run_writes_the_output_contract(pair, tmp_path):
     true_e = ca.K @ (ca.R @ sc.cameras[1].centre + ca.t)
     assert np.linalg.norm(np.cross(e_a, true_e / np.linalg.norm(true_e))) < 1e-8
     assert {"load", "geometry", "visibility_a", "visibility_b", "composite"} <= set(report["timings_s"])
+    inline = sum(v for k, v in report["timings_s"].items() if k != "stability")  # it runs beside the others
+    assert inline <= report["total_s"] < inline + report["timings_s"]["stability"] + 1.0
     assert isinstance(report["warnings"], list)
     assert resolve(None, out / "config.toml") == resolve()
 
