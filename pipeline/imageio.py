@@ -36,7 +36,8 @@ def read_image(path: str | Path) -> np.ndarray:
 def to_dtype(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
     """Round and clip float values into an integer image dtype."""
     info = np.iinfo(dtype)
-    return np.clip(np.rint(values), info.min, info.max).astype(dtype)
+    rounded = np.rint(values)
+    return np.clip(rounded, info.min, info.max, out=rounded).astype(dtype)  # one float copy, not two
 
 
 # PNG: Huffman coding after OpenCV's default filter. On an 800x600 photo it encodes in
