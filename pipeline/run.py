@@ -15,7 +15,7 @@ from concurrent.futures import Future, wait
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
@@ -25,7 +25,6 @@ from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
 from shadow.homography import fit_homography, height_ratio_from_intrinsics, transfer_error
 from shadow.render import ViewResult, view_visibility
-from shadow.refine import RefineResult, refine_batch, refine_correspondences
 from shadow.scene import (Correspondences, GeometryError, ViewGeometry, base_point_warnings, check_plane_consistency,
                           lift_objects, shrunk_noise_px, solve_view)
 from shadow.uncertainty import Spread, refined_noise_px, shadow_spread, spread_warnings
@@ -33,6 +32,9 @@ from shadow.uncertainty import Spread, refined_noise_px, shadow_spread, spread_w
 from .config import Config, to_dict, to_toml
 from .imageio import read_image, to_dtype, write_image
 from .points_io import InputError, PointsFile, read_points
+
+if TYPE_CHECKING:
+    from shadow.refine import RefineResult
 
 __all__ = ["RunResult", "run_with_points", "solve_pair", "solve_geometry", "render_views", "with_stability",
            "check_stability", "stability_beside", "OUTPUT_FILES", "Timer", "composite", "report_dict",
@@ -150,6 +152,8 @@ def solve_geometry(
             # Refinement puts base points on their plane; a wrong base flag must be
             # reported from the raw data, before it is made consistent.
             raw_warnings = _raw_base_point_warnings(corr, config.refine.sigma_px)
+            from shadow.refine import refine_correspondences  # torch: imported by the runs that refine only
+
             refinement = refine_correspondences(corr, config.refine.sigma_px, config.refine.max_iter, config.refine.loss)
         corr = refinement.correspondences
     rho, source, warnings = _height_ratio(config, corr, intrinsics, intrinsics_source)
@@ -242,9 +246,15 @@ def _stability(raw: Correspondences, used: Correspondences, geom: ViewGeometry, 
             return shadow_spread(used, geom, *common, noise_px=noise), []
         r = config.refine
         return shadow_spread(raw, raw_geom, *common, reference=used, noise_px=noise,
-                             prepare=lambda cs: refine_batch(cs, r.sigma_px, r.max_iter, r.loss)), []
+                             prepare=lambda cs: _refine_batch(cs, r.sigma_px, r.max_iter, r.loss)), []
     except GeometryError as exc:
         return None, [f"stability not checked: {exc}"]
+
+
+def _refine_batch(*args):
+    from shadow.refine import refine_batch  # torch: imported by the runs that refine only
+
+    return refine_batch(*args)
 
 
 def composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:

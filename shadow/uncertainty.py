@@ -20,14 +20,16 @@ that crosses the light's height).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from .render import view_visibility
-from .refine import RefineResult
 from .scene import (CHI2_1_MEDIAN, CHI2_2_MEDIAN, Correspondences, GeometryError, ViewGeometry, lift_objects,
                     pooled_noise_px, shrink_noise_px, shrunk_noise_px, solve_view, vertex_planes)
+
+if TYPE_CHECKING:  # torch, which the refinement needs, is imported only by runs that refine
+    from .refine import RefineResult
 
 __all__ = ["Spread", "noise_estimate_px", "refined_noise_px", "perturbed", "scaled", "shadow_spread", "spread_warnings",
            "SPREAD_WARNING", "SHADOW_LEVEL"]

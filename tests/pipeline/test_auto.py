@@ -362,3 +362,20 @@ def test_slab_completes_at_other_colour_model_resolutions(tmp_path, model_scale)
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
     assert max(views[v]["mae_shadow"] for v in "ab") < 0.055
+
+
+def test_a_run_without_the_refinement_never_imports_torch(tmp_path):
+    """torch is 1.4 s of the cold CLI's imports and only the refinement needs it: the `fast`
+    preset's automatic run (refinement off) leaves it unimported (in a fresh interpreter)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    sc = load_scene("box_markers")
+    code = ("import sys; from pipeline.auto import run_auto; from pipeline.config import resolve; "
+            f"r = run_auto({str(sc.image_a_path)!r}, {str(sc.image_b_path)!r}, {str(tmp_path / 'out')!r}, resolve('fast')); "
+            "assert r.report['stability']['checked']; print('torch' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[2], timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "False"
