@@ -81,8 +81,9 @@ DETECTION_STAGES = ("planes", "objects", "faces", "epipole", "vertices")
 
 def _run_one(job: PairJob, out_root: Path, config: Config, detect: bool = False) -> dict:
     from .auto import AutoFailure, run_auto
-    from .run import run_with_points
+    from .run import import_for, run_with_points
 
+    import_for(config)  # a pair's seconds are its own, not the first pair's imports
     row = {f: "" for f in SUMMARY_FIELDS}
     row["pair"] = job.name
     automatic = detect or job.points is None

@@ -168,9 +168,10 @@ def _automatic_run(image_a, image_b, out, config: Config):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .run import run_with_points
+    from .run import import_for, run_with_points
 
     config = _config(args)
+    import_for(config)
     if args.points is None:
         result = _automatic_run(args.image_a, args.image_b, args.out, config)
         if result is None:
@@ -184,10 +185,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The main job on a bundled scene: the automatic run (``--points``: the scene's known
     correspondences), then its scores against the rendered truth."""
-    from .run import run_with_points
+    from .run import import_for, run_with_points
     from .scenes import DEFAULT_SCENE
 
     config = _config(args)
+    import_for(config)
     scene = _load_scene(args.scene or DEFAULT_SCENE)
     print(f"demo: scene '{scene.name}' ({scene.path}), {'known points' if args.points else 'everything detected'}")
     if args.points:

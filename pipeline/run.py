@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import shutil
@@ -36,7 +37,7 @@ from .points_io import InputError, PointsFile, read_points
 if TYPE_CHECKING:
     from shadow.refine import RefineResult
 
-__all__ = ["RunResult", "run_with_points", "solve_pair", "solve_geometry", "render_views", "with_stability",
+__all__ = ["RunResult", "run_with_points", "import_for", "solve_pair", "solve_geometry", "render_views", "with_stability",
            "check_stability", "stability_beside", "OUTPUT_FILES", "Timer", "composite", "report_dict",
            "write_shadow_outputs", "staged_output"]
 
@@ -249,6 +250,13 @@ def _stability(raw: Correspondences, used: Correspondences, geom: ViewGeometry, 
                              prepare=lambda cs: _refine_batch(cs, r.sigma_px, r.max_iter, r.loss)), []
     except GeometryError as exc:
         return None, [f"stability not checked: {exc}"]
+
+
+def import_for(config: Config) -> None:
+    """Import the refinement, and torch with it (1.4 s), ahead of a run that refines, so that
+    the run's own times do not include it; a run that does not refine never imports torch."""
+    if config.refine.enabled:
+        importlib.import_module("shadow.refine")
 
 
 def _refine_batch(*args):
