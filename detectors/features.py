@@ -12,7 +12,6 @@ on the textured objects.
 
 from __future__ import annotations
 
-
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol, runtime_checkable
 
@@ -279,7 +278,7 @@ class _Costs:
         """``[fn(costs of the block's new rows) for each block]``."""
         def run(blocks: list[tuple[slice, int]]) -> list:
             out = []
-            cost = np.empty((blocks[0][0].stop - blocks[0][0].start, len(self.b)), np.float32) if blocks else None
+            cost = np.empty((blocks[0][0].stop - blocks[0][0].start, len(self.b)), np.float32)
             for rows, new in blocks:  # every block has the same shape: one buffer
                 _fill_costs(cost, self.a[rows], self.b, self.norm_a[rows], self.norm_b)
                 out.append(fn(cost[new:]))

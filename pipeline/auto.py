@@ -32,7 +32,7 @@ from shadow.scene import Correspondences, Plane
 from .config import Config, to_dict, to_toml
 from .imageio import PNG_PARAMS, read_image
 from .run import (PairSolution, RunResult, Timer, composite, render_views, report_dict, solve_geometry, stability_beside,
-                  staged_output, write_shadow_outputs)
+                  staged_output, with_spread, write_shadow_outputs)
 from .synthetic import points_document
 from .detection import AutoFailure, Detection, check_pair, detection_image, to_original
 from .objects import (base_plane, face_pairs, find_epipole, find_objects, is_solid_silhouette, model_object,
@@ -190,12 +190,13 @@ def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: 
     """
     frame = solved.geometry[0].frame
     epipoles = (_to_detection(frame.e_own, det.scale), _to_detection(frame.e_other, det.scale))
-    def write_overlays() -> None:
+
+    def write_overlays(folder: Path) -> None:
         with timer.stage("overlays"):
-            _write_overlays(scratch, det, detection_images, epipoles)
+            _write_overlays(folder, det, detection_images, epipoles)
 
     with staged_output(out_dir) as scratch:
-        overlays = in_thread(write_overlays)
+        overlays = in_thread(write_overlays, scratch)
         try:
             solution = render_views(solved, tuple(o.shape[:2] for o in originals), config, timer)
             solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
@@ -208,15 +209,13 @@ def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: 
         finally:
             wait([overlays])  # it writes into the scratch folder: done before that is kept or removed
         overlays.result()
-        spread, stability_warnings = checked.result()
-        warnings = tuple(dict.fromkeys((*det.warnings, *solution.warnings, *stability_warnings)))
-        solution = replace(solution, stability=spread, warnings=warnings)
+        solution = with_spread(solution, *checked.result(), first=tuple(det.warnings))
         report = report_dict(solution, solution.correspondences or corr, inputs, config, timer.seconds)
         report["status"] = "ok"
         report["detection"] = det.report()
         report["total_s"] = round(timer.elapsed(), 6)
         (scratch / "report.json").write_text(json.dumps(report, indent=2))
-    return RunResult(out_dir, report, warnings)
+    return RunResult(out_dir, report, solution.warnings)
 
 
 # A view's focal length from its marker squares is used when it lies within these multiples

@@ -151,8 +151,7 @@ def _print_result(result) -> None:
     t = result.report["timings_s"]
     print(f"wrote {', '.join(sorted(p.name for p in result.out_dir.iterdir() if not p.name.startswith('.')))} to {result.out_dir}")
     # the run's own wall time: the stages that run beside the others overlap them
-    total = result.report.get("total_s", sum(t.values()))
-    print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (run {total:.2f} s)")
+    print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (run {result.report['total_s']:.2f} s)")
 
 
 def _automatic_run(image_a, image_b, out, config: Config):

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from shadow.refine import RefineResult
 
 __all__ = ["RunResult", "run_with_points", "import_for", "solve_pair", "solve_geometry", "render_views", "with_stability",
-           "check_stability", "stability_beside", "OUTPUT_FILES", "Timer", "composite", "report_dict",
+           "with_spread", "check_stability", "stability_beside", "OUTPUT_FILES", "Timer", "composite", "report_dict",
            "write_shadow_outputs", "staged_output"]
 
 OUTPUT_FILES = ("visibility_a.npy", "visibility_b.npy", "shadowed_a.png", "shadowed_b.png", "report.json", "config.toml")
@@ -198,8 +198,13 @@ def with_stability(solution: PairSolution, raw: Correspondences, config: Config,
     input). It needs only the geometry, so a run can draw and write its images meanwhile
     (:func:`stability_beside`).
     """
-    spread, added = check_stability(solution, raw, config, shape, timer)
-    return replace(solution, stability=spread, warnings=tuple(dict.fromkeys((*solution.warnings, *added))))
+    return with_spread(solution, *check_stability(solution, raw, config, shape, timer))
+
+
+def with_spread(solution: PairSolution, spread: Spread | None, added: list[str], first: tuple[str, ...] = ()) -> PairSolution:
+    """``solution`` with a stability check's result (:func:`check_stability`); its warnings are
+    ``first``, the solution's, then the check's, each once."""
+    return replace(solution, stability=spread, warnings=tuple(dict.fromkeys((*first, *solution.warnings, *added))))
 
 
 def check_stability(solution: PairSolution, raw: Correspondences, config: Config, shape: tuple[int, int],
@@ -245,9 +250,11 @@ def _stability(raw: Correspondences, used: Correspondences, geom: ViewGeometry, 
             raw_geom = solve_view(raw, rho, config.refine.sigma_px)
         except GeometryError:  # only the refined data can be solved: bootstrap those
             return shadow_spread(used, geom, *common, noise_px=noise), []
+        from shadow.refine import refine_batch  # imported already: this run refined
+
         r = config.refine
         return shadow_spread(raw, raw_geom, *common, reference=used, noise_px=noise,
-                             prepare=lambda cs: _refine_batch(cs, r.sigma_px, r.max_iter, r.loss)), []
+                             prepare=lambda cs: refine_batch(cs, r.sigma_px, r.max_iter, r.loss)), []
     except GeometryError as exc:
         return None, [f"stability not checked: {exc}"]
 
@@ -257,12 +264,6 @@ def import_for(config: Config) -> None:
     the run's own times do not include it; a run that does not refine never imports torch."""
     if config.refine.enabled:
         importlib.import_module("shadow.refine")
-
-
-def _refine_batch(*args):
-    from shadow.refine import refine_batch  # torch: imported by the runs that refine only
-
-    return refine_batch(*args)
 
 
 def composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.ndarray:
@@ -428,15 +429,13 @@ def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Pat
         with timer.stage("composite"):
             shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
         inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
-        with staged_output(out_dir) as scratch, timer.stage("write"):
-            write_shadow_outputs(scratch, solution, shadowed, config)
-            spread, stability_warnings = checked.result()
-            warnings = tuple(dict.fromkeys((*pf.warnings, *_check_points_in_images(pf, shapes), *solution.warnings,
-                                            *stability_warnings)))
-            solution = replace(solution, stability=spread, warnings=warnings)
+        with staged_output(out_dir) as scratch:
+            with timer.stage("write"):
+                write_shadow_outputs(scratch, solution, shadowed, config)
+            solution = with_spread(solution, *checked.result(), first=(*pf.warnings, *_check_points_in_images(pf, shapes)))
             report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
             report["total_s"] = round(timer.elapsed(), 6)
             (scratch / "report.json").write_text(json.dumps(report, indent=2))
     finally:
         wait([checked])  # the check runs under this run's BLAS limit: done before the limit is undone
-    return RunResult(out_dir, report, warnings)
+    return RunResult(out_dir, report, solution.warnings)
