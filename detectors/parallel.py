@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import os
 import threading
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
@@ -31,12 +31,52 @@ THREADS = max(1, min(2, os.cpu_count() or 1))
 
 
 def per_view(fn: Callable[..., Any], *views: tuple) -> tuple:
-    """``(fn(*views[0]), fn(*views[1]), ...)``, each call in its own thread; an exception in
-    any call is raised here."""
-    if len(views) < 2:
+    """``(fn(*views[0]), fn(*views[1]), ...)``: the first call in the calling thread, the others
+    in :func:`_workers`' threads; an exception in any call is raised here, after all of them
+    have ended.
+
+    A call made from one of those threads runs its views one after the other: the views of
+    a view would only share the same cores, and a worker that waited for the pool could
+    wait for itself.
+    """
+    if len(views) < 2 or threading.current_thread().name.startswith(_WORKER_PREFIX):
         return tuple(fn(*v) for v in views)
-    with ThreadPoolExecutor(max_workers=len(views)) as pool:
-        return tuple(pool.map(lambda args: fn(*args), views))
+    futures = [_workers().submit(fn, *v) for v in views[1:]]
+    try:
+        first = fn(*views[0])
+    finally:
+        wait(futures)
+    return (first, *(f.result() for f in futures))
+
+
+# The threads are started once, not per call: a thread started while another holds the
+# GIL waits for it to let go (up to the 5 ms switch interval), and a run makes some 30
+# calls (BENCHMARKS.md §7e). The threads beside a run (in_thread) are a pool of their own,
+# so that their per_view calls still get view threads.
+_WORKER_PREFIX = "shadowpair-view"
+_executors: dict[bool, ThreadPoolExecutor] = {}
+_executors_lock = threading.Lock()
+
+
+def _forget_workers() -> None:
+    """In a forked child: the parent's threads do not exist there, so start new ones when needed
+    (``pipeline.batch`` forks worker processes)."""
+    global _executors_lock
+    _executors.clear()
+    _executors_lock = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_workers)
+
+
+def _workers(beside: bool = False) -> ThreadPoolExecutor:
+    """The process's view threads (or, ``beside``, its threads beside a run's main thread), four
+    of each: enough for the callers that may run at once in one run."""
+    with _executors_lock:
+        if beside not in _executors:
+            prefix = "shadowpair-beside" if beside else _WORKER_PREFIX
+            _executors[beside] = ThreadPoolExecutor(max_workers=4, thread_name_prefix=prefix)
+        return _executors[beside]
 
 
 def per_chunks(fn: Callable[[list], list], items: list) -> list:
@@ -83,9 +123,7 @@ def own_threads() -> Iterator[None]:
 
 
 def in_thread(fn: Callable[..., Any], *args: Any) -> Future:
-    """``fn(*args)`` started in a thread of its own; ``.result()`` joins it and raises what it raised.
-    The caller waits for it before it leaves its :func:`own_threads` block."""
-    pool = ThreadPoolExecutor(max_workers=1)
-    future = pool.submit(fn, *args)
-    pool.shutdown(wait=False)
-    return future
+    """``fn(*args)`` started in a thread beside the caller's (one of the process's, started once);
+    ``.result()`` joins it and raises what it raised. The caller waits for it before it leaves
+    its :func:`own_threads` block. ``fn`` may use :func:`per_view`."""
+    return _workers(beside=True).submit(fn, *args)

@@ -69,3 +69,53 @@ def test_a_run_in_another_thread_leaves_the_pools_alone():
     leave.set()
     t.join(5)
     assert seen == [before] and _blas_threads() == before
+
+
+def test_per_view_waits_for_every_view_when_the_first_fails():
+    """The first view runs in the caller; when it raises, the others still end before the error
+    is raised (they may be writing what the caller owns)."""
+    from detectors.parallel import per_view
+
+    ended = []
+
+    def view(name):
+        if name == "a":
+            raise ValueError("view a is broken")
+        threading.Event().wait(0.2)
+        ended.append(name)
+
+    try:
+        per_view(view, ("a",), ("b",))
+    except ValueError as exc:
+        assert str(exc) == "view a is broken"
+    else:
+        raise AssertionError("the exception was lost")
+    assert ended == ["b"]
+
+
+def test_nested_per_view_runs_inline_and_never_waits_for_itself():
+    """A view thread that splits its own work runs it in order in its own thread: more per_view
+    calls at once than the pool has threads still end."""
+    from detectors.parallel import per_view
+
+    def inner(k):
+        return per_view(lambda j: (k, j, threading.current_thread().name), (0,), (1,))
+
+    outer = [in_thread(per_view, inner, *((k,) for k in range(3))) for _ in range(6)]
+    for future in outer:
+        results = future.result(timeout=30)
+        assert [[r[:2] for r in row] for row in results] == [[(k, 0), (k, 1)] for k in range(3)]
+        for row in results[1:]:  # views after the first ran in view threads, each inline
+            assert row[0][2] == row[1][2]
+
+
+def test_view_threads_work_in_a_forked_child():
+    """pipeline.batch forks worker processes after the parent's threads exist: the child
+    starts threads of its own instead of waiting on the parent's."""
+    import multiprocessing
+
+    from detectors.parallel import per_view
+
+    assert per_view(lambda x: x, (1,), (2,)) == (1, 2)  # the parent's threads exist
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.apply_async(per_view, (abs, (-1,), (-2,))).get(timeout=30) == (1, 2)

@@ -183,3 +183,19 @@ def test_dilated_equals_a_whole_image_dilation():
         r = int(rng.integers(1, 25))
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         assert np.array_equal(dilated(mask, r), cv2.dilate(mask.astype(np.uint8), kernel) > 0)
+
+
+def test_appearance_cells_and_channel_maxima_are_the_plain_formulas():
+    """The lookup-table cells and the channel maxima equal the int64 / numpy formulas they replace."""
+    from detectors.regions import _appearance_index, _channel_max, _gray, _window_stats
+
+    rng = np.random.default_rng(5)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), (0, 0), 1.0)
+    lab = cv2.cvtColor(cv2.GaussianBlur(img, (0, 0), 1.0), cv2.COLOR_BGR2LAB).astype(np.int64)
+    q = lab * 12 // 256
+    tex = np.digitize(np.sqrt(_window_stats(_gray(img), 2)[1]), [2.0, 5.0, 10.0])
+    assert np.array_equal(_appearance_index(img), ((q[..., 0] * 12 + q[..., 1]) * 12 + q[..., 2]) * 4 + tex)
+    values = rng.normal(size=(60, 80, 3)).astype(np.float32)
+    assert np.array_equal(_channel_max(values), values.max(axis=2))
+    grey = values[..., 0]
+    assert _channel_max(grey) is grey  # one channel: nothing to take the maximum of

@@ -50,6 +50,35 @@ def test_blank_and_identical_pairs_are_rejected():
     check_pair(img, img[::-1].copy())
 
 
+@pytest.mark.parametrize("shape,dtype", [((40, 50, 3), np.uint8), ((40, 50), np.uint16), ((40, 50, 4), np.uint8),
+                                         ((40, 50, 6), np.uint8), ((40, 50, 1), np.uint16)])
+def test_the_blank_check_reads_numpys_mean_and_deviation(shape, dtype):
+    from pipeline.detection import _mean_std
+
+    img = np.random.default_rng(3).integers(0, np.iinfo(dtype).max, shape).astype(dtype)
+    mean, std = _mean_std(img)
+    assert mean == pytest.approx(img.mean(), rel=1e-12) and std == pytest.approx(img.std(), rel=1e-9)
+    assert _mean_std(np.full(shape, 7, dtype)) == pytest.approx((7.0, 0.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("shape,dtype", [((30, 40, 3), np.uint8), ((30, 40), np.uint16), ((30, 40, 4), np.uint8)])
+def test_composite_changes_the_shaded_pixels_only_and_as_darken_does(shape, dtype):
+    from pipeline.imageio import to_dtype
+    from pipeline.run import composite
+    from shadow.composite import darken
+
+    rng = np.random.default_rng(4)
+    img = rng.integers(0, np.iinfo(dtype).max, shape).astype(dtype)
+    vis = np.ones(shape[:2])
+    vis[5:20, 10:30] = rng.uniform(-0.2, 1.3, (15, 20))  # outside [0, 1] too: darken clips
+    before = img.copy()
+    out = composite(img, vis, 0.6)
+    assert out.dtype == img.dtype and np.array_equal(out, to_dtype(darken(img, vis, 0.6), img.dtype))
+    assert np.array_equal(img, before)  # the input is left alone
+    if img.ndim == 3 and img.shape[2] == 4:
+        assert np.array_equal(out[..., 3], img[..., 3])
+
+
 def _one_line(err):
     lines = [l for l in err.strip().splitlines() if l]
     assert len(lines) == 1 and "Traceback" not in err
