@@ -426,16 +426,18 @@ def object_masks(image_a: np.ndarray, image_b: np.ndarray, homographies: list[np
         each view's :class:`PlaneEvidence`.
     """
     inverse = [np.linalg.inv(H) for H in homographies]
-    # the views are independent until they are paired: each runs in its own thread
-    ev_a, ev_b = per_view(lambda *v: plane_evidence(*v, options),
-                          (image_a, image_b, homographies), (image_b, image_a, inverse))
-    like_a, like_b = per_view(lambda im, ev: plane_likeness(im, ev.confirmed, ev.unexplained),
-                              (image_a, ev_a), (image_b, ev_b))
-    layered = per_view(lambda *v: layer_seeds(*v, options), (image_a, image_b, list(layers), ev_a),
-                       (image_b, image_a, [np.linalg.inv(L) for L in layers], ev_b))
+
+    def evidence(image, other, Hs, layer_Hs):
+        ev = plane_evidence(image, other, Hs, options)
+        return ev, plane_likeness(image, ev.confirmed, ev.unexplained), layer_seeds(image, other, layer_Hs, ev, options)
+
+    # the views are independent until each needs the other's likeness: each runs in its own thread
+    (ev_a, like_a, layer_a), (ev_b, like_b, layer_b) = per_view(
+        evidence, (image_a, image_b, homographies, list(layers)),
+        (image_b, image_a, inverse, [np.linalg.inv(L) for L in layers]))
     labels = per_view(lambda *v: _view_objects(*v, options, len(layers)),
-                      (image_a, ev_a, like_a, like_b, layered[0], homographies),
-                      (image_b, ev_b, like_b, like_a, layered[1], inverse))
+                      (image_a, ev_a, like_a, like_b, layer_a, homographies),
+                      (image_b, ev_b, like_b, like_a, layer_b, inverse))
     return labels[0], labels[1], ev_a, ev_b
 
 
