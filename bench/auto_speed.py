@@ -7,7 +7,8 @@ both alike, it times (median of ``--repeats``):
 - ``baseline``: OpenCV SIFT detect on both images, ratio-test matching
   (``detectors.registry.detect_and_match``) and ``cv2.findHomography`` with
   ``cv2.USAC_MAGSAC``: what any plane-based tool pays at least;
-- ``run_auto``: the whole automatic run with the given preset, outputs written.
+- ``run_auto``: the whole automatic run with the given preset, outputs written, and its
+  process CPU time (all threads), which the machine's load moves less than the wall time.
 
 Then the cold CLI time: ``shadowpair run A B --out DIR`` in a fresh interpreter
 (imports included), median of three.
@@ -61,14 +62,15 @@ def main() -> None:
         imgs = [cv2.imread(str(p)) for p in paths]
         config = resolve(args.preset, assignments=args.set)
         run_auto(paths[0], paths[1], tmp / "warm", config)  # imports, caches
-        base_t, auto_t, stages = [], [], []
+        base_t, auto_t, auto_cpu, stages = [], [], [], []
         for k in range(args.repeats):
             t = time.perf_counter()
             baseline(*imgs)
             base_t.append(time.perf_counter() - t)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             result = run_auto(paths[0], paths[1], tmp / f"out{k}", config)
             auto_t.append(time.perf_counter() - t)
+            auto_cpu.append(time.process_time() - c)
             stages.append(result.report["timings_s"])
         cold = []
         for k in range(3):
@@ -82,6 +84,7 @@ def main() -> None:
     print(f"800x600 box_markers, preset {args.preset}, median of {args.repeats}")
     print(f"baseline SIFT + match + MAGSAC: {b:.3f} s")
     print(f"run_auto in-process:           {a:.3f} s  ({a / b:.1f}x the baseline)")
+    print(f"run_auto CPU time (all threads): {statistics.median(auto_cpu):.3f} s per run")
     keys = stages[0].keys()
     print("stages (median s): " + ", ".join(f"{k} {statistics.median(s[k] for s in stages):.3f}" for k in keys))
     print(f"cold CLI (python -m pipeline.cli run ...): {statistics.median(cold):.2f} s (median of 3)")
