@@ -39,7 +39,7 @@ def per_view(fn: Callable[..., Any], *views: tuple) -> tuple:
     a view would only share the same cores, and a worker that waited for the pool could
     wait for itself.
     """
-    if len(views) < 2 or threading.current_thread().name.startswith(_WORKER_PREFIX):
+    if len(views) < 2 or _in_pool(_WORKER_PREFIX):
         return tuple(fn(*v) for v in views)
     futures = [_workers().submit(fn, *v) for v in views[1:]]
     try:
@@ -52,8 +52,17 @@ def per_view(fn: Callable[..., Any], *views: tuple) -> tuple:
 # The threads are started once, not per call: a thread started while another holds the
 # GIL waits for it to let go (up to the 5 ms switch interval), and a run makes some 30
 # calls (BENCHMARKS.md §7e). The threads beside a run (in_thread) are a pool of their own,
-# so that their per_view calls still get view threads.
+# so that their per_view calls still get view threads. No pool thread ever waits for a
+# thread of its own pool: a view thread runs its per_view and in_thread calls itself, a
+# thread beside runs its in_thread calls itself, and so every pool's work can finish
+# however many callers there are.
 _WORKER_PREFIX = "shadowpair-view"
+_BESIDE_PREFIX = "shadowpair-beside"
+
+
+def _in_pool(*prefixes: str) -> bool:
+    """Is the calling thread one of the pools' with these name prefixes?"""
+    return threading.current_thread().name.startswith(prefixes)
 _executors: dict[bool, ThreadPoolExecutor] = {}
 _executors_lock = threading.Lock()
 
@@ -74,7 +83,7 @@ def _workers(beside: bool = False) -> ThreadPoolExecutor:
     of each: enough for the callers that may run at once in one run."""
     with _executors_lock:
         if beside not in _executors:
-            prefix = "shadowpair-beside" if beside else _WORKER_PREFIX
+            prefix = _BESIDE_PREFIX if beside else _WORKER_PREFIX
             _executors[beside] = ThreadPoolExecutor(max_workers=4, thread_name_prefix=prefix)
         return _executors[beside]
 
@@ -125,5 +134,21 @@ def own_threads() -> Iterator[None]:
 def in_thread(fn: Callable[..., Any], *args: Any) -> Future:
     """``fn(*args)`` started in a thread beside the caller's (one of the process's, started once);
     ``.result()`` joins it and raises what it raised. The caller waits for it before it leaves
-    its :func:`own_threads` block. ``fn`` may use :func:`per_view`."""
+    its :func:`own_threads` block. ``fn`` may use :func:`per_view`.
+
+    Called from one of the pools' own threads, ``fn`` runs there and then, and the future
+    comes back done: a pool thread that waited for the pool beside could wait for itself.
+    """
+    if _in_pool(_WORKER_PREFIX, _BESIDE_PREFIX):
+        return _done(fn, *args)
     return _workers(beside=True).submit(fn, *args)
+
+
+def _done(fn: Callable[..., Any], *args: Any) -> Future:
+    """A finished future of ``fn(*args)``: its result, or the exception it raised."""
+    future: Future = Future()
+    try:
+        future.set_result(fn(*args))
+    except Exception as exc:  # noqa: BLE001 - handed to the caller through the future, as a thread would
+        future.set_exception(exc)
+    return future

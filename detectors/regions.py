@@ -194,12 +194,14 @@ def _channel_max(values: np.ndarray) -> np.ndarray:
 
 
 def _appearance_index(image: np.ndarray, bins: int = 12) -> np.ndarray:
-    """(H, W) uint16 histogram cell of each pixel: quantised Lab colour and local texture."""
+    """(H, W) histogram cell of each pixel (uint16, or uint32 for more than 25 bins): quantised
+    Lab colour and local texture."""
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     lab = cv2.cvtColor(cv2.GaussianBlur(colour, (0, 0), 1.0), cv2.COLOR_BGR2LAB)
-    q = cv2.LUT(lab, _bin_lut(bins)).astype(np.uint16)  # each channel's bin, level * bins // 256
+    cell = np.uint16 if bins ** 3 * 4 <= 1 << 16 else np.uint32  # room for every cell (bins <= 25 in uint16)
+    q = cv2.LUT(lab, _bin_lut(bins)).astype(cell)  # each channel's bin, level * bins // 256
     deviation = np.sqrt(_window_stats(_gray(colour), 2)[1])
-    tex = (deviation >= 2.0).astype(np.uint16) + (deviation >= 5.0) + (deviation >= 10.0)
+    tex = (deviation >= 2.0).astype(cell) + (deviation >= 5.0) + (deviation >= 10.0)
     return ((q[..., 0] * bins + q[..., 1]) * bins + q[..., 2]) * 4 + tex
 
 

@@ -77,21 +77,33 @@ def to_original(xy: np.ndarray, scale: float) -> np.ndarray:
     return (np.asarray(xy, float) + 0.5) / scale - 0.5
 
 
+# An image whose values' standard deviation is below this is blank.
+BLANK_STD = 1.0
+
+
 def _mean_std(img: np.ndarray) -> tuple[float, float]:
     """The mean and standard deviation of all of an image's values, as ``img.mean()`` and
-    ``img.std()`` give them, from ``cv2.meanStdDev`` per channel: numpy's makes float64
-    copies of the whole image first."""
-    if img.ndim == 3 and img.shape[2] > 4:
-        return float(img.mean()), float(img.std())
-    mean, std = (v.ravel() for v in cv2.meanStdDev(img))
-    return float(mean.mean()), float(np.sqrt(np.mean(std ** 2) + np.var(mean)))
+    ``img.std()`` give them where it matters.
+
+    For 8- and 16-bit images of at most 4 channels they come from ``cv2.meanStdDev`` per
+    channel (numpy's make float64 copies of the whole image first). That rounds
+    differently, so within 1e-6 of :data:`BLANK_STD` numpy's own values decide, and the
+    blank check keeps its verdicts; other images use numpy's.
+    """
+    fast = img.dtype in (np.uint8, np.uint16) and img.size and (img.ndim == 2 or img.ndim == 3 and img.shape[2] <= 4)
+    if fast:
+        mean, std = (v.ravel() for v in cv2.meanStdDev(img))
+        mean, std = float(mean.mean()), float(np.sqrt(np.mean(std ** 2) + np.var(mean)))
+        if abs(std - BLANK_STD) >= 1e-6:
+            return mean, std
+    return float(img.mean()), float(img.std())
 
 
 def check_pair(img_a: np.ndarray, img_b: np.ndarray) -> None:
     """Reject pairs no detection can use: blank images, or the same image twice."""
     for name, img in (("A", img_a), ("B", img_b)):
         mean, std = _mean_std(img)
-        if std < 1.0:
+        if std < BLANK_STD:
             raise InputError(f"image {name} is blank (all pixels within one level of {mean:.0f}); expected a photo")
     if img_a.shape == img_b.shape and np.array_equal(img_a, img_b):
         raise InputError("images A and B are identical; expected two photos from different viewpoints")

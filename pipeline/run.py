@@ -273,6 +273,8 @@ def composite(image: np.ndarray, visibility: np.ndarray, strength: float) -> np.
     they are converted to floats and back: the same values, and the shadow is a small part
     of the photo (36 ms for the whole of an 800x600 photo).
     """
+    if visibility.shape != image.shape[:2]:
+        raise ValueError(f"visibility {visibility.shape} does not match image {image.shape[:2]}")
     shaded = ~(visibility >= 1.0)  # NaN visibility counts as shaded, as darken treats it
     out = image.copy()
     out[shaded] = to_dtype(darken(image[shaded][:, None], visibility[shaded][:, None], strength)[:, 0], image.dtype)

@@ -119,3 +119,35 @@ def test_view_threads_work_in_a_forked_child():
     assert per_view(lambda x: x, (1,), (2,)) == (1, 2)  # the parent's threads exist
     with multiprocessing.get_context("fork").Pool(1) as pool:
         assert pool.apply_async(per_view, (abs, (-1,), (-2,))).get(timeout=30) == (1, 2)
+
+
+def test_work_nested_across_the_pools_always_ends():
+    """No pool thread waits for a full pool (the review's two deadlocks): threads beside that
+    start threads beside, and view threads that start threads beside which split by view,
+    more of each than the pools have threads."""
+    from concurrent.futures import wait as wait_all
+
+    from detectors.parallel import per_view
+
+    beside = [in_thread(lambda k=k: in_thread(lambda: k + 1).result()) for k in range(6)]
+    done, pending = wait_all(beside, timeout=30)
+    assert not pending and [f.result() for f in beside] == list(range(1, 7))
+
+    def view(k):  # as find_planes in a view thread: markers beside, split by view
+        return in_thread(per_view, lambda j: (k, j), (0,), (1,)).result(timeout=30)
+
+    assert per_view(view, *((k,) for k in range(6))) == tuple(((k, 0), (k, 1)) for k in range(6))
+
+
+def test_in_thread_from_a_pool_thread_runs_there_and_keeps_its_exception():
+    def fail():
+        raise ValueError("inner")
+
+    future = in_thread(lambda: in_thread(fail)).result(timeout=30)
+    assert future.done()
+    try:
+        future.result()
+    except ValueError as exc:
+        assert str(exc) == "inner"
+    else:
+        raise AssertionError("the exception was lost")

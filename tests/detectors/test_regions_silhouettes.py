@@ -195,6 +195,9 @@ def test_appearance_cells_and_channel_maxima_are_the_plain_formulas():
     q = lab * 12 // 256
     tex = np.digitize(np.sqrt(_window_stats(_gray(img), 2)[1]), [2.0, 5.0, 10.0])
     assert np.array_equal(_appearance_index(img), ((q[..., 0] * 12 + q[..., 1]) * 12 + q[..., 2]) * 4 + tex)
+    for bins in (25, 26, 40):  # 26 and more need more than uint16's cells
+        q = lab * bins // 256
+        assert np.array_equal(_appearance_index(img, bins), ((q[..., 0] * bins + q[..., 1]) * bins + q[..., 2]) * 4 + tex)
     values = rng.normal(size=(60, 80, 3)).astype(np.float32)
     assert np.array_equal(_channel_max(values), values.max(axis=2))
     grey = values[..., 0]

@@ -61,6 +61,17 @@ def test_the_blank_check_reads_numpys_mean_and_deviation(shape, dtype):
     assert _mean_std(np.full(shape, 7, dtype)) == pytest.approx((7.0, 0.0), abs=1e-9)
 
 
+def test_the_blank_check_keeps_numpys_verdict_at_its_threshold():
+    """The review's image: numpy's deviation is 1.0 (not blank), cv2.meanStdDev's rounds to
+    0.9999999999999999; at the threshold numpy's own value decides."""
+    from pipeline.detection import BLANK_STD, _mean_std
+
+    img = np.array([103, 101, 100, 100, 101, 101, 100, 103, 100, 101, 101, 101], np.uint8).reshape(2, 2, 3)
+    assert img.std() == BLANK_STD and _mean_std(img)[1] == img.std()
+    for odd in (np.ones((4, 4), bool), np.full((4, 4), 1e9, np.float64) + np.arange(16).reshape(4, 4)):
+        assert _mean_std(odd) == (float(odd.mean()), float(odd.std()))  # numpy decides where OpenCV cannot
+
+
 @pytest.mark.parametrize("shape,dtype", [((30, 40, 3), np.uint8), ((30, 40), np.uint16), ((30, 40, 4), np.uint8)])
 def test_composite_changes_the_shaded_pixels_only_and_as_darken_does(shape, dtype):
     from pipeline.imageio import to_dtype
@@ -77,6 +88,8 @@ def test_composite_changes_the_shaded_pixels_only_and_as_darken_does(shape, dtyp
     assert np.array_equal(img, before)  # the input is left alone
     if img.ndim == 3 and img.shape[2] == 4:
         assert np.array_equal(out[..., 3], img[..., 3])
+    with pytest.raises(ValueError, match="does not match"):
+        composite(img, vis[:-1], 0.6)
 
 
 def _one_line(err):
