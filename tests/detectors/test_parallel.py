@@ -3,6 +3,7 @@
 import threading
 
 import numpy as np
+import pytest
 from threadpoolctl import threadpool_info
 
 from detectors.parallel import in_thread, own_threads, per_chunks
@@ -145,9 +146,5 @@ def test_in_thread_from_a_pool_thread_runs_there_and_keeps_its_exception():
 
     future = in_thread(lambda: in_thread(fail)).result(timeout=30)
     assert future.done()
-    try:
+    with pytest.raises(ValueError, match="inner"):
         future.result()
-    except ValueError as exc:
-        assert str(exc) == "inner"
-    else:
-        raise AssertionError("the exception was lost")
