@@ -24,7 +24,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-__all__ = ["per_view", "per_chunks", "in_thread", "own_threads", "THREADS"]
+__all__ = ["per_view", "per_chunks", "in_thread", "beside", "own_threads", "THREADS"]
 
 # Threads for the work this package splits itself: the two views, or the rows of a product.
 THREADS = max(1, min(2, os.cpu_count() or 1))
@@ -63,6 +63,8 @@ _BESIDE_PREFIX = "shadowpair-beside"
 def _in_pool(*prefixes: str) -> bool:
     """Is the calling thread one of the pools' with these name prefixes?"""
     return threading.current_thread().name.startswith(prefixes)
+
+
 _executors: dict[bool, ThreadPoolExecutor] = {}
 _executors_lock = threading.Lock()
 
@@ -142,6 +144,17 @@ def in_thread(fn: Callable[..., Any], *args: Any) -> Future:
     if _in_pool(_WORKER_PREFIX, _BESIDE_PREFIX):
         return _done(fn, *args)
     return _workers(beside=True).submit(fn, *args)
+
+
+@contextmanager
+def beside(fn: Callable[..., Any], *args: Any) -> Iterator[Future]:
+    """:func:`in_thread` for the ``with`` block: ``fn(*args)`` runs while the block does, and is
+    joined when the block ends, however it ends; the block reads ``.result()`` where it needs it."""
+    future = in_thread(fn, *args)
+    try:
+        yield future
+    finally:
+        wait([future])
 
 
 def _done(fn: Callable[..., Any], *args: Any) -> Future:

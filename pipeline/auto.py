@@ -17,14 +17,14 @@ diagnostics so far) and the overlays, and nothing else.
 from __future__ import annotations
 
 import json
-from concurrent.futures import Future, wait
+from concurrent.futures import Future
 from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from detectors.parallel import in_thread, own_threads, per_view
+from detectors.parallel import beside, own_threads, per_view
 from detectors.silhouettes import pair_objects
 from shadow.homography import focal_from_squares
 from shadow.scene import Correspondences, Plane
@@ -173,11 +173,9 @@ def _run_auto(image_a: str | Path, image_b: str | Path, out_dir: Path, config: C
     shapes = (orig_a.shape[:2], orig_b.shape[:2])
     intrinsics = marker_intrinsics(det, shapes)
     solved = solve_geometry(corr, config, intrinsics, timer, intrinsics_source="marker squares")
-    checked = stability_beside(solved, corr, config, shapes[0], timer)
-    try:
+    # the check runs under this run's BLAS limit: joined before the limit is undone
+    with stability_beside(solved, corr, config, shapes[0], timer) as checked:
         return _draw_and_write(out_dir, solved, checked, corr, det, (orig_a, orig_b), (det_a, det_b), inputs, config, timer)
-    finally:
-        wait([checked])  # the check runs under this run's BLAS limit: done before the limit is undone
 
 
 def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: Correspondences, det: Detection,
@@ -196,8 +194,8 @@ def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: 
             _write_overlays(folder, det, detection_images, epipoles)
 
     with staged_output(out_dir) as scratch:
-        overlays = in_thread(write_overlays, scratch)
-        try:
+        # the overlays write into the scratch folder: joined before it is kept or removed
+        with beside(write_overlays, scratch) as overlays:
             solution = render_views(solved, tuple(o.shape[:2] for o in originals), config, timer)
             solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
                                                      for v, lab, mine in zip(solution.views, det.labels, det.modelled)))
@@ -206,8 +204,6 @@ def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: 
             with timer.stage("write"):
                 write_shadow_outputs(scratch, solution, shadowed, config)
                 (scratch / "points.json").write_text(json.dumps(points_document(solution.correspondences or corr), indent=1))
-        finally:
-            wait([overlays])  # it writes into the scratch folder: done before that is kept or removed
         overlays.result()
         solution = with_spread(solution, *checked.result(), first=tuple(det.warnings))
         report = report_dict(solution, solution.correspondences or corr, inputs, config, timer.seconds)

@@ -8,14 +8,14 @@ layers (:func:`split_layers`), not planes.
 
 from __future__ import annotations
 
-from concurrent.futures import wait
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
 
 from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
-from detectors.parallel import in_thread, per_view
+from detectors.parallel import beside, per_view
 from detectors.registry import detect_and_match
 from detectors.robust import HomographyOptions, MultiPlaneOptions, fit_planes, is_layer, is_second_plane
 from detectors.types import Matches
@@ -109,14 +109,10 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     """
     cfg = config.detect
     # the markers are found while SIFT runs: its serial parts leave a core idle
-    groups = in_thread(_marker_planes, img_a, img_b, det) if cfg.markers else None
-    try:
+    with beside(_marker_planes, img_a, img_b, det) if cfg.markers else nullcontext() as markers:
         _, _, matches = detect_and_match(img_a, img_b, cfg.features,
                                          FeatureOptions(max_keypoints=cfg.max_keypoints, contrast_threshold=cfg.contrast_threshold))
-    finally:
-        if groups is not None:
-            wait([groups])
-    groups = groups.result() if groups is not None else []
+    groups = markers.result() if markers is not None else []
     det.counts["matches"] = len(matches)
     claimed = np.zeros(len(matches), bool)
     planes = []

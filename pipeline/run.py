@@ -12,15 +12,15 @@ import os
 import shutil
 import tempfile
 import time
-from concurrent.futures import Future, wait
-from contextlib import contextmanager
+from concurrent.futures import Future
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
-from detectors.parallel import in_thread, own_threads, per_view
+from detectors.parallel import beside, own_threads, per_view
 from shadow.composite import darken
 from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
@@ -217,14 +217,15 @@ def check_stability(solution: PairSolution, raw: Correspondences, config: Config
 
 
 def stability_beside(solution: PairSolution, raw: Correspondences, config: Config, shape: tuple[int, int],
-                     timer: Timer) -> Future:
-    """:func:`check_stability` in a thread of its own (``detectors.parallel.in_thread``); ``.result()`` joins it.
+                     timer: Timer) -> AbstractContextManager[Future]:
+    """:func:`check_stability` in a thread beside the ``with`` block (``detectors.parallel.beside``):
+    the block reads ``.result()``, and the check is joined when the block ends.
 
     The check is small-array work, and what the run does meanwhile (the visibility, the
     composites and PNG encoding) is mostly large-array work that releases the GIL: side
     by side they take about 0.1 s less on two cores (BENCHMARKS.md §7e).
     """
-    return in_thread(check_stability, solution, raw, config, shape, timer)
+    return beside(check_stability, solution, raw, config, shape, timer)
 
 
 def _raw_base_point_warnings(corr: Correspondences, sigma_px: float) -> list[str]:
@@ -434,8 +435,8 @@ def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Pat
         pf = read_points(points)
     shapes = (img_a.shape[:2], img_b.shape[:2])
     solved = solve_geometry(pf.correspondences, config, intrinsics or pf.intrinsics, timer)
-    checked = stability_beside(solved, pf.correspondences, config, shapes[0], timer)  # while the views are drawn
-    try:
+    # the check runs while the views are drawn, under this run's BLAS limit: joined before it is undone
+    with stability_beside(solved, pf.correspondences, config, shapes[0], timer) as checked:
         solution = render_views(solved, shapes, config, timer)
         with timer.stage("composite"):
             shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
@@ -447,6 +448,4 @@ def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Pat
             report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
             report["total_s"] = round(timer.elapsed(), 6)
             (scratch / "report.json").write_text(json.dumps(report, indent=2))
-    finally:
-        wait([checked])  # the check runs under this run's BLAS limit: done before the limit is undone
     return RunResult(out_dir, report, solution.warnings)

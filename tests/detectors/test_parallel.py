@@ -148,3 +148,22 @@ def test_in_thread_from_a_pool_thread_runs_there_and_keeps_its_exception():
     assert future.done()
     with pytest.raises(ValueError, match="inner"):
         future.result()
+
+
+def test_beside_joins_its_thread_when_the_block_raises():
+    from detectors.parallel import beside
+
+    ended = []
+
+    def slow():
+        threading.Event().wait(0.2)
+        ended.append(True)
+        return 5
+
+    with pytest.raises(ValueError, match="block"):
+        with beside(slow):
+            raise ValueError("the block failed")
+    assert ended == [True]  # joined before the error left the block
+    with beside(slow) as future:
+        pass
+    assert future.done() and future.result() == 5
