@@ -121,18 +121,60 @@ def mask_boundary(mask: np.ndarray) -> np.ndarray | Failed:
     return xy
 
 
+@dataclass(frozen=True)
+class _Polygons:
+    """Closed polygons side by side, so that one array operation serves them all: their
+    vertices concatenated (E, 2), each vertex's next and previous vertex in its own
+    polygon, and each polygon's first vertex and vertex count. Every per-vertex and
+    per-edge value is computed as it would be for one polygon alone (the same
+    operations on the same numbers), and sums run along rows as they would there."""
+
+    vertices: np.ndarray
+    nxt: np.ndarray
+    prv: np.ndarray
+    first: np.ndarray
+    sizes: np.ndarray
+
+    @classmethod
+    def of(cls, polys: list[np.ndarray]) -> _Polygons:
+        sizes = np.array([len(q) for q in polys])
+        first = np.cumsum(sizes) - sizes
+        last = first + sizes - 1
+        idx = np.arange(int(sizes.sum()))
+        nxt, prv = idx + 1, idx - 1
+        nxt[last], prv[first] = first, last
+        return cls(np.concatenate(polys).astype(np.float64), nxt, prv, first, sizes)
+
+    def split(self, values: np.ndarray) -> list[np.ndarray]:
+        """Per polygon, its rows of ``values`` (one per vertex or edge)."""
+        return np.split(values, self.first[1:])
+
+    def any(self, flags: np.ndarray) -> np.ndarray:
+        """(P,) bool: does any of each polygon's vertices have the (E,) flag?"""
+        return np.logical_or.reduceat(flags, self.first)
+
+
 def _densify(poly: np.ndarray, step_px: float) -> np.ndarray:
     """Points every ``step_px`` or closer along the closed (V, 2) polyline, (M, 2)."""
-    nxt = np.roll(poly, -1, axis=0)
-    counts = np.maximum(1, np.ceil(np.linalg.norm(nxt - poly, axis=1) / step_px).astype(int))
-    edge = np.repeat(np.arange(len(poly)), counts)
+    return _densify_edges(poly, np.roll(poly, -1, axis=0), step_px)[0]
+
+
+def _densify_edges(a: np.ndarray, b: np.ndarray, step_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 2) points every ``step_px`` or closer along the (E, 2) edges ``a -> b`` (each from its
+    start, in edge order), and (E,) how many each edge has."""
+    counts = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / step_px).astype(int))
+    edge = np.repeat(np.arange(len(a)), counts)
     k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    return poly[edge] + (k / counts[edge])[:, None] * (nxt - poly)[edge]
+    return a[edge] + (k / counts[edge])[:, None] * (b - a)[edge], counts
 
 
 def _edge_distances_sq(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """(N, V) squared distance of (N, 2) points to each edge ``k -> k+1`` of the closed (V, 2) polygon."""
-    a, b = poly, np.roll(poly, -1, axis=0)
+    return _segment_distances_sq(points, poly, np.roll(poly, -1, axis=0))
+
+
+def _segment_distances_sq(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, E) squared distance of (N, 2) points to each (E, 2) segment ``a -> b``."""
     abx, aby = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
     # per coordinate, (N, V): a polygon fit asks this ~100 times per mask
     px, py = points[:, 0, None] - a[None, :, 0], points[:, 1, None] - a[None, :, 1]
@@ -163,36 +205,56 @@ class _Boundary:
         """The distance, or any value over ``limit`` once it is known to exceed it: the
         exact boundary-to-outline half first, and the outline's samples searched only
         within ``limit`` (a fit search needs only pass or fail above its tolerance)."""
-        forward = outline_distance(self.points, poly).max()
-        if forward > limit:
-            return float(forward)
-        bound = limit * (1 + 1e-9) + 1e-12 if np.isfinite(limit) else np.inf
-        return float(max(forward, self._backward(_densify(poly, self.step_px), forward, bound)))
+        return self.hausdorff_many(_Polygons.of([np.asarray(poly, dtype=np.float64)]), limit)[0]
 
-    def _backward(self, samples: np.ndarray, floor: float, bound: float) -> float:
-        """``max(floor, the largest distance of the outline samples to the boundary)``, exactly,
+    def hausdorff_many(self, polys: _Polygons, limit: float = np.inf) -> list[float]:
+        """:meth:`hausdorff` of each polygon, all of them in each array operation and KD-tree query."""
+        a = polys.vertices
+        d2 = _segment_distances_sq(self.points, a, a[polys.nxt])
+        forward = np.sqrt(np.minimum.reduceat(d2, polys.first, axis=1)).max(axis=0)
+        out = [float(f) for f in forward]
+        near = np.flatnonzero(~(forward > limit))
+        if not len(near):
+            return out
+        bound = limit * (1 + 1e-9) + 1e-12 if np.isfinite(limit) else np.inf
+        edges = np.concatenate([np.arange(polys.first[i], polys.first[i] + polys.sizes[i]) for i in near])
+        samples, per_edge = _densify_edges(a[edges], a[polys.nxt[edges]], self.step_px)
+        counts = np.add.reduceat(per_edge, np.cumsum(polys.sizes[near]) - polys.sizes[near])  # per polygon
+        for i, known in zip(near, self._backward(np.split(samples, np.cumsum(counts)[:-1]), forward[near], bound)):
+            out[i] = float(max(forward[i], known))
+        return out
+
+    def _backward(self, samples: list[np.ndarray], floors: np.ndarray, bound: float) -> list[float]:
+        """Per outline, ``max(floor, the largest distance of its samples to the boundary)``, exactly,
         searching most samples coarsely.
 
         Every :data:`COARSE`-th sample is searched first. The distance is 1-Lipschitz
         along the outline and the samples are at most ``step_px`` apart, which bounds
         the distance of the samples between two searched ones: only the runs where
         that bound could beat the largest distance known so far are searched in full.
+        The outlines' searches are made together, two KD-tree queries in all.
         """
-        n = len(samples)
-        ends = np.arange(0, n, COARSE)
-        coarse = self.tree.query(samples[ends], distance_upper_bound=bound)[0]
-        known = max(floor, float(coarse.max()))
-        if not np.isfinite(known):
-            return known
-        # run j: the samples after ends[j] and before ends[j + 1]; the one i steps past ends[j]
-        # is within min(d_j + i s, d_j+1 + (COARSE - i) s) <= (d_j + d_j+1 + COARSE s) / 2
-        upper = 0.5 * (coarse + np.roll(coarse, -1) + COARSE * self.step_px)
-        runs = np.flatnonzero(upper > known)
-        if len(runs):
-            idx = (ends[runs, None] + np.arange(1, COARSE)[None]).ravel()
-            idx = idx[idx < n]
-            if len(idx):
-                known = max(known, float(self.tree.query(samples[idx], distance_upper_bound=bound)[0].max()))
+        ends = [np.arange(0, len(s), COARSE) for s in samples]
+        found = self.tree.query(np.concatenate([s[e] for s, e in zip(samples, ends)]), distance_upper_bound=bound)[0]
+        coarse = np.split(found, np.cumsum([len(e) for e in ends])[:-1])
+        known = [max(float(f), float(c.max())) for f, c in zip(floors, coarse)]
+        fine = []
+        for j, (s, e, c) in enumerate(zip(samples, ends, coarse)):
+            idx = np.zeros(0, int)
+            if np.isfinite(known[j]):
+                # run r: the samples after e[r] and before e[r + 1]; the one i steps past e[r]
+                # is within min(d_r + i s, d_r+1 + (COARSE - i) s) <= (d_r + d_r+1 + COARSE s) / 2
+                upper = 0.5 * (c + np.roll(c, -1) + COARSE * self.step_px)
+                runs = np.flatnonzero(upper > known[j])
+                idx = (e[runs, None] + np.arange(1, COARSE)[None]).ravel()
+                idx = idx[idx < len(s)]
+            fine.append(s[idx])
+        sizes = [len(f) for f in fine]
+        if sum(sizes):
+            found = self.tree.query(np.concatenate(fine), distance_upper_bound=bound)[0]
+            for j, d in enumerate(np.split(found, np.cumsum(sizes)[:-1])):
+                if len(d):
+                    known[j] = max(known[j], float(d.max()))
         return known
 
 
@@ -222,28 +284,36 @@ def _refine_vertices(boundary: np.ndarray, poly: np.ndarray, trim_px: float = 1.
     Each edge's line is through its run's mean, normal to the run's principal direction:
     all edges at once, from the runs' 2x2 scatter matrices (the closed-form eigenvector
     of the larger eigenvalue), which is the SVD's line without a loop over the edges.
+    A polygon with an edge of fewer than 3 run points, or two parallel neighbouring
+    lines, is returned as it is.
     """
-    ab = np.roll(poly, -1, axis=0) - poly
+    return _refine_many(boundary, _Polygons.of([poly]), [poly], trim_px)[0]
+
+
+def _refine_many(boundary: np.ndarray, polys: _Polygons, originals: list[np.ndarray],
+                 trim_px: float = 1.5) -> list[np.ndarray]:
+    """:func:`_refine_vertices` of each polygon (``originals``, as ``polys``), all in each array operation."""
+    a = polys.vertices
+    ab = a[polys.nxt] - a
     length = np.maximum(np.hypot(ab[:, 0], ab[:, 1]), 1e-12)
-    relx, rely = boundary[None, :, 0] - poly[:, None, 0], boundary[None, :, 1] - poly[:, None, 1]  # (V, K)
+    relx, rely = boundary[None, :, 0] - a[:, None, 0], boundary[None, :, 1] - a[:, None, 1]  # (E, K)
     along = (relx * ab[:, 0, None] + rely * ab[:, 1, None]) / length[:, None]
     across = np.abs(ab[:, 0, None] * rely - ab[:, 1, None] * relx) / length[:, None]
     runs = ((along > trim_px) & (length[:, None] - along > trim_px) & (across < 2.0)).astype(np.float64)
     count = runs.sum(axis=1)
-    if np.any(count < 3):
-        return poly
-    # moments about each edge's start vertex (the runs lie within the edge's length of it)
-    mx, my = (runs * relx).sum(axis=1) / count, (runs * rely).sum(axis=1) / count
-    dx, dy = relx - mx[:, None], rely - my[:, None]
-    sxx, syy, sxy = (runs * dx * dx).sum(axis=1), (runs * dy * dy).sum(axis=1), (runs * dx * dy).sum(axis=1)
-    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the principal direction of each run
-    normal = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
-    mean = poly + np.stack([mx, my], axis=1)
-    lines = np.concatenate([normal, -(normal * mean).sum(axis=1, keepdims=True)], axis=1)
-    meets = np.cross(np.roll(lines, 1, axis=0), lines)  # vertex k on edges k - 1 and k
-    if np.any(np.abs(meets[:, 2]) < 1e-9):
-        return poly
-    return meets[:, :2] / meets[:, 2:]
+    with np.errstate(divide="ignore", invalid="ignore"):  # edges of too few points: their polygons stay as they are
+        # moments about each edge's start vertex (the runs lie within the edge's length of it)
+        mx, my = (runs * relx).sum(axis=1) / count, (runs * rely).sum(axis=1) / count
+        dx, dy = relx - mx[:, None], rely - my[:, None]
+        sxx, syy, sxy = (runs * dx * dx).sum(axis=1), (runs * dy * dy).sum(axis=1), (runs * dx * dy).sum(axis=1)
+        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the principal direction of each run
+        normal = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
+        mean = a + np.stack([mx, my], axis=1)
+        lines = np.concatenate([normal, -(normal * mean).sum(axis=1, keepdims=True)], axis=1)
+        meets = np.cross(lines[polys.prv], lines)  # vertex k on edges k - 1 and k
+        keep = ~polys.any((count < 3) | (np.abs(meets[:, 2]) < 1e-9))
+        fitted = meets[:, :2] / meets[:, 2:]
+    return [f if ok else poly for f, ok, poly in zip(polys.split(fitted), keep, originals)]
 
 
 def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, starts: int = 4,
@@ -277,30 +347,37 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
 
     scored: dict[bytes, tuple[np.ndarray, float]] = {}  # the binary search meets one DP polygon many times
 
-    def attempt(eps: float, start: int) -> tuple[np.ndarray, float] | None:
-        poly = _dp(boundary, eps, start)
-        if len(poly) < 3:
-            return None
-        key = poly.tobytes()
-        if key not in scored:
-            fitted = _refine_vertices(boundary, poly) if refine else poly
-            scored[key] = (fitted, index.hausdorff(fitted, tol_px))
-        fitted, dist = scored[key]
-        return (fitted, dist) if dist <= tol_px else None
+    def attempts(eps: list[float], firsts: np.ndarray) -> list[tuple[np.ndarray, float] | None]:
+        """Per start, its DP polygon at its ``eps`` refined and scored, or None if it does not fit;
+        the polygons not met before are scored together."""
+        polys = [_dp(boundary, e, f) for e, f in zip(eps, firsts)]
+        new = {q.tobytes(): q for q in polys if len(q) >= 3 and q.tobytes() not in scored}
+        if new:
+            batch = _Polygons.of(list(new.values()))
+            fitted = _refine_many(boundary, batch, list(new.values())) if refine else list(new.values())
+            dists = index.hausdorff_many(_Polygons.of(fitted), tol_px)
+            scored.update(zip(new, zip(fitted, dists)))
+        out = []
+        for q in polys:
+            fit = scored.get(q.tobytes()) if len(q) >= 3 else None
+            out.append(fit if fit is not None and fit[1] <= tol_px else None)
+        return out
 
-    best: tuple[np.ndarray, float] | None = None
-    for start in np.linspace(0, len(boundary), starts, endpoint=False).astype(int):
-        lo, hi = 0.0, max(2.0 * tol_px, 0.25 * span)
-        found = attempt(0.5 * tol_px, start)
-        for _ in range(9):  # eps to 1/512 of its range
-            mid = 0.5 * (lo + hi)
-            fit = attempt(mid, start)
+    # the starts' binary searches run side by side, one step of each at a time
+    firsts = np.linspace(0, len(boundary), starts, endpoint=False).astype(int)
+    lo, hi = [0.0] * starts, [max(2.0 * tol_px, 0.25 * span)] * starts
+    found = attempts([0.5 * tol_px] * starts, firsts)
+    for _ in range(9):  # eps to 1/512 of its range
+        mids = [0.5 * (l + h) for l, h in zip(lo, hi)]
+        for j, fit in enumerate(attempts(mids, firsts)):
             if fit is not None:
-                lo, found = mid, fit
+                lo[j], found[j] = mids[j], fit
             else:
-                hi = mid
-        if found is not None and (best is None or (len(found[0]), found[1]) < (len(best[0]), best[1])):
-            best = found
+                hi[j] = mids[j]
+    best: tuple[np.ndarray, float] | None = None
+    for fit in found:
+        if fit is not None and (best is None or (len(fit[0]), fit[1]) < (len(best[0]), best[1])):
+            best = fit
     if best is None or len(best[0]) > max_vertices:
         return Failed(f"no polygon with at most {max_vertices} vertices fits the silhouette within {tol_px} px")
     return Polygon(vertices=best[0], hausdorff_px=best[1])

@@ -155,6 +155,26 @@ def test_the_largest_sample_distance_in_the_last_run_is_found_too():
     assert boundary.hausdorff(poly) == distances[far]
 
 
+def test_polygons_scored_together_get_the_numbers_each_gets_alone():
+    """fit_polygon refines and scores the starts' polygons of each search step together
+    (_Polygons); every polygon's vertices and distance are those it gets on its own, to the
+    bit, including one whose refinement gives up (an edge too short for 3 run points)."""
+    from detectors.corners import _Boundary, _Polygons, _refine_many, _refine_vertices
+
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 2 * np.pi, 500, endpoint=False)
+    ring = np.c_[80 + 30 * np.cos(t), 70 + 22 * np.sin(t)] + rng.normal(0, 0.2, (500, 2))
+    boundary = _Boundary(ring, step_px=0.25)
+    polys = [ring[:: 500 // k] + rng.normal(0, 0.5, (len(ring[:: 500 // k]), 2)) for k in (4, 7, 12, 25)]
+    polys.append(np.array([[50.0, 70.0], [50.5, 70.2], [110.0, 70.0], [80.0, 92.0]]))  # a 0.5 px edge
+    alone = [_refine_vertices(ring, q) for q in polys]
+    assert alone[-1] is polys[-1]
+    together = _refine_many(ring, _Polygons.of(polys), polys)
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(alone, together)) and together[-1] is polys[-1]
+    for limit in (np.inf, 1.0, 3.0):
+        assert boundary.hausdorff_many(_Polygons.of(together), limit) == [boundary.hausdorff(q, limit) for q in together]
+
+
 def test_mask_boundaries_are_those_of_the_whole_image():
     """mask_boundary traces the mask's bounding box only: the same iso-line, point for point,
     as tracing the whole image, also for masks against the border."""
