@@ -11,6 +11,7 @@ parallel processes.
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -131,6 +132,15 @@ def _progress(done: int, total: int, row: dict) -> None:
     sys.stderr.flush()
 
 
+def _worker_context() -> multiprocessing.context.BaseContext:
+    """How the worker processes start: from a fork server where there is one (the default from
+    Python 3.14 on), else spawned; never forked from this process. A run keeps thread pools
+    (``detectors.parallel``, OpenCV's, OpenBLAS's), and a process forked while threads run
+    can deadlock in its child on a lock a thread held (Python 3.12+ warns of it)."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
 def run_batch(root: str | Path, out_root: str | Path, config: Config, workers: int = 1, progress: bool = True,
               detect: bool = False) -> tuple[Path, list[dict]]:
     """Run every pair under ``root``; write ``OUT/summary.csv``; return its path and rows.
@@ -149,7 +159,7 @@ def run_batch(root: str | Path, out_root: str | Path, config: Config, workers: i
             if progress:
                 _progress(n, len(jobs), rows[job.name])
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context()) as pool:
             futures = {pool.submit(_run_one, job, out_root, config, detect): job for job in jobs}
             for n, future in enumerate(as_completed(futures), 1):
                 row = future.result()

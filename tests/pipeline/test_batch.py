@@ -65,3 +65,10 @@ def test_batch_detects_pairs_without_points(tmp_path, capsys):
     assert rows["bare"]["status"] == "detection failed" and "no object" in rows["bare"]["message"]
     assert (out / "bare" / "report.json").is_file() and not (out / "bare" / "visibility_a.npy").exists()
     assert "pair 'bare' failed" in capsys.readouterr().err
+
+
+def test_batch_workers_are_never_forked_from_the_run():
+    from pipeline.batch import _worker_context
+
+    # a run's thread pools would be copied half-held into a forked child
+    assert _worker_context().get_start_method() in ("forkserver", "spawn")
