@@ -36,7 +36,7 @@ from .run import (PairSolution, RunResult, Timer, composite, render_views, repor
 from .synthetic import points_document
 from .detection import AutoFailure, Detection, check_pair, detection_image, to_original
 from .objects import (base_plane, face_pairs, find_epipole, find_objects, is_solid_silhouette, model_object,
-                      object_layer, object_regions, recut_regions)
+                      object_layer, object_regions, recut_and_fit)
 from .planes import find_planes
 from .platforms import find_platforms, platform_object
 
@@ -61,16 +61,18 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         layer_of = [object_layer(*r, layers) for r in regions]
         solid = [layer is not None or is_solid_silhouette((la == ia, lb == ib), r, det, k)
                  for k, ((ia, ib), r, layer) in enumerate(zip(pairs, regions, layer_of))]
-        feet = [r if layer is not None or not ok else recut_regions(img_a, img_b, r, config.detect.foot_band_px)
-                for r, layer, ok in zip(regions, layer_of, solid)]
-    with timer.stage("faces"):
-        pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(l is not None for l in layer_of))
-    with timer.stage("epipole"):
-        e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
+    # the feet and their polygons do not depend on the faces or the epipole: made beside them
+    by_corners = [layer is None and ok for layer, ok in zip(layer_of, solid)]
+    with beside(_feet_and_polygons, img_a, img_b, regions, by_corners, config, timer) as feet_job:
+        with timer.stage("faces"):
+            pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(l is not None for l in layer_of))
+        with timer.stage("epipole"):
+            e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
+        feet = feet_job.result()
     with timer.stage("vertices"):
         modelled = [(k, o) for k in range(len(regions))
-                    if solid[k] and (o := model_object(k, feet[k], (la, lb), pairs[k], pairings, H0, e_b, config, det, base,
-                                          layer_of[k]))]
+                    if solid[k] and (o := model_object(k, feet[k][0], (la, lb), pairs[k], pairings, H0, e_b, config, det,
+                                                       base, layer_of[k], feet[k][1]))]
         objects = [o for _, o in modelled]
         det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
     order = [base] + [k for k in range(len(planes)) if k != base]
@@ -86,6 +88,15 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
                              *top_regions.get(k, (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
+
+
+def _feet_and_polygons(img_a: np.ndarray, img_b: np.ndarray, regions: list[tuple], by_corners: list[bool],
+                       config: Config, timer: Timer) -> list[tuple]:
+    """Per object, ``(feet, polys)``: for those modelled by their corners, the silhouettes with
+    the foot recut and their polygon fits (:func:`pipeline.objects.recut_and_fit`); for the
+    others, their silhouettes and None."""
+    with timer.stage("outlines"):
+        return [recut_and_fit(img_a, img_b, r, config) if ok else (r, None) for r, ok in zip(regions, by_corners)]
 
 
 def _rescale(corr: Correspondences, scale: float) -> Correspondences:

@@ -64,8 +64,9 @@ AUTO_STAGES = ("load", "planes", "objects", "faces", "epipole", "vertices", "ref
                "other")
 AUTO_FIELDS = ("scene", "backend", "preset", "status", "message", "full_s", *(f"{s}_s" for s in AUTO_STAGES), *SCORES)
 # The stability check and the overlays run in threads beside the visibility and the writes
-# (pipeline.run.stability_beside, pipeline.auto._draw_and_write).
-BESIDE_STAGES = ("stability", "overlays")
+# (pipeline.run.stability_beside, pipeline.auto._draw_and_write), the objects' feet and
+# polygons beside the faces and the epipole (pipeline.auto._feet_and_polygons).
+BESIDE_STAGES = ("stability", "overlays", "outlines")
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from detectors.robust import EpipoleOptions, fit_epipole_robust, homology_invari
 from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
 from detectors.silhouettes import (fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer,
                                    triangulate_polygon)
+from detectors.types import Polygon
 from shadow.epipolar import parallax_px
 from shadow.failure import Failed
 from shadow.scene import SceneObject
@@ -31,7 +32,8 @@ from .detection import AutoFailure, Detection
 from .planes import FoundPlane
 
 __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette", "face_pairs", "find_epipole",
-           "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions"]
+           "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
+           "recut_and_fit", "silhouette_polygon"]
 
 
 def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: Detection,
@@ -243,14 +245,19 @@ def touches_plane(points: np.ndarray, mask: np.ndarray, labels: np.ndarray | Non
     return out
 
 
+def silhouette_polygon(mask: np.ndarray, config: Config) -> Polygon | Failed:
+    """The fewest-vertex polygon of one view's silhouette (``detect.polygon_tol_px``, at most 24 vertices)."""
+    return fit_polygon(mask, config.detect.polygon_tol_px, max_vertices=24)
+
+
 def silhouette_base_points(mask_a: np.ndarray, mask_b: np.ndarray, H_ab: np.ndarray, config: Config,
-                           labels: tuple | None = None, plane: int = 0) -> tuple:
+                           labels: tuple | None = None, plane: int = 0, polys: tuple | None = None) -> tuple:
     """Silhouette polygon vertices on the plane: a vertex of A whose transfer lies on B's outline, and
     the other way round, where the plane is seen beside them in both views (:func:`touches_plane`,
     with ``labels`` the views' plane labels). Returns matching (N, 2) points in A and B, and the
-    two polygon fits."""
-    tol = config.detect.polygon_tol_px
-    polys = per_view(lambda m: fit_polygon(m, tol, max_vertices=24), (mask_a,), (mask_b,))
+    two polygon fits (``polys``, the masks' :func:`silhouette_polygon` when given)."""
+    if polys is None:
+        polys = per_view(silhouette_polygon, (mask_a, config), (mask_b, config))
     if any(isinstance(p, Failed) for p in polys):
         return np.zeros((0, 2)), np.zeros((0, 2)), polys
     pa, pb = polys[0].vertices, polys[1].vertices
@@ -381,11 +388,13 @@ def layer_vertices(poly_a: np.ndarray, poly_b, layer: FoundPlane, H_ab: np.ndarr
 
 
 def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray,
-                        e_b: np.ndarray, config: Config, det: Detection, base: int = 0) -> SceneObject | None:
+                        e_b: np.ndarray, config: Config, det: Detection, base: int = 0,
+                        polys: tuple | None = None) -> SceneObject | None:
     """One object: its face corners that agree with the epipole, and its silhouette's base points.
 
     ``regions`` are the object's silhouettes with their outlines recut by colour
-    (:func:`recut_regions`). The base points are the silhouette polygon's vertices on
+    (:func:`recut_regions`), ``polys`` their polygon fits when made already
+    (:func:`recut_and_fit`). The base points are the silhouette polygon's vertices on
     the plane; a face corner within ``detect.corner_snap_px`` of a silhouette vertex
     takes the vertex's place (:func:`onto_silhouette_corners`). A hidden base corner
     is not modelled; BENCHMARKS.md §7b measures what that costs.
@@ -397,7 +406,7 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     # their epipolar lines, so that every vertex pair is consistent with e_b.
     chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b, FaceOptions(tol_px=CORNER_TOL_PX))
     ca, cb = merge_corners(chosen)
-    ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base)
+    ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base, polys)
     if not any(isinstance(p, Failed) for p in polys):
         ca = onto_silhouette_corners(ca, polys[0].vertices, config.detect.corner_snap_px)
         cb = onto_silhouette_corners(cb, polys[1].vertices, config.detect.corner_snap_px)
@@ -452,17 +461,36 @@ def recut_regions(img_a: np.ndarray, img_b: np.ndarray, region: tuple, band_px: 
     its convex hull again; a view whose recut loses the object keeps its silhouette."""
     if not band_px:
         return region
-    recut = per_view(lambda image, mask: recut_outline(image, mask, band_px), (img_a, region[0]), (img_b, region[1]))
-    return tuple(fill_convex(cut) if cut.any() else mask for cut, mask in zip(recut, region))
+    return per_view(_recut_view, (img_a, region[0], band_px), (img_b, region[1], band_px))
+
+
+def _recut_view(image: np.ndarray, mask: np.ndarray, band_px: int) -> np.ndarray:
+    """One view of :func:`recut_regions`."""
+    cut = recut_outline(image, mask, band_px)
+    return fill_convex(cut) if cut.any() else mask
+
+
+def recut_and_fit(img_a: np.ndarray, img_b: np.ndarray, region: tuple, config: Config) -> tuple[tuple, tuple]:
+    """``(feet, polys)``: :func:`recut_regions` with ``detect.foot_band_px``, and the recut
+    silhouettes' :func:`silhouette_polygon`, each view's recut and fit in its own thread."""
+    band = config.detect.foot_band_px
+
+    def view(image: np.ndarray, mask: np.ndarray) -> tuple:
+        foot = _recut_view(image, mask, band) if band else mask
+        return foot, silhouette_polygon(foot, config)
+
+    (foot_a, poly_a), (foot_b, poly_b) = per_view(view, (img_a, region[0]), (img_b, region[1]))
+    return ((foot_a, foot_b) if band else region), (poly_a, poly_b)
 
 
 def model_object(k: int, regions: tuple, labels: tuple, pair: tuple[int, int], pairings: list[Pairing],
                  H_ab: np.ndarray, e_b: np.ndarray, config: Config, det: Detection, base: int,
-                 layer: FoundPlane | None) -> SceneObject | None:
+                 layer: FoundPlane | None, polys: tuple | None = None) -> SceneObject | None:
     """Object ``k`` (labels ``pair`` of the views' ``labels``) from its layer if one relates its
     silhouettes (:func:`object_layer`; :func:`object_from_layer`, on the unfilled silhouettes),
-    else from its face corners (:func:`object_from_corners`)."""
+    else from its face corners (:func:`object_from_corners`, with the ``polys`` of ``regions``
+    when fitted already)."""
     if layer is not None:
         silhouettes = (labels[0] == pair[0], labels[1] == pair[1])
         return object_from_layer(k, silhouettes, layer, H_ab, e_b, config, det)
-    return object_from_corners(k, regions, pairings, H_ab, e_b, config, det, base)
+    return object_from_corners(k, regions, pairings, H_ab, e_b, config, det, base, polys)

@@ -265,6 +265,26 @@ def test_recut_regions_keeps_a_view_whose_recut_loses_the_object():
     assert all(m.any() for m in out) and all(m.shape == mask.shape for m in out)
 
 
+def test_feet_fitted_beside_the_faces_are_the_recut_regions_and_their_polygons(box):
+    """The run recuts the feet and fits their polygons in a thread beside the faces and the
+    epipole (recut_and_fit); that is recut_regions and silhouette_polygon, as the vertices
+    step would make them, in both views and with no recut (foot_band_px 0)."""
+    from pipeline.objects import recut_and_fit, recut_regions, silhouette_polygon
+
+    img_a, img_b = (cv2.imread(str(p)) for p in box)
+    yy, xx = np.mgrid[:img_a.shape[0], :img_a.shape[1]]
+    mask = (abs(xx - 320) < 60) & (abs(yy - 260) < 50)
+    region = (mask, np.roll(mask, 7, axis=1))
+    for band in (0, 4):
+        config = resolve(assignments=[f"detect.foot_band_px={band}"])
+        feet, polys = recut_and_fit(img_a, img_b, region, config)
+        want = recut_regions(img_a, img_b, region, band)
+        assert all(np.array_equal(f, w) for f, w in zip(feet, want)) and (feet is region) == (band == 0)
+        for poly, foot in zip(polys, want):
+            alone = silhouette_polygon(foot, config)
+            assert poly.vertices.tobytes() == alone.vertices.tobytes() and poly.hausdorff_px == alone.hausdorff_px
+
+
 def test_cli_rejects_bad_foot_and_snap_values(tmp_path, box, capsys):
     for setting in ("detect.foot_band_px=2.5", "detect.foot_band_px=-1", "detect.corner_snap_px=abc",
                     "detect.corner_snap_px=30"):
