@@ -40,10 +40,13 @@ def to_dtype(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
     return np.clip(rounded, info.min, info.max, out=rounded).astype(dtype)  # one float copy, not two
 
 
-# PNG: Huffman coding after OpenCV's default filter. On an 800x600 photo it encodes in
-# 19 ms against 25 ms for OpenCV 5.1's defaults, for a file 1 % larger; explicit zlib
-# levels are slower still (level 1: 36 ms, 18 % smaller). BENCHMARKS.md §7e.
-PNG_PARAMS = (cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY)
+# PNG: stored, not compressed, and not filtered. On an 800x600 photo it encodes in 2 ms
+# against 18 ms with Huffman coding only (the fastest compressing choice; OpenCV 5.1's
+# defaults take 23 ms, zlib level 1 35 ms), for a file of 1.44 MB instead of 0.97 MB; the
+# run's visibility arrays beside it are 1.9 MB each. An OpenCV without IMWRITE_PNG_FILTER
+# filters as it likes (14 ms). BENCHMARKS.md §7e.
+PNG_PARAMS = (cv2.IMWRITE_PNG_COMPRESSION, 0) + (
+    (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE) if hasattr(cv2, "IMWRITE_PNG_FILTER") else ())
 
 
 def write_image(path: str | Path, image: np.ndarray) -> None:
