@@ -347,10 +347,13 @@ def _obs_rows(obs: Observations, idx: torch.Tensor) -> Observations:
     return Observations(obs.xa[idx], obs.xb[idx], obs.plane, obs.unit_px[idx])
 
 
-def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, tol: float = 1e-8):
+def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, tol: float = 1e-8,
+                         condition: bool = True):
     """Robust LM (IRLS inside each step), batched.
 
-    Returns the model, and per batch member: iterations, converged, condition, final norms.
+    Returns the model, and per batch member: iterations, converged, condition (None when
+    not ``condition``: the bootstrap has no use for it, and it costs one more set of
+    normal equations), final norms.
 
     Stops when a step lowers the robust cost by less than ``tol`` of itself (1e-8 leaves the
     points within about 1e-3 px of the fully converged ones) or when no step lowers it.
@@ -387,6 +390,8 @@ def _levenberg_marquardt(m: Model, obs: Observations, loss: str, max_iter: int, 
         done[act] = ~better | (decrease < tol) | (s_cost < 1e-24 * norms[0].numel())
         if bool(done.all()):
             break
+    if not condition:
+        return m, iterations, done, None, norms
     A_gg, W, U, _, _ = _normal_equations(m, obs, r, loss)
     return m, iterations, done, _reduced_condition(A_gg, W, U), norms
 
@@ -725,7 +730,7 @@ def refine_batch(corrs: list[Correspondences], sigma_px: float = 1.0, max_iter: 
     m0 = Model(*(torch.tensor(np.stack([st[k] for st in starts]), **opts) for k in range(3)), xa0.clone(),
                torch.tensor(np.stack([st[3] for st in starts]), **opts))
     with _single_thread(opts["device"]):
-        m, _, _, _, norms = _levenberg_marquardt(m0, obs, loss, max_iter)
+        m, _, _, _, norms = _levenberg_marquardt(m0, obs, loss, max_iter, condition=False)
     cost = np.nan_to_num(robust_cost(norms, loss).cpu().numpy(), nan=np.inf)
     p = predict_b(m.H, m.e, m.V, m.xa, m.gamma, obs.plane).cpu().numpy()
     xa_n = m.xa.cpu().numpy()
