@@ -193,16 +193,27 @@ def _channel_max(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def _appearance_index(image: np.ndarray, bins: int = 12) -> np.ndarray:
+# The appearance histogram: bins per Lab channel, and texture levels (local deviation
+# below 2, 5, 10 grey levels, and above).
+APPEARANCE_BINS = 12
+TEXTURE_LEVELS = 4
+
+
+def _appearance_cells(bins: int = APPEARANCE_BINS) -> int:
+    """How many cells :func:`_appearance_index` has with ``bins`` per colour channel."""
+    return bins ** 3 * TEXTURE_LEVELS
+
+
+def _appearance_index(image: np.ndarray, bins: int = APPEARANCE_BINS) -> np.ndarray:
     """(H, W) histogram cell of each pixel (uint16, or uint32 for more than 25 bins): quantised
     Lab colour and local texture."""
     colour = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     lab = cv2.cvtColor(cv2.GaussianBlur(colour, (0, 0), 1.0), cv2.COLOR_BGR2LAB)
-    cell = np.uint16 if bins ** 3 * 4 <= 1 << 16 else np.uint32  # room for every cell (bins <= 25 in uint16)
+    cell = np.uint16 if _appearance_cells(bins) <= 1 << 16 else np.uint32  # room for every cell (bins <= 25 in uint16)
     q = cv2.LUT(lab, _bin_lut(bins)).astype(cell)  # each channel's bin, level * bins // 256
     deviation = np.sqrt(_window_stats(_gray(colour), 2)[1])
     tex = (deviation >= 2.0).astype(cell) + (deviation >= 5.0) + (deviation >= 10.0)
-    return ((q[..., 0] * bins + q[..., 1]) * bins + q[..., 2]) * 4 + tex
+    return ((q[..., 0] * bins + q[..., 1]) * bins + q[..., 2]) * TEXTURE_LEVELS + tex
 
 
 def _bin_lut(bins: int) -> np.ndarray:
@@ -218,7 +229,7 @@ def plane_likeness(image: np.ndarray, plane: np.ndarray, other: np.ndarray) -> n
         other: (H, W) bool, pixels no plane explains (objects and occlusion regions).
     """
     idx = _appearance_index(image)
-    n = 12 ** 3 * 4
+    n = _appearance_cells()
     hp = np.bincount(idx[plane], minlength=n) + 1.0
     ho = np.bincount(idx[other], minlength=n) + 1.0
     ratio = np.log(hp / hp.sum()) - np.log(ho / ho.sum())
