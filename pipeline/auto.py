@@ -68,13 +68,13 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(l is not None for l in layer_of))
         with timer.stage("epipole"):
             e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
-        feet = feet_job.result()
-    with timer.stage("vertices"):
-        modelled = [(k, o) for k in range(len(regions))
-                    if solid[k] and (o := model_object(k, feet[k][0], (la, lb), pairs[k], pairings, H0, e_b, config, det,
-                                                       base, layer_of[k], feet[k][1]))]
-        objects = [o for _, o in modelled]
-        det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
+        with timer.stage("vertices"):  # from the wait for the feet on, so that the stages add up to the run
+            feet = feet_job.result()
+            modelled = [(k, o) for k in range(len(regions))
+                        if solid[k] and (o := model_object(k, feet[k][0], (la, lb), pairs[k], pairings, H0, e_b, config,
+                                                           det, base, layer_of[k], feet[k][1]))]
+            objects = [o for _, o in modelled]
+            det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
     order = [base] + [k for k in range(len(planes)) if k != base]
     with timer.stage("platforms"):
         tops = find_platforms(img_a, img_b, planes, e_b, objects, base, det)
