@@ -12,7 +12,10 @@ MAGSAC), the real run, and the run with these steps made free:
 A free step is a lookup: its result is kept from an earlier run, keyed by the bytes
 of its inputs (the images are decoded again each run, to the same bytes), so
 everything downstream is exactly the real run's. What is left is what the rest of
-the run costs with that step removed: a lower bound for any cheaper version of it.
+the run costs with that step removed (and the lookups' hashing and copying): a lower
+bound for any cheaper version of it. The script stops without a report if any call
+misses its lookup after the first run, or if a run with free steps draws another
+shadow than the real runs.
 
     python bench/auto_whatif.py [--repeats 5] [--free cuts polygons markers ...]
 """
@@ -49,15 +52,29 @@ STEPS = ("cuts", "polygons", "markers")
 
 
 def digest(*values: Any) -> str:
-    """A key for the exact values: arrays by dtype, shape and bytes, the rest by repr."""
+    """A key for the exact values: arrays by dtype, shape and bytes (also inside tuples and
+    lists), the rest by repr (which would abbreviate an array: none is passed that way here)."""
     h = hashlib.blake2b(digest_size=16)
-    for v in values:
+
+    def feed(v: Any) -> None:
         if isinstance(v, np.ndarray):
             h.update(f"{v.dtype}{v.shape}".encode())
             h.update(np.ascontiguousarray(v).tobytes())
+        elif isinstance(v, (tuple, list)):
+            h.update(f"{type(v).__name__}{len(v)}".encode())
+            for item in v:
+                feed(item)
         else:
             h.update(repr(v).encode())
+
+    for v in values:
+        feed(v)
     return h.hexdigest()
+
+
+# Calls that missed their lookup, after the lookups were filled: each one is real work
+# inside a "free" time, so the script refuses to report when there are any.
+MISSES = {"count": 0}
 
 
 def free_grabcut(real: Callable) -> Callable:
@@ -67,6 +84,7 @@ def free_grabcut(real: Callable) -> Callable:
     def grabcut(img, mask, rect, bgd, fgd, iterations, mode):
         key = digest(img, mask, rect, bgd, fgd, iterations, mode)
         if key not in memo:
+            MISSES["count"] += 1
             real(img, mask, rect, bgd, fgd, iterations, mode)
             memo[key] = (mask.copy(), bgd.copy(), fgd.copy())
         else:
@@ -84,6 +102,7 @@ def free_function(real: Callable) -> Callable:
     def call(*args, **kwargs):
         key = digest(*args, *sorted(kwargs.items()))
         if key not in memo:
+            MISSES["count"] += 1
             memo[key] = real(*args, **kwargs)
         return copy.deepcopy(memo[key])
 
@@ -136,24 +155,26 @@ def main() -> None:
         patches.on()
         run_auto(paths[0], paths[1], tmp / "warm_free", config)  # fills the lookups
         patches.off()
+        MISSES["count"] = 0
         times: dict[str, list[float]] = {"baseline": [], "run": [], "free": []}
         try:
             for k in range(args.repeats):
                 t = time.perf_counter()
                 baseline(*imgs)
                 times["baseline"].append(time.perf_counter() - t)
-                for variant in ("run", "free"):
+                for variant in ("run", "free") if k % 2 == 0 else ("free", "run"):
                     (patches.on if variant == "free" else patches.off)()
                     t = time.perf_counter()
                     run_auto(paths[0], paths[1], tmp / f"{variant}{k}", config)
                     times[variant].append(time.perf_counter() - t)
         finally:
             patches.off()
-        last = args.repeats - 1
-        same = all(np.array_equal(np.load(tmp / f"run{last}" / name), np.load(tmp / f"free{last}" / name))
-                   for name in ("visibility_a.npy", "visibility_b.npy"))
+        same = all(np.array_equal(np.load(tmp / f"run{k}" / name), np.load(tmp / f"free{k}" / name))
+                   for k in range(args.repeats) for name in ("visibility_a.npy", "visibility_b.npy"))
+    if MISSES["count"]:
+        sys.exit(f"{MISSES['count']} calls of the free steps missed their lookups: the free times include real work")
     if not same:
-        sys.exit("the run with free steps drew another shadow: its lookups missed")
+        sys.exit("the run with free steps drew another shadow: a lookup returned another call's result")
     b, r, f = (statistics.median(times[v]) for v in ("baseline", "run", "free"))
     print(f"800x600 box_markers, preset balanced, median of {args.repeats}, alternating")
     print(f"baseline SIFT + match + MAGSAC: {b:.3f} s")

@@ -138,6 +138,8 @@ class _Polygons:
     @classmethod
     def of(cls, polys: list[np.ndarray]) -> _Polygons:
         sizes = np.array([len(q) for q in polys])
+        if not len(sizes) or sizes.min() < 1:
+            raise ValueError("polygons side by side need at least one polygon, each of at least one vertex")
         first = np.cumsum(sizes) - sizes
         last = first + sizes - 1
         idx = np.arange(int(sizes.sum()))
@@ -292,7 +294,12 @@ def _refine_vertices(boundary: np.ndarray, poly: np.ndarray, trim_px: float = 1.
 
 def _refine_many(boundary: np.ndarray, polys: _Polygons, originals: list[np.ndarray],
                  trim_px: float = 1.5) -> list[np.ndarray]:
-    """:func:`_refine_vertices` of each polygon (``originals``, as ``polys``), all in each array operation."""
+    """:func:`_refine_vertices` of each polygon (``originals``, as ``polys``), all in each array operation.
+
+    A polygon with an edge of fewer than 3 run points gives up before its lines are
+    fitted, as it does alone: at a fit's smallest tolerances those are the polygons of
+    hundreds of vertices, where the line fits would be most of the work.
+    """
     a = polys.vertices
     ab = a[polys.nxt] - a
     length = np.maximum(np.hypot(ab[:, 0], ab[:, 1]), 1e-12)
@@ -301,19 +308,51 @@ def _refine_many(boundary: np.ndarray, polys: _Polygons, originals: list[np.ndar
     across = np.abs(ab[:, 0, None] * rely - ab[:, 1, None] * relx) / length[:, None]
     runs = ((along > trim_px) & (length[:, None] - along > trim_px) & (across < 2.0)).astype(np.float64)
     count = runs.sum(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):  # edges of too few points: their polygons stay as they are
-        # moments about each edge's start vertex (the runs lie within the edge's length of it)
-        mx, my = (runs * relx).sum(axis=1) / count, (runs * rely).sum(axis=1) / count
-        dx, dy = relx - mx[:, None], rely - my[:, None]
-        sxx, syy, sxy = (runs * dx * dx).sum(axis=1), (runs * dy * dy).sum(axis=1), (runs * dx * dy).sum(axis=1)
-        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the principal direction of each run
-        normal = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
-        mean = a + np.stack([mx, my], axis=1)
-        lines = np.concatenate([normal, -(normal * mean).sum(axis=1, keepdims=True)], axis=1)
-        meets = np.cross(lines[polys.prv], lines)  # vertex k on edges k - 1 and k
-        keep = ~polys.any((count < 3) | (np.abs(meets[:, 2]) < 1e-9))
-        fitted = meets[:, :2] / meets[:, 2:]
-    return [f if ok else poly for f, ok, poly in zip(polys.split(fitted), keep, originals)]
+    enough = ~polys.any(count < 3)
+    out = list(originals)
+    if not enough.any():
+        return out
+    if not enough.all():
+        rows = np.repeat(enough, polys.sizes)
+        polys = _Polygons.of([q for q, ok in zip(polys.split(a), enough) if ok])
+        a, relx, rely, runs, count = a[rows], relx[rows], rely[rows], runs[rows], count[rows]
+    # moments about each edge's start vertex (the runs lie within the edge's length of it)
+    mx, my = (runs * relx).sum(axis=1) / count, (runs * rely).sum(axis=1) / count
+    dx, dy = relx - mx[:, None], rely - my[:, None]
+    sxx, syy, sxy = (runs * dx * dx).sum(axis=1), (runs * dy * dy).sum(axis=1), (runs * dx * dy).sum(axis=1)
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the principal direction of each run
+    normal = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
+    mean = a + np.stack([mx, my], axis=1)
+    lines = np.concatenate([normal, -(normal * mean).sum(axis=1, keepdims=True)], axis=1)
+    meets = np.cross(lines[polys.prv], lines)  # vertex k on edges k - 1 and k
+    meet = ~polys.any(np.abs(meets[:, 2]) < 1e-9)  # no two neighbouring lines parallel
+    with np.errstate(divide="ignore", invalid="ignore"):  # the rows of a polygon with parallel lines, not kept
+        fitted = polys.split(meets[:, :2] / meets[:, 2:])
+    for i, f, ok in zip(np.flatnonzero(enough), fitted, meet):
+        if ok:
+            out[i] = f
+    return out
+
+
+# Polygons scored together make (vertices x boundary points) arrays of at most about this
+# many elements (2 MB of float64). Larger ones leave the caches and are each a fresh
+# allocation: the first step of a fit to a 1600 px silhouette has 4 polygons of 300-400
+# vertices on 4000-5000 boundary points, which together ran 2-4x slower than one at a time.
+BATCH_ELEMENTS = 1 << 18
+
+
+def _batches(polys: dict[bytes, np.ndarray], boundary_points: int) -> list[list[bytes]]:
+    """The keys of ``polys`` in order, in runs whose vertices times ``boundary_points`` stay within
+    :data:`BATCH_ELEMENTS` (a polygon larger than that alone)."""
+    out: list[list[bytes]] = []
+    size = 0
+    for key, q in polys.items():
+        if not out or (size + len(q)) * boundary_points > BATCH_ELEMENTS:
+            out.append([])
+            size = 0
+        out[-1].append(key)
+        size += len(q)
+    return out
 
 
 def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, starts: int = 4,
@@ -349,14 +388,13 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
 
     def attempts(eps: list[float], firsts: np.ndarray) -> list[tuple[np.ndarray, float] | None]:
         """Per start, its DP polygon at its ``eps`` refined and scored, or None if it does not fit;
-        the polygons not met before are scored together."""
+        the polygons not met before are scored together (in batches of :data:`BATCH_ELEMENTS`)."""
         polys = [_dp(boundary, e, f) for e, f in zip(eps, firsts)]
         new = {q.tobytes(): q for q in polys if len(q) >= 3 and q.tobytes() not in scored}
-        if new:
-            batch = _Polygons.of(list(new.values()))
-            fitted = _refine_many(boundary, batch, list(new.values())) if refine else list(new.values())
-            dists = index.hausdorff_many(_Polygons.of(fitted), tol_px)
-            scored.update(zip(new, zip(fitted, dists)))
+        for keys in _batches(new, len(boundary)):
+            chunk = [new[key] for key in keys]
+            fitted = _refine_many(boundary, _Polygons.of(chunk), chunk) if refine else chunk
+            scored.update(zip(keys, zip(fitted, index.hausdorff_many(_Polygons.of(fitted), tol_px))))
         out = []
         for q in polys:
             fit = scored.get(q.tobytes()) if len(q) >= 3 else None

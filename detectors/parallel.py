@@ -71,7 +71,8 @@ _executors_lock = threading.Lock()
 
 def _forget_workers() -> None:
     """In a forked child: the parent's threads do not exist there, so start new ones when needed
-    (``pipeline.batch`` forks worker processes)."""
+    (a program that forks after a run; ``pipeline.batch`` starts its workers from a fork
+    server instead)."""
     global _executors_lock
     _executors.clear()
     _executors_lock = threading.Lock()
@@ -153,6 +154,11 @@ def beside(fn: Callable[..., Any], *args: Any) -> Iterator[Future]:
     future = in_thread(fn, *args)
     try:
         yield future
+    except BaseException as exc:
+        wait([future])
+        if future.exception() is not None:  # the block's exception is raised; the thread's is noted on it
+            exc.add_note(f"meanwhile, beside it: {type(future.exception()).__name__}: {future.exception()}")
+        raise
     finally:
         wait([future])
 

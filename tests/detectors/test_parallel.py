@@ -150,6 +150,20 @@ def test_in_thread_from_a_pool_thread_runs_there_and_keeps_its_exception():
         future.result()
 
 
+def test_beside_notes_its_threads_error_on_the_blocks():
+    """When both fail, the block's exception is the one raised, and the thread's is not lost."""
+    from detectors.parallel import beside
+
+    def broken():
+        raise RuntimeError("the thread failed")
+
+    with pytest.raises(ValueError, match="block") as info:
+        with beside(broken):
+            threading.Event().wait(0.05)
+            raise ValueError("the block failed")
+    assert any("RuntimeError: the thread failed" in note for note in info.value.__notes__)
+
+
 def test_beside_joins_its_thread_when_the_block_raises():
     from detectors.parallel import beside
 
