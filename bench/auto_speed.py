@@ -44,6 +44,17 @@ def baseline(img_a: np.ndarray, img_b: np.ndarray) -> int:
     return int(inliers.sum()) if inliers is not None else 0
 
 
+def write_pair(folder: Path) -> list[Path]:
+    """The bundled box_markers pair resized to 800x600 (``cv2.INTER_CUBIC``), written into ``folder``."""
+    sc = load_scene("box_markers")
+    paths = []
+    for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
+        p = folder / f"{name}.png"
+        cv2.imwrite(str(p), cv2.resize(cv2.imread(str(src)), (800, 600), interpolation=cv2.INTER_CUBIC))
+        paths.append(p)
+    return paths
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="balanced")
@@ -51,14 +62,9 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override for run_auto (the baseline keeps OpenCV's defaults)")
     args = ap.parse_args()
-    sc = load_scene("box_markers")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        paths = []
-        for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
-            p = tmp / f"{name}.png"
-            cv2.imwrite(str(p), cv2.resize(cv2.imread(str(src)), (800, 600), interpolation=cv2.INTER_CUBIC))
-            paths.append(p)
+        paths = write_pair(tmp)
         imgs = [cv2.imread(str(p)) for p in paths]
         config = resolve(args.preset, assignments=args.set)
         run_auto(paths[0], paths[1], tmp / "warm", config)  # imports, caches

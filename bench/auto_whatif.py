@@ -43,10 +43,9 @@ import detectors.markers  # noqa: E402
 import detectors.regions  # noqa: E402
 from pipeline.auto import run_auto  # noqa: E402
 from pipeline.config import resolve  # noqa: E402
-from pipeline.scenes import load_scene  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from auto_speed import baseline  # noqa: E402
+from auto_speed import baseline, write_pair  # noqa: E402
 
 STEPS = ("cuts", "polygons", "markers")
 
@@ -140,14 +139,9 @@ def main() -> None:
                     help="the steps made free together (default: cuts)")
     args = ap.parse_args()
     free = tuple(args.free)
-    sc = load_scene("box_markers")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        paths = []
-        for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
-            p = tmp / f"{name}.png"
-            cv2.imwrite(str(p), cv2.resize(cv2.imread(str(src)), (800, 600), interpolation=cv2.INTER_CUBIC))
-            paths.append(p)
+        paths = write_pair(tmp)
         imgs = [cv2.imread(str(p)) for p in paths]
         config = resolve("balanced")
         patches = Patches(free)
