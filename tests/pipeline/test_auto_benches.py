@@ -71,3 +71,33 @@ def test_disparity_visibility_shades_the_background_beside_a_nearer_block():
     for k in (2, 4, 6):   # the z-buffer's columns are whole pixels: one pixel of parallax in 8
         assert abs(vis[1, 20 - k] - k / 8) < 1 / 8, (k, vis[1, 20 - k])
     assert vis[1, 19] < vis[1, 17] < vis[1, 13]
+
+
+def test_whatif_lookups_give_the_real_results_and_count_misses():
+    """bench/auto_whatif.py makes a step free by looking its result up: a grabCut lookup writes
+    the real call's mask and models into the caller's arrays; a function lookup returns a copy
+    of the real result; keys are the inputs' bytes, and every first call counts as a miss."""
+    import cv2
+
+    whatif = _load("auto_whatif")
+    rng = np.random.default_rng(2)
+    img = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    img[10:30, 15:35] = (200, 40, 40)
+    mask = np.full((40, 50), cv2.GC_PR_BGD, np.uint8)
+    mask[12:28, 17:33], mask[:3] = cv2.GC_FGD, cv2.GC_BGD
+
+    def call(grabcut):
+        m, b, f = mask.copy(), np.zeros((1, 65)), np.zeros((1, 65))
+        cv2.setRNGSeed(0)
+        grabcut(img, m, None, b, f, 2, cv2.GC_INIT_WITH_MASK)
+        return m, b, f
+
+    free = whatif.free_grabcut(cv2.grabCut)
+    whatif.MISSES["count"] = 0
+    real, first, looked_up = call(cv2.grabCut), call(free), call(free)
+    assert all(np.array_equal(x, y) for x, y in zip(real, first)) and all(np.array_equal(x, y) for x, y in zip(real, looked_up))
+    assert whatif.MISSES["count"] == 1
+    sums = whatif.free_function(lambda a, scale=1: {"total": a.sum() * scale})
+    assert sums(np.ones(3)) == {"total": 3.0} and sums(np.ones(3), scale=2) == {"total": 6.0}
+    assert sums(np.ones(3))["total"] == 3.0 and whatif.MISSES["count"] == 3
+    assert whatif.digest(np.zeros(2), (np.ones(2),)) != whatif.digest(np.zeros(2), (np.zeros(2),))
