@@ -149,11 +149,20 @@ class _Polygons:
 
     def split(self, values: np.ndarray) -> list[np.ndarray]:
         """Per polygon, its rows of ``values`` (one per vertex or edge)."""
-        return np.split(values, self.first[1:])
+        return _split(values, self.sizes)
+
+    def edges_of(self, which: np.ndarray) -> np.ndarray:
+        """The vertex (edge start) indices of the polygons ``which``, in order."""
+        return np.flatnonzero(np.repeat(np.isin(np.arange(len(self.sizes)), which), self.sizes))
 
     def any(self, flags: np.ndarray) -> np.ndarray:
         """(P,) bool: does any of each polygon's vertices have the (E,) flag?"""
         return np.logical_or.reduceat(flags, self.first)
+
+
+def _split(values: np.ndarray, sizes) -> list[np.ndarray]:
+    """``values`` cut into consecutive runs of ``sizes`` rows."""
+    return np.split(values, np.cumsum(sizes)[:-1])
 
 
 def _densify(poly: np.ndarray, step_px: float) -> np.ndarray:
@@ -219,10 +228,10 @@ class _Boundary:
         if not len(near):
             return out
         bound = limit * (1 + 1e-9) + 1e-12 if np.isfinite(limit) else np.inf
-        edges = np.concatenate([np.arange(polys.first[i], polys.first[i] + polys.sizes[i]) for i in near])
+        edges = polys.edges_of(near)
         samples, per_edge = _densify_edges(a[edges], a[polys.nxt[edges]], self.step_px)
-        counts = np.add.reduceat(per_edge, np.cumsum(polys.sizes[near]) - polys.sizes[near])  # per polygon
-        for i, known in zip(near, self._backward(np.split(samples, np.cumsum(counts)[:-1]), forward[near], bound)):
+        counts = np.add.reduceat(per_edge, np.cumsum(polys.sizes[near]) - polys.sizes[near])  # samples per polygon
+        for i, known in zip(near, self._backward(_split(samples, counts), forward[near], bound)):
             out[i] = float(max(forward[i], known))
         return out
 
@@ -238,7 +247,7 @@ class _Boundary:
         """
         ends = [np.arange(0, len(s), COARSE) for s in samples]
         found = self.tree.query(np.concatenate([s[e] for s, e in zip(samples, ends)]), distance_upper_bound=bound)[0]
-        coarse = np.split(found, np.cumsum([len(e) for e in ends])[:-1])
+        coarse = _split(found, [len(e) for e in ends])
         known = [max(float(f), float(c.max())) for f, c in zip(floors, coarse)]
         fine = []
         for j, (s, e, c) in enumerate(zip(samples, ends, coarse)):
@@ -254,7 +263,7 @@ class _Boundary:
         sizes = [len(f) for f in fine]
         if sum(sizes):
             found = self.tree.query(np.concatenate(fine), distance_upper_bound=bound)[0]
-            for j, d in enumerate(np.split(found, np.cumsum(sizes)[:-1])):
+            for j, d in enumerate(_split(found, sizes)):
                 if len(d):
                     known[j] = max(known[j], float(d.max()))
         return known

@@ -155,9 +155,9 @@ def beside(fn: Callable[..., Any], *args: Any) -> Iterator[Future]:
     try:
         yield future
     except BaseException as exc:
-        wait([future])
-        if future.exception() is not None:  # the block's exception is raised; the thread's is noted on it
-            exc.add_note(f"meanwhile, beside it: {type(future.exception()).__name__}: {future.exception()}")
+        error = future.exception()  # waits for the thread
+        if error is not None:  # the block's exception is raised; the thread's is noted on it
+            exc.add_note(f"meanwhile, beside it: {type(error).__name__}: {error}")
         raise
     finally:
         wait([future])
