@@ -212,13 +212,15 @@ PRESETS: dict[str, Config] = {
     # at half resolution would save another 1-2 s per pair, but box_markers A falls
     # 0.96 -> 0.88 IoU and hard B 0.94 -> 0.80, §7b, so it stays at full resolution);
     # "accurate" allows 200
-    # refinement iterations and detects at up to 2400 px with 8000 keypoints. The stability
-    # check (§8) costs 0.2-0.5 s per run; "fast" redraws 4 times instead of 8.
+    # refinement iterations and detects at up to 2400 px, with the same 4000 keypoints: with
+    # 6000 or 8000 the bundled 640x480 scenes gain nothing and slab misses its targets (B: IoU
+    # 0.874, MAE 0.108; BENCHMARKS.md §7e, session 12). The stability check (§8) costs 0.1-0.2 s
+    # per run; "fast" redraws 4 times instead of 8.
     "fast": Config(preset="fast", refine=RefineConfig(enabled=False), shadow=ShadowConfig(stability_draws=4),
                    detect=DetectConfig(max_side=1000)),
     "balanced": Config(preset="balanced"),
     "accurate": Config(preset="accurate", refine=RefineConfig(max_iter=200),
-                       detect=DetectConfig(max_side=2400, max_keypoints=8000)),
+                       detect=DetectConfig(max_side=2400)),
 }
 
 

@@ -171,6 +171,19 @@ def test_presets_set_the_detector_budget():
     assert resolve("fast").detect.max_side < resolve("balanced").detect.max_side < resolve("accurate").detect.max_side
 
 
+def test_the_accurate_preset_meets_slabs_targets(tmp_path):
+    """`accurate` detected with 8000 keypoints until session 12: on slab (640x480) the extra matches
+    moved its one-face epipole, and B fell to IoU 0.874, MAE 0.108. With balanced's 4000 it scores
+    as balanced does (0.922 / 0.942, 0.047 / 0.039), since the images are below both presets' sizes."""
+    from pipeline.auto import run_auto
+
+    sc = load_scene("slab")
+    run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve("accurate"))
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
+    assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
+
+
 def _blurred_pair(scene, sigma: float, folder) -> list:
     """The scene's two photos with Gaussian blur ``sigma`` px, written to ``folder``."""
     paths = []

@@ -101,3 +101,35 @@ def test_whatif_lookups_give_the_real_results_and_count_misses():
     assert sums(np.ones(3)) == {"total": 3.0} and sums(np.ones(3), scale=2) == {"total": 6.0}
     assert sums(np.ones(3))["total"] == 3.0 and whatif.MISSES["count"] == 3
     assert whatif.digest(np.zeros(2), (np.ones(2),)) != whatif.digest(np.zeros(2), (np.zeros(2),))
+
+
+def test_tradeoff_target_use_is_one_at_the_targets_and_the_csv_round_trips(tmp_path):
+    """bench/auto_tradeoff.py: a view at exactly a target uses 1 of it, the worse of IoU and MAE
+    counts, a failed scene is infinite; every config resolves, and the rows it writes read back
+    and chart."""
+    import math
+
+    tradeoff = _load("auto_tradeoff")
+    at = {"iou_a": 0.9, "iou_b": 0.95, "mae_a": 0.025, "mae_b": 0.05}
+    assert tradeoff.target_use(at, "box_markers") == pytest.approx(1.0)
+    assert tradeoff.target_use({**at, "iou_b": 0.8}, "box_markers") == pytest.approx(2.0)
+    no_markers = {"iou_a": 0.85, "iou_b": 0.9, "mae_a": 0.075, "mae_b": 0.05}  # its targets are 1.5x looser
+    assert tradeoff.target_use(no_markers, "no_markers") == pytest.approx(1.0)
+    assert tradeoff.target_use(no_markers, "box_markers") == pytest.approx(1.5)
+    assert tradeoff.target_use({"failed": "no receiving plane"}, "slab") == math.inf
+    assert set(tradeoff.TARGETS) == {"box_markers", "multi_objects", "no_markers", "room_corner", "slab", "unequal_heights"}
+    checked = {name: tradeoff.checked(tradeoff.config_of(name)) for name in tradeoff.CONFIGS}
+    assert checked["balanced"] and checked["accurate"] and not checked["fast"]
+    rows = [{"config": "balanced", "preset": "balanced", "overrides": "", "checked": True, "ratio": 3.1, "ratio_q1": 3.0, "ratio_q3": 3.3, "run_s": 1.1,
+             "baseline_s": 0.35, "target_use": 0.94, "worst": "slab", "failed": "", "mae_sum": 0.4},
+            {"config": "fast", "preset": "fast", "overrides": "shadow.stability_draws=0", "checked": False,
+             "ratio": 2.4, "ratio_q1": 2.3, "ratio_q3": 2.6, "run_s": 0.9, "baseline_s": 0.37, "target_use": math.inf, "worst": "room_corner",
+             "failed": "room_corner", "mae_sum": 0.3}]
+    import csv
+
+    with open(tmp_path / "tradeoff.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=tradeoff.FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    assert tradeoff.read_rows(tmp_path / "tradeoff.csv") == rows
+    assert tradeoff.write_chart(rows, tmp_path / "t.png").stat().st_size > 10_000
