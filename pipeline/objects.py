@@ -149,7 +149,8 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     near_a = cv2.dilate((la > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     near_b = cv2.dilate((lb > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     _, _, m = detect_and_match(img_a, img_b, config.detect.features,
-                               FeatureOptions(max_keypoints=config.detect.max_keypoints, contrast_threshold=0.01),
+                               FeatureOptions(max_keypoints=config.detect.max_keypoints,
+                                              contrast_threshold=config.detect.contrast_threshold),
                                mask_a=near_a, mask_b=near_b)
     need = config.detect.epipole_min_inliers
     fit = fit_epipole_robust(H0, m.xy_a, m.xy_b, EpipoleOptions(min_inliers=need)) if len(m) else Failed("no matches")

@@ -454,3 +454,24 @@ def test_a_run_without_the_refinement_never_imports_torch(tmp_path):
                           cwd=Path(__file__).resolve().parents[2], timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_the_off_plane_fallback_detects_with_the_configured_contrast(tmp_path, monkeypatch):
+    """curved has no face corners that agree, so its epipole falls back to descriptor matches near
+    the objects: that detection takes detect.contrast_threshold from the config (it was fixed at
+    0.01), and the run still fails with its one line."""
+    import pipeline.objects as objects
+    from pipeline.auto import AutoFailure, run_auto
+
+    seen = []
+    real = objects.detect_and_match
+
+    def spy(img_a, img_b, backend, options, **masks):
+        seen.append((options.contrast_threshold, bool(masks)))
+        return real(img_a, img_b, backend, options, **masks)
+
+    monkeypatch.setattr(objects, "detect_and_match", spy)
+    sc = load_scene("curved")
+    with pytest.raises(AutoFailure, match="descriptor matches on the objects"):
+        run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve(assignments=["detect.contrast_threshold=0.02"]))
+    assert seen == [(0.02, True)]
