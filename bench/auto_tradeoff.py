@@ -163,7 +163,7 @@ def write_chart(rows: list[dict], path: Path) -> Path:
         lines.append(f"{i:2d}  {r['config']}\n     {r['ratio']:.2f}x, {worst}")
     ax.set_xlim(left, max(r["ratio"] for r in rows) + 0.3)
     ax.set_yscale("log")
-    ax.set_ylim(0.5, top * 1.3)
+    ax.set_ylim(min([0.5] + [0.8 * u for u in finite]), top * 1.3)
     ax.set_xlabel("run time / baseline (SIFT + matching + MAGSAC), 800x600, same process")
     ax.set_ylabel("target use, worst scene and view (<= 1 meets)")
     ax.set_title("Automatic run, speed against accuracy (o: keeps refinement and stability check; x: drops one)",
@@ -198,11 +198,15 @@ def print_table(rows: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS), metavar="NAME")
+    ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS), metavar="NAME")
     ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "charts"))
-    ap.add_argument("--replot", action="store_true", help="only redraw the chart from --out's tradeoff.csv")
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "charts"),
+                    help="where tradeoff.csv and tradeoff.png go (replaced; default: bench/charts)")
+    ap.add_argument("--replot", action="store_true",
+                    help="only redraw the chart from --out's tradeoff.csv (--configs and --rounds unused)")
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error(f"--rounds {args.rounds}: expected at least 1")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.replot:

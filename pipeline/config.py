@@ -121,9 +121,12 @@ class DetectConfig:
         max_side: images whose longer side exceeds this are downscaled for detection
             (the shadow is still computed at full size); 0 never downscales.
         markers: use ArUco/AprilTag markers when present.
-        min_plane_inliers: a plane needs at least this many matches.
-        max_planes: planes at most.
-        epipole_min_inliers: off-plane matches that must agree on the epipole.
+        min_plane_inliers: a plane needs at least this many matches; a plane of two or more
+            markers seen in both views needs none (its corners fix it), one of a single marker does.
+        max_planes: planes at most, marker planes included (those of the most markers first).
+        epipole_min_inliers: off-plane descriptor matches that must agree on the epipole when
+            it comes from them (the last resort; the face corners' epipole needs four
+            agreeing corners, and a second plane's homology none).
         polygon_tol_px: silhouette polygons fit the mask boundary to this (detection pixels).
         base_px: a matched vertex with less plane parallax than this is a base point.
         grabcut_scale: the object step's graph cut runs on images resized by this, in
@@ -213,7 +216,7 @@ PRESETS: dict[str, Config] = {
     # 0.96 -> 0.88 IoU and hard B 0.94 -> 0.80, §7b, so it stays at full resolution);
     # "accurate" allows 200
     # refinement iterations and detects at up to 2400 px, with the same 4000 keypoints: with
-    # 6000 or 8000 the bundled 640x480 scenes gain nothing and slab misses its targets (B: IoU
+    # 6000 or 8000 the bundled 640x480 scenes gain nothing overall and slab misses its targets (B: IoU
     # 0.874, MAE 0.108; BENCHMARKS.md §7e, session 12). The stability check (§8) costs 0.1-0.2 s
     # per run; "fast" redraws 4 times instead of 8.
     "fast": Config(preset="fast", refine=RefineConfig(enabled=False), shadow=ShadowConfig(stability_draws=4),

@@ -117,7 +117,12 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     claimed = np.zeros(len(matches), bool)
     planes = []
     if cfg.markers:
+        if len(groups) > cfg.max_planes:  # the planes of the most markers first, then in order
+            groups = sorted(groups, key=lambda g: -len(g[1]))
         for name, ids, xa, xb in groups:
+            if len(planes) == cfg.max_planes:
+                det.warnings.append(f"plane of {name} left out: detect.max_planes is {cfg.max_planes}")
+                continue
             found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
             if found is None:
                 continue

@@ -475,3 +475,22 @@ def test_the_off_plane_fallback_detects_with_the_configured_contrast(tmp_path, m
     with pytest.raises(AutoFailure, match="descriptor matches on the objects"):
         run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve(assignments=["detect.contrast_threshold=0.02"]))
     assert seen == [(0.02, True)]
+
+
+@pytest.mark.parametrize("max_planes", [1, 2])
+def test_max_planes_caps_the_marker_planes_too(max_planes):
+    """room_corner has three marker planes (floor and two walls). detect.max_planes used to cap
+    only the MAGSAC planes, so all three were kept at any setting; now the planes of the most
+    markers are kept and each one left out is a warning."""
+    from pipeline.detection import Detection
+    from pipeline.planes import find_planes
+
+    sc = load_scene("room_corner")
+    a, b = cv2.imread(str(sc.image_a_path)), cv2.imread(str(sc.image_b_path))
+    ids = ["markers 14,16", "markers 17,18", "markers 10"]  # two, two and one marker
+    assert [p.id for p in find_planes(a, b, resolve(), Detection())[0]] == ids
+    det = Detection()
+    planes = find_planes(a, b, resolve(assignments=[f"detect.max_planes={max_planes}"]), det)[0]
+    assert [p.id for p in planes] == ids[:max_planes]
+    assert [w for w in det.warnings if "max_planes" in w] == [
+        f"plane of {i} left out: detect.max_planes is {max_planes}" for i in ids[max_planes:]]

@@ -133,3 +133,42 @@ def test_tradeoff_target_use_is_one_at_the_targets_and_the_csv_round_trips(tmp_p
         w.writerows(rows)
     assert tradeoff.read_rows(tmp_path / "tradeoff.csv") == rows
     assert tradeoff.write_chart(rows, tmp_path / "t.png").stat().st_size > 10_000
+
+
+def test_tradeoff_accuracy_names_the_worst_scene_and_speed_takes_each_runs_own_baseline(tmp_path, monkeypatch):
+    """accuracy(): the worst scene's target use, failed scenes listed (and left out of the MAE
+    sum); speed(): each run's ratio to the baseline timed just before it, medians and quartiles."""
+    import math
+    import types
+
+    tradeoff = _load("auto_tradeoff")
+    rows = {"slab": {"iou_a": 0.92, "iou_b": 0.94, "mae_a": 0.047, "mae_b": 0.039},
+            "room_corner": {"failed": "no object could be modelled"}}
+    good = {"iou_a": 0.99, "iou_b": 0.99, "mae_a": 0.01, "mae_b": 0.01}
+    monkeypatch.setattr(tradeoff, "score", lambda scene, preset, out, overrides: {"scene": scene, **rows.get(scene, good)})
+    acc = tradeoff.accuracy("balanced", tmp_path)
+    assert acc["target_use"] == math.inf and acc["worst"] == "room_corner" and acc["failed"] == "room_corner"
+    rows.pop("room_corner")
+    acc = tradeoff.accuracy("balanced", tmp_path)
+    assert acc["worst"] == "slab" and acc["target_use"] == pytest.approx(0.94) and acc["failed"] == ""
+    assert acc["mae_sum"] == pytest.approx(0.047 + 0.039 + 5 * 0.02)  # slab and five good scenes
+
+    clock, last = [0.0], [0.0]
+    bases = iter([0.5, 0.25] * 3)  # the machine doubles its speed between every two configs' runs
+    monkeypatch.setattr(tradeoff, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+
+    def base(*_):
+        last[0] = next(bases)
+        clock[0] += last[0]
+
+    def run():
+        clock[0] += 3.0 * last[0]  # 3x the baseline that ran just before it
+
+    monkeypatch.setattr(tradeoff, "baseline", base)
+    monkeypatch.setattr(tradeoff, "run_auto", lambda a, b, out, c: run() if out.name != "warm" else None)
+    monkeypatch.setattr(tradeoff, "import_for", lambda c: None)
+    got = tradeoff.speed(["balanced", "fast"], 3, tmp_path)
+    for name in ("balanced", "fast"):
+        assert got[name]["ratio"] == pytest.approx(3.0)
+        assert got[name]["ratio_q1"] == pytest.approx(3.0) and got[name]["ratio_q3"] == pytest.approx(3.0)
+    assert got["balanced"]["baseline_s"] == pytest.approx(0.5) and got["fast"]["baseline_s"] == pytest.approx(0.25)
