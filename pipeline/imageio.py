@@ -12,8 +12,19 @@ from .points_io import InputError
 __all__ = ["read_image", "write_image", "to_dtype"]
 
 
+# JPEG files start with an SOI marker and a segment marker.
+JPEG_MAGIC = b"\xff\xd8\xff"
+
+
 def read_image(path: str | Path) -> np.ndarray:
     """Read an image unchanged: (H, W) gray or (H, W, 3|4) BGR(A), uint8 or uint16.
+
+    A JPEG is turned as its EXIF orientation says, as viewers show it: a phone's photo
+    taken upright is often stored sideways with a tag to turn it, and the shadowed
+    photo written back carries no tag. ``IMREAD_UNCHANGED`` ignores the tag, and
+    ``IMREAD_ANYDEPTH | IMREAD_ANYCOLOR`` applies it and otherwise gives a JPEG's
+    pixels as they are (JPEGs have no alpha). Other formats are read as they are
+    stored, alpha included.
 
     Raises:
         InputError: missing, unreadable or unsupported file, in one line.
@@ -21,7 +32,7 @@ def read_image(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"image '{path}' not found")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = cv2.imread(str(path), _read_flags(path))
     if image is None:
         raise InputError(f"cannot read image '{path}': not an image format OpenCV can decode")
     if image.ndim == 3 and image.shape[2] not in (3, 4):
@@ -31,6 +42,15 @@ def read_image(path: str | Path) -> np.ndarray:
     if min(image.shape[:2]) < 2:
         raise InputError(f"image '{path}' is {image.shape[1]}x{image.shape[0]}; expected at least 2x2 pixels")
     return image
+
+
+def _read_flags(path: Path) -> int:
+    try:
+        with open(path, "rb") as f:
+            jpeg = f.read(len(JPEG_MAGIC)) == JPEG_MAGIC
+    except OSError:  # unreadable: imread reports it
+        jpeg = False
+    return cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR if jpeg else cv2.IMREAD_UNCHANGED
 
 
 def to_dtype(values: np.ndarray, dtype: np.dtype) -> np.ndarray:

@@ -494,3 +494,51 @@ def test_max_planes_caps_the_marker_planes_too(max_planes):
     assert [p.id for p in planes] == ids[:max_planes]
     assert [w for w in det.warnings if "max_planes" in w] == [
         f"plane of {i} left out: detect.max_planes is {max_planes}" for i in ids[max_planes:]]
+
+
+def _jpeg_with_orientation(image: np.ndarray, path, orientation: int) -> None:
+    """``image`` as a JPEG whose EXIF block holds only an Orientation tag (how phones store
+    photos taken upright: the pixels sideways, and the tag saying how to turn them)."""
+    import struct
+
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert ok
+    ifd = struct.pack(">H", 1) + struct.pack(">HHIHH", 0x0112, 3, 1, orientation, 0) + struct.pack(">I", 0)
+    payload = b"Exif\x00\x00" + b"MM\x00\x2a" + struct.pack(">I", 8) + ifd
+    data = buf.tobytes()
+    path.write_bytes(data[:2] + b"\xff\xe1" + struct.pack(">H", len(payload) + 2) + payload + data[2:])
+
+
+@pytest.mark.parametrize("gray", [False, True])
+def test_a_jpeg_is_read_turned_as_its_exif_orientation_says(tmp_path, gray):
+    """Orientation 6 (turn 90 degrees clockwise to view): read_image returns the viewed image,
+    the same pixels as the stored ones turned; orientation 1 and other formats are read as stored."""
+    from pipeline.imageio import read_image
+
+    img = np.random.default_rng(0).integers(0, 256, (30, 50, 3), dtype=np.uint8)
+    img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if gray else img
+    _jpeg_with_orientation(img, tmp_path / "side.jpg", 6)
+    _jpeg_with_orientation(img, tmp_path / "upright.jpg", 1)
+    stored = cv2.imread(str(tmp_path / "upright.jpg"), cv2.IMREAD_UNCHANGED)
+    assert stored.shape == img.shape
+    assert np.array_equal(read_image(tmp_path / "upright.jpg"), stored)
+    assert np.array_equal(read_image(tmp_path / "side.jpg"), np.rot90(stored, -1))
+    bgra = np.dstack([img if not gray else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), np.full(img.shape[:2], 9, np.uint8)])
+    cv2.imwrite(str(tmp_path / "a.png"), bgra)
+    assert np.array_equal(read_image(tmp_path / "a.png"), bgra)
+
+
+def test_a_sideways_phone_pair_gives_an_upright_shadow(tmp_path, capsys):
+    """box_markers stored turned a quarter left, with the tag that turns it back: the run sees the
+    photos as a viewer does, and its shadow scores against the upright truth (0.948 / 0.976 IoU,
+    0.017 / 0.012 MAE at JPEG quality 95); read as stored, the outputs would be sideways."""
+    sc = load_scene("box_markers")
+    paths = []
+    for name, src in zip("ab", (sc.image_a_path, sc.image_b_path)):
+        paths.append(tmp_path / f"{name}.jpg")
+        _jpeg_with_orientation(np.ascontiguousarray(np.rot90(cv2.imread(str(src)), 1)), paths[-1], 6)
+    assert main(["run", str(paths[0]), str(paths[1]), "--out", str(tmp_path / "o")]) == 0
+    assert cv2.imread(str(tmp_path / "o" / "shadowed_a.png")).shape == (sc.height, sc.width, 3)
+    views = evaluate_run(tmp_path / "o", sc)["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
+    assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
