@@ -29,7 +29,8 @@ from .masks import window
 from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
-           "recut_outline", "local_texture", "dilated", "closed", "ring_around", "plane_around"]
+           "recut_outline", "local_texture", "dilated", "closed", "ring_around", "plane_around", "exposure_gains",
+           "with_gains"]
 
 
 @dataclass(frozen=True)
@@ -126,6 +127,67 @@ def warp_into(image_b: np.ndarray, H_ab: np.ndarray, shape: tuple[int, int]) -> 
     ones = np.full(image_b.shape[:2], 255, np.uint8)
     valid = cv2.warpPerspective(ones, H_ab, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) == 255
     return warped, valid
+
+
+# Pixels darker or brighter than these levels (in either view) say little about the
+# exposure: noise and clipping. Fewer usable pixels than MIN_EXPOSURE_PIXELS give no estimate.
+EXPOSURE_LEVELS = (20, 235)
+MIN_EXPOSURE_PIXELS = 1000
+# The gains are measured on images reduced to about this many pixels: they are global.
+EXPOSURE_PIXELS = 40_000
+
+
+def exposure_gains(image_a: np.ndarray, image_b: np.ndarray, H_ab: np.ndarray) -> np.ndarray:
+    """(C,) per-channel gains ``g`` with ``A(x) ~ g * B(H x)``: how much brighter A was exposed.
+
+    Two photos of a pair rarely share their exposure and white balance: a phone sets
+    both per shot, and a gain of 1.1 on B alone made the plane-consistency test reject
+    the floor and the run fail. A camera's exposure and white balance scale each
+    channel's linear intensity, and a power-law encoding keeps them gains on the 8-bit
+    values. Each channel's gain is the median of ``log A(x) / B(Hx)`` over the pixels
+    that the plane ``H_ab`` maps into B and that are neither dark nor saturated in any
+    channel (:data:`EXPOSURE_LEVELS`), on both images shrunk to about
+    :data:`EXPOSURE_PIXELS` pixels (``cv2.INTER_AREA``, which averages the noise too):
+    the plane's own pixels agree up to the gain, and the objects' pixels, displaced by
+    their parallax, are a minority. Ones when fewer than :data:`MIN_EXPOSURE_PIXELS`
+    pixels are usable.
+    """
+    a_small, b_small = (_reduced(im, EXPOSURE_PIXELS) for im in (image_a, image_b))
+    H_small = _rescaling(image_b, b_small) @ H_ab @ np.linalg.inv(_rescaling(image_a, a_small))
+    warped, valid = warp_into(b_small, H_small, a_small.shape[:2])
+    lo, hi = EXPOSURE_LEVELS
+    channels = 1 if a_small.ndim == 2 else a_small.shape[2]
+    within = [cv2.inRange(x, (lo + 1,) * channels, (hi - 1,) * channels) > 0 for x in (a_small, warped)]  # every channel
+    usable = valid & within[0] & within[1]
+    a, b = (x.reshape(x.shape[0], x.shape[1], -1).astype(np.float32) for x in (a_small, warped))
+    if usable.sum() < MIN_EXPOSURE_PIXELS:
+        return np.ones(a.shape[2])
+    return np.exp(np.median(np.log(a[usable] / b[usable]), axis=0)).astype(np.float64)
+
+
+def _reduced(image: np.ndarray, pixels: int) -> np.ndarray:
+    """``image`` shrunk by area by the whole factor that leaves about ``pixels`` pixels (a whole
+    factor averages whole blocks, 3x faster than any other), or itself when it has no more."""
+    h, w = image.shape[:2]
+    f = max(1, round(float(np.sqrt(h * w / pixels))))
+    if f == 1:
+        return image
+    return cv2.resize(image, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
+
+
+def _rescaling(image: np.ndarray, resized: np.ndarray) -> np.ndarray:
+    """The 3x3 map from ``image``'s pixels to ``resized``'s (pixel centres at integers)."""
+    sx, sy = resized.shape[1] / image.shape[1], resized.shape[0] / image.shape[0]
+    return np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
+
+
+def with_gains(image: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """A uint8 ``image`` with each channel scaled by its gain (rounded, clipped at 255), by lookup tables."""
+    levels = np.arange(256, dtype=np.float64)
+    if image.ndim == 2:
+        return cv2.LUT(image, np.clip(np.rint(levels * gains[0]), 0, 255).astype(np.uint8))
+    lut = np.stack([np.clip(np.rint(levels * g), 0, 255) for g in gains], axis=1).astype(np.uint8)
+    return cv2.LUT(image, lut.reshape(1, 256, image.shape[2]))
 
 
 def _box(x: np.ndarray, r: int) -> np.ndarray:

@@ -37,7 +37,7 @@ from .synthetic import points_document
 from .detection import AutoFailure, Detection, check_pair, detection_image, to_original
 from .objects import (base_plane, face_pairs, find_epipole, find_objects, is_solid_silhouette, model_object,
                       object_layer, object_regions, recut_and_fit)
-from .planes import find_planes
+from .planes import find_planes, matched_exposure
 from .platforms import find_platforms, platform_object
 
 __all__ = ["AutoFailure", "Detection", "detect_correspondences", "run_auto", "marker_intrinsics"]
@@ -48,6 +48,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     """All steps from the two detection images to :class:`Correspondences` (detection pixels)."""
     with timer.stage("planes"):
         planes, layers = find_planes(img_a, img_b, config, det)
+        img_b = matched_exposure(img_a, img_b, planes, det)  # the steps below compare colours across the views
     with timer.stage("objects"):
         la, lb, ev_a = find_objects(img_a, img_b, planes, config, det, layers)
         base = base_plane(la, ev_a, len(planes))

@@ -42,11 +42,12 @@ class Detection:
     undecided: tuple | None = None                     # neither confirmed, unexplained nor object (A, B)
     squares: tuple = (np.zeros((0, 4, 2)), np.zeros((0, 4, 2)))  # marker corners per view (A, B)
     focal: dict = field(default_factory=dict)          # per view, the focal length the squares give
+    exposure: dict = field(default_factory=dict)       # B's per-channel gains onto A, and whether applied
     warnings: list = field(default_factory=list)
 
     def report(self) -> dict:
         return {"scale": self.scale, "counts": self.counts, "planes": self.planes, "layers": self.layers,
-                "markers": self.markers, "focal_px": self.focal,
+                "markers": self.markers, "focal_px": self.focal, "exposure": self.exposure,
                 "epipole": self.epipole, "objects": [{k: v for k, v in o.items() if not k.startswith("_")}
                                                      for o in self.objects]}
 

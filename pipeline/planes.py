@@ -17,6 +17,7 @@ from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.parallel import beside, per_view
 from detectors.registry import detect_and_match
+from detectors.regions import exposure_gains, with_gains
 from detectors.robust import HomographyOptions, MultiPlaneOptions, fit_planes, is_layer, is_second_plane
 from detectors.types import Matches
 from shadow.failure import Failed
@@ -25,7 +26,7 @@ from shadow.homography import fit_homography, transfer_error
 from .config import Config
 from .detection import AutoFailure, Detection
 
-__all__ = ["FoundPlane", "PLANE_POINTS", "find_planes", "split_layers"]
+__all__ = ["FoundPlane", "PLANE_POINTS", "find_planes", "split_layers", "matched_exposure", "EXPOSURE_TOLERANCE"]
 
 
 def _marker_planes(img_a, img_b, det: Detection) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
@@ -165,3 +166,21 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     for p in planes:
         det.inliers.append((p.x_a, p.x_b))
     return planes, layers
+
+
+# B is brought to A's exposure when some channel's gain is further than this from 1: a
+# gain within it changes no 8-bit level by more than 5, and leaves the bundled renders
+# (gains of exactly 1) as they are.
+EXPOSURE_TOLERANCE = 0.02
+
+
+def matched_exposure(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane], det: Detection) -> np.ndarray:
+    """``img_b`` with A's exposure and white balance (``detectors.regions.exposure_gains`` over the
+    plane of the most matches), for the steps that compare colours across the views; or
+    ``img_b`` itself when the gains are within :data:`EXPOSURE_TOLERANCE` of 1. The report
+    gets the gains either way."""
+    plane = max(planes, key=lambda p: p.matches)
+    gains = exposure_gains(img_a, img_b, plane.H_ab)
+    applied = bool(np.max(np.abs(gains - 1.0)) > EXPOSURE_TOLERANCE)
+    det.exposure = {"gains_b_to_a": [round(float(g), 4) for g in gains], "plane": plane.id, "applied": applied}
+    return with_gains(img_b, gains) if applied else img_b

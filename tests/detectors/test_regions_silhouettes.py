@@ -4,7 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from detectors.regions import RegionOptions, dilated, object_masks, plane_evidence, warp_into
+from detectors.regions import (RegionOptions, dilated, exposure_gains, object_masks, plane_evidence, warp_into,
+                               with_gains)
 from detectors.silhouettes import common_tangents, pair_objects, transfer
 from pipeline.scenes import load_scene
 
@@ -202,3 +203,32 @@ def test_appearance_cells_and_channel_maxima_are_the_plain_formulas():
     assert np.array_equal(_channel_max(values), values.max(axis=2))
     grey = values[..., 0]
     assert _channel_max(grey) is grey  # one channel: nothing to take the maximum of
+
+
+def _gained(image, gains):
+    return np.clip(image.astype(np.float64) * np.asarray(gains), 0, 255).round().astype(np.uint8)
+
+
+def test_exposure_gains_recover_each_channels_gain_under_the_plane(box_masks):
+    """box_markers (gains exactly 1: many blurred pixels agree to the bit), then B exposed
+    brighter or darker and white-balanced warmer: the gains that take B back to A, to 1 %,
+    though the box is displaced by its parallax; a copy of B with them applied gives gains 1."""
+    sc, a, b, H, _ = box_masks
+    assert np.array_equal(exposure_gains(a, b, H), np.ones(3))
+    for gains in ([1.2, 1.2, 1.2], [0.85, 0.85, 0.85], [0.9, 1.0, 1.12]):
+        got = exposure_gains(a, _gained(b, gains), H)
+        assert np.allclose(got, 1.0 / np.asarray(gains), rtol=0.01), (gains, got)
+        assert np.allclose(exposure_gains(a, with_gains(_gained(b, gains), got), H), 1.0, atol=0.01)
+
+
+def test_exposure_gains_need_usable_pixels_and_take_gray_images():
+    """Black and saturated pixels say nothing about the exposure: too few others give gains of 1.
+    A gray pair gives one gain."""
+    dark = np.full((60, 80, 3), 5, np.uint8)
+    assert np.array_equal(exposure_gains(dark, dark // 2, np.eye(3)), np.ones(3))
+    rng = np.random.default_rng(1)
+    gray = cv2.GaussianBlur(rng.integers(40, 200, (120, 160), dtype=np.uint8), (0, 0), 2.0)
+    got = exposure_gains(gray, _gained(gray, 0.8), np.eye(3))
+    assert got.shape == (1,) and got[0] == pytest.approx(1.25, rel=0.01)
+    assert np.array_equal(with_gains(gray, np.array([1.0])), gray)
+    assert with_gains(gray, np.array([2.0])).max() == 255

@@ -124,6 +124,7 @@ def test_cli_automatic_run_on_the_bundled_box(tmp_path, box, capsys):
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "ok"
     assert report["detection"]["epipole"]["source"] == "object face corners"
+    assert report["detection"]["exposure"] == {"gains_b_to_a": [1.0, 1.0, 1.0], "plane": "markers 0,1,2,3", "applied": False}
     result = evaluate_run(out, load_scene("box_markers"))
     for view in "ab":
         assert result["views"][view]["iou_shadow"] > 0.9, result["views"][view]
@@ -540,5 +541,27 @@ def test_a_sideways_phone_pair_gives_an_upright_shadow(tmp_path, capsys):
     assert main(["run", str(paths[0]), str(paths[1]), "--out", str(tmp_path / "o")]) == 0
     assert cv2.imread(str(tmp_path / "o" / "shadowed_a.png")).shape == (sc.height, sc.width, 3)
     views = evaluate_run(tmp_path / "o", sc)["views"]
+    assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
+    assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
+
+
+@pytest.mark.parametrize("gains", [(1.15, 1.15, 1.15), (0.9, 1.0, 1.1)])
+def test_a_pair_exposed_differently_is_matched_before_the_colours_are_compared(tmp_path, gains):
+    """box_markers with B exposed 15 % brighter, or white-balanced warmer: phones set both per
+    shot. The plane-consistency test compares A with B warped onto it level by level, so before
+    the exposure was matched the floor failed it and the run stopped ("no object could be
+    modelled", or an unreliable epipole, on every bundled scene but room_corner). Now B's gains
+    onto A are measured on the plane (0.872 for 1.15), B is brought to A for the object steps, and
+    the shadow scores near the equal pair's (0.958 / 0.985, MAE 0.026 / 0.010): 0.946 / 0.983 and
+    0.023 / 0.012 at 1.15, 0.968 / 0.986 and 0.019 / 0.008 with the warmer balance."""
+    from pipeline.auto import run_auto
+
+    sc = load_scene("box_markers")
+    b = np.clip(cv2.imread(str(sc.image_b_path)).astype(np.float64) * np.array(gains), 0, 255).round().astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "b.png"), b)
+    result = run_auto(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", resolve())
+    exposure = result.report["detection"]["exposure"]
+    assert exposure["applied"] and np.allclose(exposure["gains_b_to_a"], 1.0 / np.array(gains), rtol=0.01)
+    views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
     assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
