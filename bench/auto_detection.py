@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from detectors.silhouettes import pair_objects  # noqa: E402
 from pipeline.detection import AutoFailure, Detection  # noqa: E402
 from pipeline.objects import base_plane, face_pairs, find_epipole, find_objects, object_regions  # noqa: E402
-from pipeline.planes import find_planes  # noqa: E402
+from pipeline.planes import find_planes, matched_exposure  # noqa: E402
 from pipeline.config import resolve  # noqa: E402
 from pipeline.evaluate import score_homography  # noqa: E402
 from pipeline.scenes import list_scenes, load_scene  # noqa: E402
@@ -44,6 +44,7 @@ def evaluate(name: str) -> dict:
     try:
         s = time.perf_counter()
         planes, layers = find_planes(a, b, cfg, det)
+        b = matched_exposure(a, b, planes, det)  # as pipeline.auto does
         t["planes"] = time.perf_counter() - s
         row["planes"] = len(planes)
         s = time.perf_counter()

@@ -152,6 +152,8 @@ def exposure_gains(image_a: np.ndarray, image_b: np.ndarray, H_ab: np.ndarray) -
     their parallax, are a minority. Ones when fewer than :data:`MIN_EXPOSURE_PIXELS`
     pixels are usable.
     """
+    if image_a.shape[2:] != image_b.shape[2:]:
+        raise ValueError(f"images of {image_a.shape[2:] or 1} and {image_b.shape[2:] or 1} channels have no common gains")
     a_small, b_small = (_reduced(im, EXPOSURE_PIXELS) for im in (image_a, image_b))
     H_small = _rescaling(image_b, b_small) @ H_ab @ np.linalg.inv(_rescaling(image_a, a_small))
     warped, valid = warp_into(b_small, H_small, a_small.shape[:2])
@@ -183,6 +185,10 @@ def _rescaling(image: np.ndarray, resized: np.ndarray) -> np.ndarray:
 
 def with_gains(image: np.ndarray, gains: np.ndarray) -> np.ndarray:
     """A uint8 ``image`` with each channel scaled by its gain (rounded, clipped at 255), by lookup tables."""
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if image.dtype != np.uint8 or len(gains) != channels:
+        raise ValueError(f"with_gains needs a uint8 image and one gain per channel, got {image.dtype} with "
+                         f"{channels} channel(s) and {len(gains)} gain(s)")
     levels = np.arange(256, dtype=np.float64)
     if image.ndim == 2:
         return cv2.LUT(image, np.clip(np.rint(levels * gains[0]), 0, 255).astype(np.uint8))

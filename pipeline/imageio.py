@@ -17,7 +17,7 @@ JPEG_MAGIC = b"\xff\xd8\xff"
 
 
 def read_image(path: str | Path) -> np.ndarray:
-    """Read an image unchanged: (H, W) gray or (H, W, 3|4) BGR(A), uint8 or uint16.
+    """Read an image as stored, JPEGs turned upright: (H, W) gray or (H, W, 3|4) BGR(A), uint8 or uint16.
 
     A JPEG is turned as its EXIF orientation says, as viewers show it: a phone's photo
     taken upright is often stored sideways with a tag to turn it, and the shadowed

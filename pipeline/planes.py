@@ -172,6 +172,9 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
 # gain within it changes no 8-bit level by more than 5, and leaves the bundled renders
 # (gains of exactly 1) as they are.
 EXPOSURE_TOLERANCE = 0.02
+# Gains outside this range (one photo more than a stop brighter than the other) are taken
+# for a failed measurement (a plane that is not one, a wrong homography), not applied.
+EXPOSURE_RANGE = (0.5, 2.0)
 
 
 def matched_exposure(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane], det: Detection) -> np.ndarray:
@@ -181,6 +184,10 @@ def matched_exposure(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPla
     gets the gains either way."""
     plane = max(planes, key=lambda p: p.matches)
     gains = exposure_gains(img_a, img_b, plane.H_ab)
-    applied = bool(np.max(np.abs(gains - 1.0)) > EXPOSURE_TOLERANCE)
+    plausible = bool(np.all((gains >= EXPOSURE_RANGE[0]) & (gains <= EXPOSURE_RANGE[1])))
+    applied = plausible and bool(np.max(np.abs(gains - 1.0)) > EXPOSURE_TOLERANCE)
     det.exposure = {"gains_b_to_a": [round(float(g), 4) for g in gains], "plane": plane.id, "applied": applied}
+    if not plausible:
+        det.warnings.append(f"exposure: B's gains onto A measure {', '.join(f'{g:.2f}' for g in gains)} on {plane.id}, "
+                            f"outside {EXPOSURE_RANGE[0]}-{EXPOSURE_RANGE[1]}; colours compared as they are")
     return with_gains(img_b, gains) if applied else img_b

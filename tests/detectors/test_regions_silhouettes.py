@@ -232,3 +232,18 @@ def test_exposure_gains_need_usable_pixels_and_take_gray_images():
     assert got.shape == (1,) and got[0] == pytest.approx(1.25, rel=0.01)
     assert np.array_equal(with_gains(gray, np.array([1.0])), gray)
     assert with_gains(gray, np.array([2.0])).max() == 255
+
+
+def test_exposure_gains_take_views_of_other_sizes_and_refuse_mismatched_channels(box_masks):
+    """B at 0.75 of A's size (the pipeline allows it): the homography carries the scaling and the
+    gains are B's own. Channels that differ, or a gain per channel missing, are errors."""
+    sc, a, b, H, _ = box_masks
+    small = cv2.resize(_gained(b, [1.25, 1.25, 1.25]), None, fx=0.75, fy=0.75, interpolation=cv2.INTER_AREA)
+    S = np.array([[0.75, 0, 0.5 * 0.75 - 0.5], [0, 0.75, 0.5 * 0.75 - 0.5], [0, 0, 1.0]])
+    assert np.allclose(exposure_gains(a, small, S @ H), 0.8, rtol=0.01)
+    with pytest.raises(ValueError, match="channels"):
+        exposure_gains(a, cv2.cvtColor(b, cv2.COLOR_BGR2GRAY), H)
+    with pytest.raises(ValueError, match="one gain per channel"):
+        with_gains(b, np.array([1.1]))
+    with pytest.raises(ValueError, match="uint8"):
+        with_gains(b.astype(np.uint16), np.ones(3))

@@ -565,3 +565,30 @@ def test_a_pair_exposed_differently_is_matched_before_the_colours_are_compared(t
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
     assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
+    # the photos written keep their own colours: B's lit pixels are B's
+    lit = np.load(tmp_path / "out" / "visibility_b.npy") >= 1.0
+    assert np.array_equal(cv2.imread(str(tmp_path / "out" / "shadowed_b.png"))[lit], b[lit])
+
+
+def test_matched_exposure_applies_plausible_gains_only():
+    """A plane seen alike: B darker by 0.8 is brought to A, and reported; B a third of A (more
+    than a stop) is taken for a failed measurement: reported, warned, and not applied."""
+    from pipeline.detection import Detection
+    from pipeline.planes import FoundPlane, matched_exposure
+
+    rng = np.random.default_rng(3)
+    a = cv2.GaussianBlur(rng.integers(60, 200, (240, 320, 3), dtype=np.uint8), (0, 0), 2.0)
+    plane = FoundPlane("p", np.eye(3), (), np.zeros((0, 2)), np.zeros((0, 2)), 0, 100)
+    det = Detection()
+    b = (a.astype(np.float64) * 0.8).round().astype(np.uint8)
+    out = matched_exposure(a, b, [plane], det)
+    assert det.exposure["applied"] and np.allclose(det.exposure["gains_b_to_a"], 1.25, rtol=0.01)
+    assert np.abs(out.astype(int) - a).max() <= 2 and not det.warnings
+    det = Detection()
+    dim = a // 3
+    assert matched_exposure(a, dim, [plane], det) is dim
+    assert not det.exposure["applied"] and "outside 0.5-2.0" in det.warnings[0]
+    det = Detection()
+    same = a.copy()
+    assert matched_exposure(a, same, [plane], det) is same  # equal exposures: B itself, untouched
+    assert det.exposure == {"gains_b_to_a": [1.0, 1.0, 1.0], "plane": "p", "applied": False}
