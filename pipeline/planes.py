@@ -11,6 +11,7 @@ from __future__ import annotations
 from contextlib import nullcontext
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from detectors.features import FeatureOptions
@@ -175,6 +176,10 @@ EXPOSURE_TOLERANCE = 0.02
 # Gains outside this range (one photo more than a stop brighter than the other) are taken
 # for a failed measurement (a plane that is not one, a wrong homography), not applied.
 EXPOSURE_RANGE = (0.5, 2.0)
+# B brighter than A with this much more of it saturated gets a warning: gain 1.3 on the
+# bundled scenes saturates 6-11 % of B and cuts wrong shadows on three of them, 1.2 at most
+# 3.2 % and none (BENCHMARKS.md §7c).
+CLIPPED_WARNING = 0.05
 
 
 def matched_exposure(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPlane], det: Detection) -> np.ndarray:
@@ -190,4 +195,18 @@ def matched_exposure(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPla
     if not plausible:
         det.warnings.append(f"exposure: B's gains onto A measure {', '.join(f'{g:.2f}' for g in gains)} on {plane.id}, "
                             f"outside {EXPOSURE_RANGE[0]}-{EXPOSURE_RANGE[1]}; colours compared as they are")
+    if applied and gains.min() < 1.0:  # B was brighter: what it clipped no gain brings back
+        clipped = _saturated(img_b) - _saturated(img_a)
+        det.exposure["b_clipped"] = round(clipped, 4)
+        if clipped > CLIPPED_WARNING:
+            det.warnings.append(f"exposure: B is brighter than A (gains onto A {', '.join(f'{g:.2f}' for g in gains)}) "
+                                f"and {clipped:.0%} more of its pixels are saturated; their colours cannot be matched, "
+                                "so objects there may be cut wrong: check overlay_b.png")
     return with_gains(img_b, gains) if applied else img_b
+
+
+def _saturated(image: np.ndarray) -> float:
+    """The fraction of pixels with some channel at 255 (uint8)."""
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    below = cv2.inRange(image, (0,) * channels, (254,) * channels)
+    return 1.0 - float(np.count_nonzero(below)) / below.size

@@ -562,6 +562,7 @@ def test_a_pair_exposed_differently_is_matched_before_the_colours_are_compared(t
     result = run_auto(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", resolve())
     exposure = result.report["detection"]["exposure"]
     assert exposure["applied"] and np.allclose(exposure["gains_b_to_a"], 1.0 / np.array(gains), rtol=0.01)
+    assert not any("saturated" in w for w in result.warnings)  # 2 % more of B clipped at most
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
     assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
@@ -592,3 +593,16 @@ def test_matched_exposure_applies_plausible_gains_only():
     same = a.copy()
     assert matched_exposure(a, same, [plane], det) is same  # equal exposures: B itself, untouched
     assert det.exposure == {"gains_b_to_a": [1.0, 1.0, 1.0], "plane": "p", "applied": False}
+
+
+def test_a_brighter_b_that_clips_is_warned(tmp_path):
+    """B 1.3 times brighter saturates 8.5 % of box_markers' B (0.6 % of A): no gain brings those
+    colours back, and at that gain three bundled scenes get wrong shadows, so the run says so."""
+    from pipeline.auto import run_auto
+
+    sc = load_scene("box_markers")
+    b = np.clip(cv2.imread(str(sc.image_b_path)).astype(np.float64) * 1.3, 0, 255).round().astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "b.png"), b)
+    result = run_auto(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", resolve())
+    assert result.report["detection"]["exposure"]["b_clipped"] == pytest.approx(0.079, abs=0.005)
+    assert any("B is brighter than A" in w and "8% more of its pixels are saturated" in w for w in result.warnings)
