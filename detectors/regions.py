@@ -30,7 +30,7 @@ from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
            "recut_outline", "local_texture", "dilated", "closed", "ring_around", "plane_around", "exposure_gains",
-           "with_gains"]
+           "with_gains", "saturated_fraction"]
 
 
 @dataclass(frozen=True)
@@ -158,13 +158,17 @@ def exposure_gains(image_a: np.ndarray, image_b: np.ndarray, H_ab: np.ndarray) -
     H_small = _rescaling(image_b, b_small) @ H_ab @ np.linalg.inv(_rescaling(image_a, a_small))
     warped, valid = warp_into(b_small, H_small, a_small.shape[:2])
     lo, hi = EXPOSURE_LEVELS
-    channels = 1 if a_small.ndim == 2 else a_small.shape[2]
+    channels = _channels(a_small)
     within = [cv2.inRange(x, (lo + 1,) * channels, (hi - 1,) * channels) > 0 for x in (a_small, warped)]  # every channel
     usable = valid & within[0] & within[1]
-    a, b = (x.reshape(x.shape[0], x.shape[1], -1).astype(np.float32) for x in (a_small, warped))
     if usable.sum() < MIN_EXPOSURE_PIXELS:
-        return np.ones(a.shape[2])
+        return np.ones(channels)
+    a, b = (x.reshape(x.shape[0], x.shape[1], channels).astype(np.float32) for x in (a_small, warped))
     return np.exp(np.median(np.log(a[usable] / b[usable]), axis=0)).astype(np.float64)
+
+
+def _channels(image: np.ndarray) -> int:
+    return 1 if image.ndim == 2 else image.shape[2]
 
 
 def _reduced(image: np.ndarray, pixels: int) -> np.ndarray:
@@ -185,15 +189,18 @@ def _rescaling(image: np.ndarray, resized: np.ndarray) -> np.ndarray:
 
 def with_gains(image: np.ndarray, gains: np.ndarray) -> np.ndarray:
     """A uint8 ``image`` with each channel scaled by its gain (rounded, clipped at 255), by lookup tables."""
-    channels = 1 if image.ndim == 2 else image.shape[2]
+    channels = _channels(image)
     if image.dtype != np.uint8 or len(gains) != channels:
         raise ValueError(f"with_gains needs a uint8 image and one gain per channel, got {image.dtype} with "
                          f"{channels} channel(s) and {len(gains)} gain(s)")
-    levels = np.arange(256, dtype=np.float64)
-    if image.ndim == 2:
-        return cv2.LUT(image, np.clip(np.rint(levels * gains[0]), 0, 255).astype(np.uint8))
-    lut = np.stack([np.clip(np.rint(levels * g), 0, 255) for g in gains], axis=1).astype(np.uint8)
-    return cv2.LUT(image, lut.reshape(1, 256, image.shape[2]))
+    lut = np.clip(np.rint(np.arange(256.0)[:, None] * np.asarray(gains, np.float64)[None]), 0, 255).astype(np.uint8)
+    return cv2.LUT(image, lut[:, 0] if image.ndim == 2 else lut.reshape(1, 256, channels))
+
+
+def saturated_fraction(image: np.ndarray) -> float:
+    """The fraction of a uint8 image's pixels with some channel at 255."""
+    below = cv2.inRange(image, (0,) * _channels(image), (254,) * _channels(image))
+    return 1.0 - float(np.count_nonzero(below)) / below.size
 
 
 def _box(x: np.ndarray, r: int) -> np.ndarray:

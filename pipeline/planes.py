@@ -11,14 +11,13 @@ from __future__ import annotations
 from contextlib import nullcontext
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.parallel import beside, per_view
 from detectors.registry import detect_and_match
-from detectors.regions import exposure_gains, with_gains
+from detectors.regions import exposure_gains, saturated_fraction, with_gains
 from detectors.robust import HomographyOptions, MultiPlaneOptions, fit_planes, is_layer, is_second_plane
 from detectors.types import Matches
 from shadow.failure import Failed
@@ -192,21 +191,15 @@ def matched_exposure(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPla
     plausible = bool(np.all((gains >= EXPOSURE_RANGE[0]) & (gains <= EXPOSURE_RANGE[1])))
     applied = plausible and bool(np.max(np.abs(gains - 1.0)) > EXPOSURE_TOLERANCE)
     det.exposure = {"gains_b_to_a": [round(float(g), 4) for g in gains], "plane": plane.id, "applied": applied}
+    shown = ", ".join(f"{g:.2f}" for g in gains)
     if not plausible:
-        det.warnings.append(f"exposure: B's gains onto A measure {', '.join(f'{g:.2f}' for g in gains)} on {plane.id}, "
+        det.warnings.append(f"exposure: B's gains onto A measure {shown} on {plane.id}, "
                             f"outside {EXPOSURE_RANGE[0]}-{EXPOSURE_RANGE[1]}; colours compared as they are")
     if applied and gains.min() < 1.0:  # B was brighter: what it clipped no gain brings back
-        clipped = _saturated(img_b) - _saturated(img_a)
+        clipped = saturated_fraction(img_b) - saturated_fraction(img_a)
         det.exposure["b_clipped"] = round(clipped, 4)
         if clipped > CLIPPED_WARNING:
-            det.warnings.append(f"exposure: B is brighter than A (gains onto A {', '.join(f'{g:.2f}' for g in gains)}) "
+            det.warnings.append(f"exposure: B is brighter than A (gains onto A {shown}) "
                                 f"and {clipped:.0%} more of its pixels are saturated; their colours cannot be matched, "
                                 "so objects there may be cut wrong: check overlay_b.png")
     return with_gains(img_b, gains) if applied else img_b
-
-
-def _saturated(image: np.ndarray) -> float:
-    """The fraction of pixels with some channel at 255 (uint8)."""
-    channels = 1 if image.ndim == 2 else image.shape[2]
-    below = cv2.inRange(image, (0,) * channels, (254,) * channels)
-    return 1.0 - float(np.count_nonzero(below)) / below.size
