@@ -3,7 +3,7 @@
 Each bundled scene's pair is degraded (both views alike; the exposure kinds change B
 only, as a second shot of a phone does: every channel scaled by a gain, or red and blue
 moved apart by a white balance), run with no points given
-(``run_auto``, balanced preset) and scored against the rendered truth: any-shadow
+(``run_and_save``, balanced preset) and scored against the rendered truth: any-shadow
 IoU and shadow-region MAE per view, or the failure line when the run stops. The
 point is where the detection breaks and whether it then says so (a failure or a
 warning), rather than drawing a wrong shadow.
@@ -16,20 +16,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from pipeline.auto import AutoFailure, run_auto  # noqa: E402
-from pipeline.config import resolve  # noqa: E402
-from pipeline.evaluate import evaluate_run  # noqa: E402
-from pipeline.scenes import load_scene  # noqa: E402
-from pipeline.stability import degrade as degrade_photo  # noqa: E402
+from pipeline.api import run_and_save
+from pipeline.auto import AutoFailure
+from pipeline.config import resolve
+from pipeline.evaluate import evaluate_run
+from pipeline.scenes import load_scene
+from pipeline.stability import degrade as degrade_photo
 
 LEVELS = {
     "blur_sigma_px": (0.0, 1.0, 2.0, 3.0),
@@ -66,7 +64,7 @@ def run_one(scene, kind: str, level: float, tmp: Path, assignments: list[str] = 
     out = tmp / "out"
     row = {"scene": scene.name, "kind": kind, "level": level}
     try:
-        result = run_auto(paths[0], paths[1], out, resolve(assignments=list(assignments)))
+        result = run_and_save(paths[0], paths[1], out, config=resolve(assignments=list(assignments)))
     except AutoFailure as exc:
         return {**row, "status": "failed", "message": str(exc)}
     views = evaluate_run(out, scene)["views"]

@@ -11,21 +11,17 @@ stops, and the seconds per stage.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from detectors.silhouettes import pair_objects  # noqa: E402
-from pipeline.detection import AutoFailure, Detection  # noqa: E402
-from pipeline.objects import base_plane, face_pairs, find_epipole, find_objects, object_regions  # noqa: E402
-from pipeline.planes import find_planes, matched_exposure  # noqa: E402
-from pipeline.config import resolve  # noqa: E402
-from pipeline.evaluate import score_homography  # noqa: E402
-from pipeline.scenes import list_scenes, load_scene  # noqa: E402
+from detectors.silhouettes import pair_objects
+from pipeline.config import resolve
+from pipeline.detection import AutoFailure, Detection
+from pipeline.evaluate import score_homography
+from pipeline.objects import base_plane, face_pairs, find_epipole, find_objects, object_regions
+from pipeline.planes import find_planes, matched_exposure
+from pipeline.scenes import list_scenes, load_scene
 
 
 def _iou(a, b):
@@ -79,7 +75,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for name in args.scenes:
         r = evaluate(name)
-        f = lambda k, fmt="{:.3f}": fmt.format(r[k]) if k in r else "-"  # noqa: E731
+        f = lambda k, fmt="{:.3f}", r=r: fmt.format(r[k]) if k in r else "-"  # noqa: E731
         secs = "/".join(str(v) for v in r["seconds"].values())
         print(f"| {name} | {r.get('planes', '-')} | {f('H0_median_px', '{:.2f}')} | {f('iou_a')}/{f('iou_b')} | "
               f"{r.get('paired', '-')} | {f('epipole_deg', '{:.1f}')} | {r['stops_at']} | {secs} |")

@@ -1,6 +1,6 @@
 """The automatic run, end to end, on the bundled scenes: shadow scores against the truth.
 
-For each scene: ``run_auto`` on ``a.png`` and ``b.png`` with no points (the balanced
+For each scene: ``run_and_save`` on ``a.png`` and ``b.png`` with no points (the balanced
 preset), then ``pipeline.evaluate.evaluate_run`` against the rendered truth: any-shadow
 IoU and shadow-region MAE per view; each truth plane's homography error under the
 run's plane that fits it best (the median transfer error in B over its pixels of A,
@@ -14,19 +14,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from pipeline.auto import AutoFailure, run_auto  # noqa: E402
-from pipeline.config import resolve  # noqa: E402
-from pipeline.evaluate import evaluate_run  # noqa: E402
-from pipeline.scenes import list_scenes, load_scene  # noqa: E402
+from pipeline.api import run_and_save
+from pipeline.auto import AutoFailure
+from pipeline.config import resolve
+from pipeline.evaluate import evaluate_run
+from pipeline.scenes import list_scenes, load_scene
 
 
 def _epipole_error_deg(report: dict, scene) -> float:
@@ -45,7 +43,7 @@ def score(name: str, preset: str, out_root: Path, assignments: list[str] = ()) -
     out = out_root / name
     start = time.perf_counter()
     try:
-        result = run_auto(sc.image_a_path, sc.image_b_path, out, resolve(preset, assignments=list(assignments)))
+        result = run_and_save(sc.image_a_path, sc.image_b_path, out, config=resolve(preset, assignments=list(assignments)))
     except AutoFailure as exc:
         return {"scene": name, "failed": str(exc), "seconds": time.perf_counter() - start}
     row = {"scene": name, "seconds": time.perf_counter() - start, "stages": result.report.get("timings_s", {}),
@@ -69,7 +67,8 @@ def main() -> None:
                     help="config override, as shadowpair run's (e.g. refine.enabled=false)")
     args = ap.parse_args()
     rows = []
-    print("| scene | any-shadow IoU a / b | shadow MAE a / b | planes' H px | epipole (source, error deg) | s total | s per stage |")
+    print("| scene | any-shadow IoU a / b | shadow MAE a / b | planes' H px | epipole (source, error deg) | "
+          "s total | s per stage |")
     print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:

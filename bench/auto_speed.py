@@ -7,7 +7,7 @@ both alike, it times (median of ``--repeats``):
 - ``baseline``: OpenCV SIFT detect on both images, ratio-test matching
   (``detectors.registry.detect_and_match``) and ``cv2.findHomography`` with
   ``cv2.USAC_MAGSAC``: what any plane-based tool pays at least;
-- ``run_auto``: the whole automatic run with the given preset, outputs written, and its
+- ``run_and_save``: the whole automatic run with the given preset, outputs written, and its
   process CPU time (all threads), which the machine's load moves less than the wall time.
 
 Then the cold CLI time: ``shadowpair run A B --out DIR`` in a fresh interpreter
@@ -29,17 +29,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from detectors.features import FeatureOptions
+from detectors.registry import detect_and_match
+from pipeline.api import run_and_save
+from pipeline.config import resolve
+from pipeline.scenes import load_scene
 
-from detectors.features import FeatureOptions  # noqa: E402
-from detectors.registry import detect_and_match  # noqa: E402
-from pipeline.auto import run_auto  # noqa: E402
-from pipeline.config import resolve  # noqa: E402
-from pipeline.scenes import load_scene  # noqa: E402
+# OpenCV's own SIFT defaults (its contrast threshold 0.04, not the run's 0.01), 4000 keypoints
+BASELINE_FEATURES = FeatureOptions(max_keypoints=4000, contrast_threshold=0.04)
 
 
 def baseline(img_a: np.ndarray, img_b: np.ndarray) -> int:
-    _, _, m = detect_and_match(img_a, img_b, "opencv_sift", FeatureOptions())
+    _, _, m = detect_and_match(img_a, img_b, "opencv_sift", BASELINE_FEATURES)
     H, inliers = cv2.findHomography(m.xy_a, m.xy_b, cv2.USAC_MAGSAC, 2.0)
     return int(inliers.sum()) if inliers is not None else 0
 
@@ -60,21 +61,21 @@ def main() -> None:
     ap.add_argument("--preset", default="balanced")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="config override for run_auto (the baseline keeps OpenCV's defaults)")
+                    help="config override for the run (the baseline keeps OpenCV's defaults)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         paths = write_pair(tmp)
         imgs = [cv2.imread(str(p)) for p in paths]
         config = resolve(args.preset, assignments=args.set)
-        run_auto(paths[0], paths[1], tmp / "warm", config)  # imports, caches
+        run_and_save(paths[0], paths[1], tmp / "warm", config=config)  # imports, caches
         base_t, auto_t, auto_cpu, stages = [], [], [], []
         for k in range(args.repeats):
             t = time.perf_counter()
             baseline(*imgs)
             base_t.append(time.perf_counter() - t)
             t, c = time.perf_counter(), time.process_time()
-            result = run_auto(paths[0], paths[1], tmp / f"out{k}", config)
+            result = run_and_save(paths[0], paths[1], tmp / f"out{k}", config=config)
             auto_t.append(time.perf_counter() - t)
             auto_cpu.append(time.process_time() - c)
             stages.append(result.report["timings_s"])
@@ -89,8 +90,8 @@ def main() -> None:
     b, a = statistics.median(base_t), statistics.median(auto_t)
     print(f"800x600 box_markers, preset {args.preset}, median of {args.repeats}")
     print(f"baseline SIFT + match + MAGSAC: {b:.3f} s")
-    print(f"run_auto in-process:           {a:.3f} s  ({a / b:.1f}x the baseline)")
-    print(f"run_auto CPU time (all threads): {statistics.median(auto_cpu):.3f} s per run")
+    print(f"run_and_save in-process:       {a:.3f} s  ({a / b:.1f}x the baseline)")
+    print(f"run CPU time (all threads): {statistics.median(auto_cpu):.3f} s per run")
     keys = stages[0].keys()
     print("stages (median s): " + ", ".join(f"{k} {statistics.median(s[k] for s in stages):.3f}" for k in keys))
     print(f"cold CLI (python -m pipeline.cli run ...): {statistics.median(cold):.2f} s (median of 3)")

@@ -6,10 +6,10 @@ Each config of :data:`CONFIGS` (a preset and overrides, as ``shadowpair run --pr
 - **accuracy**: ``bench/auto_run.score`` on the scenes the targets cover (every bundled
   scene but curved and hard), scored against the rendered truth. A view's *target use*
   is the larger of ``MAE / MAE target`` and ``(1 - IoU) / (1 - IoU target)``, with the
-  targets of issue 4 (IoU 0.9 and MAE 0.05; no_markers 0.85 and 0.075, its 1.5x); a
+  project's accuracy targets (IoU 0.9 and MAE 0.05; no_markers 0.85 and 0.075, its 1.5x); a
   config's is the largest over those scenes' views, so at most 1 meets every accuracy
   target, and a scene that fails counts as infinite. The worst scene is named.
-- **speed**: ``run_auto`` on the 800x600 pair of ``bench/auto_speed.py`` against its
+- **speed**: ``run_and_save`` on the 800x600 pair of ``bench/auto_speed.py`` against its
   baseline (SIFT on both images, matching, MAGSAC). For ``--rounds`` rounds every config
   runs once, each right after a baseline of its own; a config's ratio is the median of
   its runs' ratios to those baselines, so load that drifts between rounds hits both
@@ -29,49 +29,46 @@ import argparse
 import csv
 import math
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# Sibling scripts: run as ``python bench/<script>.py``, bench/ is sys.path[0].
+from auto_run import score
+from auto_speed import baseline, write_pair
 
-from auto_run import score  # noqa: E402
-from auto_speed import baseline, write_pair  # noqa: E402
-
-from pipeline.auto import run_auto  # noqa: E402
-from pipeline.config import Config, resolve  # noqa: E402
-from pipeline.run import import_for  # noqa: E402
+from pipeline.api import run_and_save
+from pipeline.config import Config, resolve
+from pipeline.run import import_for
 
 # name: (preset, overrides). Every knob here is one a user can set; none is new.
 CONFIGS: dict[str, tuple[str, tuple[str, ...]]] = {
     "balanced": ("balanced", ()),
     "accurate": ("accurate", ()),
-    "balanced, colour models at 0.25": ("balanced", ("detect.grabcut_model_scale=0.25",)),
+    "balanced, colour models at 0.25": ("balanced", ("detect.regions.grabcut_model_scale=0.25",)),
     "balanced, no foot recut": ("balanced", ("detect.foot_band_px=0",)),
-    "balanced, cut at half size": ("balanced", ("detect.grabcut_scale=0.5",)),
+    "balanced, cut at half size": ("balanced", ("detect.regions.grabcut_scale=0.5",)),
     "balanced, 4 stability draws": ("balanced", ("shadow.stability_draws=4",)),
-    "balanced, 3000 keypoints": ("balanced", ("detect.max_keypoints=3000",)),
-    "balanced, ORB": ("balanced", ("detect.features=opencv_orb",)),
+    "balanced, 3000 keypoints": ("balanced", ("detect.features.max_keypoints=3000",)),
+    "balanced, ORB": ("balanced", ("detect.feature_backend=opencv_orb",)),
     "balanced, no refinement": ("balanced", ("refine.enabled=false",)),
     "fast": ("fast", ()),
     "fast, no check, models 0.25, no foot recut": (
-        "fast", ("shadow.stability_draws=0", "detect.grabcut_model_scale=0.25", "detect.foot_band_px=0")),
+        "fast", ("shadow.stability_draws=0", "detect.regions.grabcut_model_scale=0.25", "detect.foot_band_px=0")),
     "fast, no check, cut at half size, no foot recut": (
-        "fast", ("shadow.stability_draws=0", "detect.grabcut_scale=0.5", "detect.foot_band_px=0")),
+        "fast", ("shadow.stability_draws=0", "detect.regions.grabcut_scale=0.5", "detect.foot_band_px=0")),
 }
-# Issue 4's accuracy targets per scene: (IoU at least, MAE at most). curved and hard are
+# The accuracy targets per scene: (IoU at least, MAE at most). curved and hard are
 # recorded, not targeted.
 TARGETS: dict[str, tuple[float, float]] = {
     "box_markers": (0.9, 0.05), "multi_objects": (0.9, 0.05), "room_corner": (0.9, 0.05), "slab": (0.9, 0.05),
     "unequal_heights": (0.9, 0.05), "no_markers": (0.85, 0.075),
 }
 SPEED_TARGET = 2.5
-FIELDS = ("config", "preset", "overrides", "checked", "ratio", "ratio_q1", "ratio_q3", "run_s", "baseline_s", "target_use", "worst",
-          "failed", "mae_sum")
+FIELDS = ("config", "preset", "overrides", "checked", "ratio", "ratio_q1", "ratio_q3", "run_s", "baseline_s", "target_use",
+          "worst", "failed", "mae_sum")
 
 
 def config_of(name: str) -> Config:
@@ -114,8 +111,8 @@ def speed(names: list[str], rounds: int, folder: Path) -> dict[str, dict]:
     configs = {n: config_of(n) for n in names}
     for c in configs.values():
         import_for(c)
-    for n, c in configs.items():  # warm every path once
-        run_auto(a, b, folder / "warm", c)
+    for _n, c in configs.items():  # warm every path once
+        run_and_save(a, b, folder / "warm", config=c)
     times: dict[str, list[tuple[float, float]]] = {n: [] for n in names}
     for r in range(rounds):
         for n, c in configs.items():
@@ -123,7 +120,7 @@ def speed(names: list[str], rounds: int, folder: Path) -> dict[str, dict]:
             baseline(img_a, img_b)
             base = time.perf_counter() - t
             t = time.perf_counter()
-            run_auto(a, b, folder / f"r{r}", c)
+            run_and_save(a, b, folder / f"r{r}", config=c)
             times[n].append((time.perf_counter() - t, base))
     out = {}
     for n, ts in times.items():
@@ -192,8 +189,8 @@ def print_table(rows: list[dict]) -> None:
     print("|---|---|---|---|---|---|")
     for r in rows:
         use = f"{r['target_use']:.2f} ({r['worst']})" if math.isfinite(r["target_use"]) else f"fails: {r['failed']}"
-        print(f"| {r['config']} | {r['ratio']:.2f}x ({r['ratio_q1']:.2f}-{r['ratio_q3']:.2f}) | {r['run_s']:.3f} | {r['baseline_s']:.3f} | {use} | "
-              f"{'yes' if r['checked'] else 'no'} |")
+        print(f"| {r['config']} | {r['ratio']:.2f}x ({r['ratio_q1']:.2f}-{r['ratio_q3']:.2f}) | {r['run_s']:.3f} | "
+              f"{r['baseline_s']:.3f} | {use} | {'yes' if r['checked'] else 'no'} |")
 
 
 def main() -> None:

@@ -30,22 +30,21 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# Sibling scripts: run as ``python bench/<script>.py``, bench/ is sys.path[0].
+from auto_speed import baseline, write_pair
 
-import detectors.corners  # noqa: E402
-import detectors.markers  # noqa: E402
-import detectors.regions  # noqa: E402
-from pipeline.auto import run_auto  # noqa: E402
-from pipeline.config import resolve  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from auto_speed import baseline, write_pair  # noqa: E402
+import detectors.corners
+import detectors.markers
+import detectors.regions
+from pipeline.api import run_and_save
+from pipeline.config import resolve
 
 STEPS = ("cuts", "polygons", "markers")
 
@@ -145,9 +144,9 @@ def main() -> None:
         imgs = [cv2.imread(str(p)) for p in paths]
         config = resolve("balanced")
         patches = Patches(free)
-        run_auto(paths[0], paths[1], tmp / "warm", config)
+        run_and_save(paths[0], paths[1], tmp / "warm", config=config)
         patches.on()
-        run_auto(paths[0], paths[1], tmp / "warm_free", config)  # fills the lookups
+        run_and_save(paths[0], paths[1], tmp / "warm_free", config=config)  # fills the lookups
         patches.off()
         MISSES["count"] = 0
         times: dict[str, list[float]] = {"baseline": [], "run": [], "free": []}
@@ -159,7 +158,7 @@ def main() -> None:
                 for variant in ("run", "free") if k % 2 == 0 else ("free", "run"):
                     (patches.on if variant == "free" else patches.off)()
                     t = time.perf_counter()
-                    run_auto(paths[0], paths[1], tmp / f"{variant}{k}", config)
+                    run_and_save(paths[0], paths[1], tmp / f"{variant}{k}", config=config)
                     times[variant].append(time.perf_counter() - t)
         finally:
             patches.off()
@@ -172,8 +171,8 @@ def main() -> None:
     b, r, f = (statistics.median(times[v]) for v in ("baseline", "run", "free"))
     print(f"800x600 box_markers, preset balanced, median of {args.repeats}, alternating")
     print(f"baseline SIFT + match + MAGSAC: {b:.3f} s")
-    print(f"run_auto:                       {r:.3f} s  ({r / b:.2f}x the baseline)")
-    print(f"run_auto, free {' + '.join(free)}: {f:.3f} s  ({f / b:.2f}x the baseline; the same shadows)")
+    print(f"run_and_save:                   {r:.3f} s  ({r / b:.2f}x the baseline)")
+    print(f"run_and_save, free {' + '.join(free)}: {f:.3f} s  ({f / b:.2f}x the baseline; the same shadows)")
 
 
 if __name__ == "__main__":

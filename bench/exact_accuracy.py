@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+
 from pipeline import synthetic as syn
 from shadow.render import view_visibility
 
@@ -52,7 +53,8 @@ def main() -> None:
     parser.add_argument("--size", default="320x240")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
-    print(f"{'scene':10s} {'view':4s} {'max err interior':>17s} {'max err edge':>13s} {'truth vs 2048 rays':>19s} {'shadow px':>10s}  epipole |w|")
+    print(f"{'scene':10s} {'view':4s} {'max err interior':>17s} {'max err edge':>13s} "
+          f"{'truth vs 2048 rays':>19s} {'shadow px':>10s}  epipole |w|")
     for kind in syn.SCENE_KINDS:
         for view in (0, 1):
             rows = [evaluate(kind, seed, size, view) for seed in range(args.seeds)]

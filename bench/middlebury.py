@@ -11,7 +11,8 @@ same column (a z-buffer of the forward-warped disparity). The truth visibility o
 floor pixel of A is the fraction of ``--lights`` values of mu in [0, 1] that see it.
 This truth is itself approximate: it knows only the surfaces A sees (an occluder hidden
 from A casts nothing) and pixels without disparity are left out; it samples the light,
-which the run does not, and its columns are whole pixels (one pixel of parallax). Scores as ``pipeline.evaluate.score_visibility`` (any-shadow IoU
+which the run does not, and its columns are whole pixels (one pixel of parallax).
+Scores as ``pipeline.evaluate.score_visibility`` (any-shadow IoU
 at 0.98, shadow-region MAE) over A's truth floor pixels.
 
     python bench/middlebury.py [--set KEY=VALUE ...] [--out DIR] [--lights 64]
@@ -22,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,13 +30,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from pipeline.auto import AutoFailure, run_auto  # noqa: E402
-from pipeline.config import resolve  # noqa: E402
-from pipeline.evaluate import score_homography, score_visibility  # noqa: E402
-from pipeline.scenes import load_middlebury  # noqa: E402
-from shadow.homography import fit_homography  # noqa: E402
+from pipeline.api import run_and_save
+from pipeline.auto import AutoFailure
+from pipeline.config import resolve
+from pipeline.evaluate import score_homography, score_visibility
+from pipeline.scenes import load_middlebury
+from shadow.homography import fit_homography
 
 
 def disparity_visibility(disp: np.ndarray, lights: int) -> np.ndarray:
@@ -67,7 +66,7 @@ def run(assignments: list[str], out: Path, lights: int) -> dict:
         cv2.imwrite(str(pb), sc.images[1][..., ::-1])
         start = time.perf_counter()
         try:
-            result = run_auto(pa, pb, out, resolve("balanced", assignments=assignments))
+            result = run_and_save(pa, pb, out, config=resolve("balanced", assignments=assignments))
         except AutoFailure as exc:
             return {"failed": str(exc), "seconds": time.perf_counter() - start}
         seconds = time.perf_counter() - start

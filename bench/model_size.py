@@ -13,22 +13,17 @@ masks) at the run's tolerance: the method's answer on a perfect mask.
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from detectors.corners import fit_polygon  # noqa: E402
-from pipeline.auto import AutoFailure, Detection, detect_correspondences  # noqa: E402
-from pipeline.config import resolve  # noqa: E402
-from pipeline.imageio import read_image  # noqa: E402
-from pipeline.points_io import read_points  # noqa: E402
-from pipeline.run import Timer  # noqa: E402
-from pipeline.scenes import list_scenes, load_scene  # noqa: E402
-from shadow.failure import Failed  # noqa: E402
+from detectors.corners import fit_polygon
+from pipeline.auto import AutoFailure, Detection, detect_correspondences
+from pipeline.config import resolve
+from pipeline.imageio import read_image
+from pipeline.points_io import read_points
+from pipeline.run import Timer
+from pipeline.scenes import list_scenes, load_scene
+from shadow.failure import Failed
 
 
 def true_outline_vertices(scene) -> list[int]:

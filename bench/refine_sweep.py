@@ -46,23 +46,20 @@ import json
 import os
 import platform
 import statistics
-import sys
 import time
 from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
 
+from pipeline import synthetic as syn
+from pipeline.config import apply_overrides, resolve
+from pipeline.run import solve_pair
+from pipeline.stability import add_noise
+from shadow.refine import refine_correspondences
+from shadow.scene import Correspondences, GeometryError
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from pipeline import synthetic as syn  # noqa: E402
-from pipeline.config import apply_overrides, resolve  # noqa: E402
-from pipeline.run import solve_pair  # noqa: E402
-from pipeline.stability import add_noise  # noqa: E402
-from shadow.refine import refine_correspondences  # noqa: E402
-from shadow.scene import Correspondences, GeometryError  # noqa: E402
-
 SIZE = (640, 480)
 SIGMAS = (0.0, 0.5, 1.0, 2.0, 4.0)
 N_POINTS = (5, 8, 20, 100)
@@ -172,7 +169,9 @@ def aggregate(rows: list[dict]) -> list[dict]:
         for kind in (r["kind"], "all"):
             cells.setdefault((kind, r["n_points"], r["sigma"], r["method"]), []).append(r)
     out = []
-    for (kind, n, sigma, method), rs in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2], METHODS.index(kv[0][3]))):
+    for (kind, n, sigma, method), rs in sorted(
+        cells.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2], METHODS.index(kv[0][3]))
+    ):
         ok = [r for r in rs if r["status"] != "failed"]
         out.append({
             "kind": kind, "n_points": n, "sigma": sigma, "method": method, "draws": len(rs),
@@ -191,7 +190,8 @@ def markdown_tables(agg: list[dict], kind: str, stat: str = "mean") -> str:
     lines = []
     suffix = "" if stat == "mean" else "_median"
     for metric, title in ((f"mae{suffix}", "MAE over all plane pixels"), (f"mae_shadow{suffix}", "MAE over the shadow region")):
-        lines += [f"**{kind}: {title}, {stat} over draws** (x 1e-3; failure rate in brackets where > 0; `sN` = the paper skipped a plane in N draws)", ""]
+        lines += [f"**{kind}: {title}, {stat} over draws** (x 1e-3; failure rate in brackets where > 0; "
+                  "`sN` = the paper skipped a plane in N draws)", ""]
         head = "| n_points | method | " + " | ".join(f"sigma {s:g}" for s in SIGMAS) + " |"
         lines += [head, "|" + "---|" * (2 + len(SIGMAS))]
         for n in N_POINTS:
@@ -215,7 +215,8 @@ def comparison_table(agg: list[dict], kinds, metric: str = "mae_shadow") -> str:
     title = "MAE over the shadow region" if metric == "mae_shadow" else "MAE over all plane pixels"
     lines = [f"**{title} relative to refined** (closed-form / refined, paper / refined, refined / floor; "
              "> 1 in the first two means refined is better; the third is how far refined is above the vertex-noise floor)", ""]
-    lines += ["| kind | n_points | " + " | ".join(f"sigma {s:g}" for s in SIGMAS if s > 0) + " |", "|" + "---|" * (2 + len(SIGMAS) - 1)]
+    lines += ["| kind | n_points | " + " | ".join(f"sigma {s:g}" for s in SIGMAS if s > 0) + " |",
+              "|" + "---|" * (2 + len(SIGMAS) - 1)]
     get = {(a["kind"], a["n_points"], a["sigma"], a["method"]): a for a in agg}
     for kind in (*kinds, "all"):
         for n in N_POINTS:
@@ -255,7 +256,8 @@ def charts(agg: list[dict], kinds) -> list[Path]:
                     cs = [a for a in agg if (a["kind"], a["n_points"], a["method"]) == (kind, n, method) and a["sigma"] > 0]
                     x = [c["sigma"] for c in cs]
                     ax.plot(x, [c[metric] for c in cs], marker="o", color=f"C{i}", label=f"n_points={n} (mean)")
-                    ax.plot(x, [c[metric + "_median"] for c in cs], ls="--", color=f"C{i}", alpha=0.7, label=f"n_points={n} (median)")
+                    ax.plot(x, [c[metric + "_median"] for c in cs], ls="--", color=f"C{i}", alpha=0.7,
+                            label=f"n_points={n} (median)")
                 ax.set_yscale("log")
                 ax.grid(True, which="both", alpha=0.3)
                 if row == 0:
@@ -265,7 +267,8 @@ def charts(agg: list[dict], kinds) -> list[Path]:
                 if col == 0:
                     ax.set_ylabel(label)
         axes[0, 0].legend(fontsize=8)
-        fig.suptitle(f"visibility error vs noise sigma > 0, scenes: {kind} (640x480; solid mean, dashed median over draws; failures excluded)")
+        fig.suptitle(f"visibility error vs noise sigma > 0, scenes: {kind} "
+                     "(640x480; solid mean, dashed median over draws; failures excluded)")
         fig.tight_layout()
         path = CHARTS / f"refine_sweep_{kind}.png"
         fig.savefig(path, dpi=90)

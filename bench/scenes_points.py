@@ -15,9 +15,9 @@ import argparse
 import time
 from pathlib import Path
 
+from pipeline.api import run_and_save
 from pipeline.config import apply_overrides, resolve
 from pipeline.evaluate import evaluate_run
-from pipeline.run import run_with_points
 from pipeline.scenes import list_scenes, load_scene
 
 # rho comes from the cameras' intrinsics (as the demo does), except in the "rho = 1" row.
@@ -42,7 +42,7 @@ def main() -> None:
             out = Path(args.out) / name / label.replace(" ", "").replace(",", "_").replace("=", "")
             start = time.perf_counter()
             intrinsics = {v: scene.cameras[v].K for v in "ab"}
-            run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, out, config, intrinsics)
+            run_and_save(scene.image_a_path, scene.image_b_path, out, scene.points_path, config, intrinsics)
             seconds = time.perf_counter() - start
             result = evaluate_run(out, scene)
             h_err = max(p["max"] for p in result["planes"].values()) if result.get("planes") else float("nan")

@@ -29,8 +29,7 @@ import cv2
 import numpy as np
 
 from pipeline import synthetic as syn
-from shadow import cross_ratio
-from shadow import render
+from shadow import cross_ratio, render
 from shadow.trajectory import propagate_edges, shadow_polygon, tau_from_mu
 
 SIZE = (800, 600)
@@ -114,25 +113,34 @@ def main() -> None:
         r = {}
         reaches = render._reaches(geom.frame, 1, lifted, 0.0, 1.0, shape)
         window = render._union_window(reaches, shape)
-        r["labels_full_image"], full = median_ms(lambda: render.surface_labels(geom.frame, corr, lifted, shape), args.repeats)
-        r["labels_shadow_window"], lm = median_ms(lambda: render.surface_labels(geom.frame, corr, lifted, shape, window), args.repeats)
+        r["labels_full_image"], full = median_ms(
+            lambda g=geom, c=corr, lf=lifted: render.surface_labels(g.frame, c, lf, shape), args.repeats
+        )
+        r["labels_shadow_window"], lm = median_ms(
+            lambda g=geom, c=corr, lf=lifted, w=window: render.surface_labels(g.frame, c, lf, shape, w), args.repeats
+        )
         labels = full.labels
-        r["regions_closed_form"], regions = median_ms(lambda: closed_form_regions(geom, lifted, view_mus), args.repeats)
-        r["regions_paper"], paper = median_ms(lambda: paper_regions(geom, corr, lifted, view_mus), args.repeats)
+        r["regions_closed_form"], regions = median_ms(
+            lambda g=geom, lf=lifted, m=view_mus: closed_form_regions(g, lf, m), args.repeats
+        )
+        r["regions_paper"], paper = median_ms(
+            lambda g=geom, c=corr, lf=lifted, m=view_mus: paper_regions(g, c, lf, m), args.repeats
+        )
         r["sampled_30_view_total"], sampled_result = median_ms(
-            lambda: render.view_visibility(geom, corr, lifted, shape, (0.0, 1.0), "sampled", LIGHTS), args.repeats
+            lambda g=geom, c=corr, lf=lifted: render.view_visibility(g, c, lf, shape, (0.0, 1.0), "sampled", LIGHTS),
+            args.repeats,
         )
         sampled = sampled_result.visibility
-        r["naive_fillpoly_30"], naive = median_ms(lambda: naive_fillpoly(regions, shape), args.repeats)
+        r["naive_fillpoly_30"], naive = median_ms(lambda rg=regions: naive_fillpoly(rg, shape), args.repeats)
 
-        def exact_only():
+        def exact_only(geom=geom, lifted=lifted, lm=lm, reaches=reaches):
             vis = np.ones(shape, np.float32)
             render._exact_plane(geom.frame, 0, lifted, lm, reaches, 0.0, 1.0, vis)
             return vis
 
         r["exact_given_labels"], exact = median_ms(exact_only, args.repeats)
         r["exact_view_total"], _ = median_ms(
-            lambda: render.view_visibility(geom, corr, lifted, shape, (0.0, 1.0), "exact"), args.repeats
+            lambda g=geom, c=corr, lf=lifted: render.view_visibility(g, c, lf, shape, (0.0, 1.0), "exact"), args.repeats
         )
         naive_on_plane = np.where(labels == 0, naive, 1.0)
         r["err_exact"] = errors(exact, truth)
@@ -141,15 +149,18 @@ def main() -> None:
         r["fillpoly_extra_pixels"] = int(((naive_on_plane < 1) & (sampled == 1)).sum())
         rows["ab"[view]] = r
     both = {k: rows["a"][k] + rows["b"][k] for k in rows["a"] if not k.startswith(("err", "fillpoly"))}
-    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, numpy {np.__version__}, cv2 {cv2.__version__}")
+    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
+          f"numpy {np.__version__}, cv2 {cv2.__version__}")
     print(f"scene: box, {SIZE[0]}x{SIZE[1]} per view, {LIGHTS} lights, median of {args.repeats}")
     print(f"{'stage':28s} {'view a':>9s} {'view b':>9s} {'both':>9s}  (ms)")
     for k, v in both.items():
         print(f"{k:28s} {rows['a'][k]:9.2f} {rows['b'][k]:9.2f} {v:9.2f}")
-    print(f"exact (labels + intervals) / naive 30-light fillPoly, both views: {both['exact_view_total'] / both['naive_fillpoly_30']:.2f}")
+    print("exact (labels + intervals) / naive 30-light fillPoly, both views: "
+          f"{both['exact_view_total'] / both['naive_fillpoly_30']:.2f}")
     for k in ("err_exact", "err_sampled_30", "err_naive_30"):
         print(f"{k:28s} max {rows['a'][k][0]:.2e} / {rows['b'][k][0]:.2e}   mean {rows['a'][k][1]:.2e} / {rows['b'][k][1]:.2e}")
-    print(f"fillPoly pixels outside the exact 30-light shadow: {rows['a']['fillpoly_extra_pixels']} / {rows['b']['fillpoly_extra_pixels']}")
+    print(f"fillPoly pixels outside the exact 30-light shadow: {rows['a']['fillpoly_extra_pixels']} / "
+          f"{rows['b']['fillpoly_extra_pixels']}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"views": rows, "both": both}, fh, indent=2)

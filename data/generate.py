@@ -72,8 +72,8 @@ def init_mitsuba(variant: str | None = None) -> str:
         # LLVM 15 aborts the whole process instead of raising.
         if lib:
             candidates.insert(0, "llvm_ad_rgb")
-    import mitsuba as mi
     import drjit as dr
+    import mitsuba as mi
     chosen = None
     for v in candidates:
         try:
@@ -730,8 +730,8 @@ def segment_visibility(tracer, P, n, C_a, C_b, n_light=N_LIGHT, eps=1e-3):
         dist = np.linalg.norm(D, axis=-1)
         front = np.einsum("jnk,nk->jn", D, n) > 0
         Du = D / dist[..., None]
-        O = P[None, :, :] + eps * Du
-        occ = tracer.occluded(O.reshape(-1, 3), Du.reshape(-1, 3),
+        origins = P[None, :, :] + eps * Du
+        occ = tracer.occluded(origins.reshape(-1, 3), Du.reshape(-1, 3),
                               ((dist - eps) * (1 - 1e-6)).reshape(-1)).reshape(dist.shape)
         vis += ((~occ) & front).sum(0)
     return vis / n_light
@@ -927,7 +927,7 @@ def generate(name: str, out_root: Path = SCENES_DIR, scale: float = 1.0, spp: in
 
     # ---- scene.json
     planes_json = []
-    for i, p in enumerate(spec.planes):
+    for _i, p in enumerate(spec.planes):
         n = p.normal
         Hab = homography_ab(cams["a"]["K"], cams["a"]["R"], cams["a"]["t"], cams["b"]["K"], cams["b"]["R"],
                             cams["b"]["t"], n, p.d)

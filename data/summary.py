@@ -6,13 +6,9 @@ marker reprojection errors and sizes (the numbers quoted in data/README.md).
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pipeline.scenes import SCENES_DIR, list_scenes, load_scene, marker_reprojection  # noqa: E402
+from pipeline.scenes import SCENES_DIR, list_scenes, load_scene, marker_reprojection
 
 
 def main():

@@ -1,6 +1,6 @@
 """Object corners inside a mask, and the fewest-vertex polygon that fits a silhouette.
 
-DESIGN §6: model no more than the scene needs, a polygon with the fewest vertices
+docs/geometry.md §6: model no more than the scene needs, a polygon with the fewest vertices
 that fits the silhouette to about a pixel. :func:`fit_polygon` searches the
 Douglas–Peucker tolerance (``cv2.approxPolyDP``) for the fewest vertices whose
 outline stays within ``tol_px`` (symmetric Hausdorff distance) of the mask's
@@ -19,11 +19,13 @@ from scipy.spatial import cKDTree
 
 from shadow.failure import Failed
 
+from .checks import check, integer, number
 from .features import check_mask, to_gray
 from .masks import window
 from .types import Polygon
 
-__all__ = ["nearest_edge", "CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon", "outline_distance"]
+__all__ = ["nearest_edge", "CornerOptions", "detect_corners", "mask_boundary", "hausdorff_to_polygon", "fit_polygon",
+           "outline_distance"]
 
 
 @dataclass(frozen=True)
@@ -49,18 +51,8 @@ class CornerOptions:
     subpix_radius: int = 4
 
     def __post_init__(self) -> None:
-        if not isinstance(self.max_corners, int) or self.max_corners < 1:
-            raise ValueError(f"max_corners {self.max_corners!r} must be an int >= 1")
-        if not 0.0 < self.quality_level < 1.0:
-            raise ValueError(f"quality_level {self.quality_level!r} must be in (0, 1)")
-        if not self.min_distance_px >= 0:
-            raise ValueError(f"min_distance_px {self.min_distance_px!r} must be >= 0")
-        if not isinstance(self.block_size, int) or self.block_size < 3 or self.block_size % 2 == 0:
-            raise ValueError(f"block_size {self.block_size!r} must be an odd int >= 3")
-        if not 0.0 < self.harris_k < 0.25:
-            raise ValueError(f"harris_k {self.harris_k!r} must be in (0, 0.25)")
-        if not isinstance(self.subpix_radius, int) or self.subpix_radius < 0:
-            raise ValueError(f"subpix_radius {self.subpix_radius!r} must be an int >= 0")
+        check(self, max_corners=integer(1), quality_level=number(0, 1, "()"), min_distance_px=number(0),
+              block_size=integer(3, odd=True), harris_k=number(0, 0.25, "()"), subpix_radius=integer(0))
 
 
 def detect_corners(image: np.ndarray, mask: np.ndarray | None = None,
@@ -415,7 +407,7 @@ def fit_polygon(mask: np.ndarray, tol_px: float = 1.0, max_vertices: int = 64, s
     lo, hi = [0.0] * starts, [max(2.0 * tol_px, 0.25 * span)] * starts
     found = attempts([0.5 * tol_px] * starts, firsts)
     for _ in range(9):  # eps to 1/512 of its range
-        mids = [0.5 * (l + h) for l, h in zip(lo, hi)]
+        mids = [0.5 * (low + high) for low, high in zip(lo, hi)]
         for j, fit in enumerate(attempts(mids, firsts)):
             if fit is not None:
                 lo[j], found[j] = mids[j], fit

@@ -37,45 +37,12 @@ from shadow.projective import homogeneous, right_singular
 
 from .corners import fit_polygon
 from .masks import window
+from .options import FaceOptions
 from .silhouettes import transfer
 
 __all__ = ["FaceOptions", "Face", "Pairing", "FaceEpipole", "face_polygons", "face_pairings", "epipole_from_faces",
            "pairings_for_epipole", "merge_corners", "without_flat_vertices",
            "tangent_residual_px"]
-
-
-@dataclass(frozen=True)
-class FaceOptions:
-    """Face splitting and corner matching.
-
-    Attributes:
-        edge_threshold: Lab colour gradient (Sobel, per channel max) above which a pixel is a face edge (> 0).
-        min_face_px: a face seed has at least this many pixels (>= 1).
-        polygon_tol_px: face outline fit tolerance (> 0).
-        max_colour_diff: faces of A and B pair if their mean Lab colours differ by at most this (> 0).
-        base_px: a corner whose parallax under the plane homography is below this is on the plane (> 0).
-        tol_px: a corner pair agrees with an epipole when it is within this of its epipolar line (> 0).
-        max_parallax: corners further apart than this times the object's size are not paired (> 0).
-        min_support: at least this many off-plane corners must agree with the epipole (>= 3).
-    """
-
-    edge_threshold: float = 20.0
-    min_face_px: int = 120
-    polygon_tol_px: float = 3.0
-    max_colour_diff: float = 12.0
-    base_px: float = 3.0
-    tol_px: float = 3.0
-    max_parallax: float = 1.5
-    min_support: int = 4
-
-    def __post_init__(self) -> None:
-        for name in ("edge_threshold", "polygon_tol_px", "max_colour_diff", "base_px", "tol_px", "max_parallax"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} {getattr(self, name)!r} must be > 0")
-        if not isinstance(self.min_face_px, int) or self.min_face_px < 1:
-            raise ValueError(f"min_face_px {self.min_face_px!r} must be an int >= 1")
-        if not isinstance(self.min_support, int) or self.min_support < 3:
-            raise ValueError(f"min_support {self.min_support!r} must be an int >= 3")
 
 
 @dataclass(frozen=True)

@@ -12,12 +12,15 @@ on the textured objects.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
+from .checks import check, number, one_of
+from .options import FeatureOptions
 from .parallel import per_chunks
 from .types import Keypoints, Matches
 
@@ -39,37 +42,6 @@ MATCH_METHODS: tuple[str, ...] = ("ratio", "mutual", "ratio_mutual")
 
 
 @dataclass(frozen=True)
-class FeatureOptions:
-    """Detection options shared by all backends.
-
-    Attributes:
-        max_keypoints: keep at most this many keypoints, strongest first (> 0).
-        contrast_threshold: SIFT's DoG contrast threshold on [0, 1] intensities (OpenCV
-            default 0.04; 0.01 for low-texture floors). Backends without DoG map it
-            onto their own threshold (documented per backend), in (0, 1).
-        clahe: equalise contrast locally (CLAHE) before detection.
-        clahe_clip: CLAHE clip limit (> 0).
-        clahe_tiles: CLAHE tile grid size per axis (>= 1).
-    """
-
-    max_keypoints: int = 4000
-    contrast_threshold: float = 0.04
-    clahe: bool = False
-    clahe_clip: float = 2.0
-    clahe_tiles: int = 8
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.max_keypoints, int) or self.max_keypoints < 1:
-            raise ValueError(f"max_keypoints {self.max_keypoints!r} must be a positive int")
-        if not 0.0 < self.contrast_threshold < 1.0:
-            raise ValueError(f"contrast_threshold {self.contrast_threshold!r} must be in (0, 1)")
-        if not self.clahe_clip > 0:
-            raise ValueError(f"clahe_clip {self.clahe_clip!r} must be > 0")
-        if not isinstance(self.clahe_tiles, int) or self.clahe_tiles < 1:
-            raise ValueError(f"clahe_tiles {self.clahe_tiles!r} must be an int >= 1")
-
-
-@dataclass(frozen=True)
 class MatchOptions:
     """How descriptors are matched.
 
@@ -85,12 +57,9 @@ class MatchOptions:
     max_distance: float | None = None
 
     def __post_init__(self) -> None:
-        if self.method not in MATCH_METHODS:
-            raise ValueError(f"method {self.method!r} is not one of {MATCH_METHODS}")
-        if not 0.0 < self.ratio <= 1.0:
-            raise ValueError(f"ratio {self.ratio!r} must be in (0, 1]")
-        if self.max_distance is not None and not self.max_distance > 0:
-            raise ValueError(f"max_distance {self.max_distance!r} must be > 0 or None")
+        check(self, method=one_of(MATCH_METHODS), ratio=number(0, 1, "(]"))
+        if self.max_distance is not None:
+            check(self, max_distance=number(0, ends="()"))
 
 
 @runtime_checkable
@@ -246,10 +215,10 @@ BLOCK_ROWS = 256
 def _row_blocks(n: int) -> list[tuple[slice, int]]:
     """``(rows, first new row)`` per block: every block has :data:`BLOCK_ROWS` rows (one block
     of ``n`` when there are fewer), the last one starting ``BLOCK_ROWS`` before the end and
-    keeping only the rows the others left. A row's cost can depend on the shape of the
-    product it is computed in (a one-row product is a matrix-vector product, with its
-    own rounding), and two equal descriptors must get equal costs wherever they fall:
-    that is what the mutual check's first-of-tied-rows rule needs."""
+    keeping only the rows the others left, so that one buffer serves every block. Equal
+    descriptors in different blocks may still get costs an ulp apart (the BLAS kernel's
+    rounding depends on a row's place in its tile); the mutual check then keeps the one
+    of lower cost, and of equal costs the first, either way one of the twins."""
     if n <= BLOCK_ROWS:
         return [(slice(0, n), 0)]
     starts = list(range(0, n - BLOCK_ROWS + 1, BLOCK_ROWS))
@@ -316,7 +285,9 @@ def _mutual(cost: np.ndarray | Callable[[np.ndarray], np.ndarray], nn_ab: np.nda
     if len(tied):
         cols = np.unique(nn_ab[tied])
         values = cost(cols) if callable(cost) else cost[:, cols]
-        first = np.argmax(values == low[cols][None], axis=0)  # the first row at each minimum
+        # the first row at each minimum, found on the recomputed columns themselves (argmin
+        # breaks ties by index): nothing here needs them bit-identical to the first pass
+        first = np.argmin(values, axis=0)
         out[tied] = first[np.searchsorted(cols, nn_ab[tied])] == tied
     return out
 

@@ -7,7 +7,8 @@ refiners (``SUBPIX``, ``CONTOUR``) pull corners a further fraction of a pixel in
 the dark square. Measured on ``data/scenes/box_markers`` against the projected 3D
 corners: ~0.5 px mean error, nearly all of it inward (0.57 px SUBPIX, 0.36 px
 APRILTAG, 1.05 px CONTOUR). The ``"lines"`` refinement (0.03 px there) undoes the
-sRGB curve (on the grey image: exact for the neutral black and white of markers), locates each edge at sub-pixel precision along many
+sRGB curve (on the grey image: exact for the neutral black and white of markers),
+locates each edge at sub-pixel precision along many
 normal profiles (area-preserving: the integral of the normalised profile), fits a
 line to each of the four edges, and intersects adjacent lines (the corners of a
 projected square are the meets of its projected edges, H&Z §2.2).
@@ -24,6 +25,7 @@ from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
 from shadow.scene import Plane
 
+from .checks import Domain, check, integer, one_of
 from .features import to_gray
 from .types import Markers
 
@@ -100,15 +102,9 @@ class MarkerOptions:
 
     def __post_init__(self) -> None:
         valid = ARUCO_DICTIONARIES + APRILTAG_DICTIONARIES
-        if self.dictionary != "auto" and self.dictionary not in valid:
-            raise ValueError(f"dictionary {self.dictionary!r} is not 'auto' or one of {valid}")
-        bad = [c for c in self.candidates if c not in valid]
-        if bad or not self.candidates:
-            raise ValueError(f"candidates {bad or self.candidates!r} must be non-empty names from {valid}")
-        if self.refinement not in REFINEMENTS:
-            raise ValueError(f"refinement {self.refinement!r} is not one of {REFINEMENTS}")
-        if not 1 <= self.edge_iterations <= 10:
-            raise ValueError(f"edge_iterations {self.edge_iterations} must be in [1, 10]")
+        names = Domain(lambda v: len(v) > 0 and all(c in valid for c in v), f"non-empty names from {', '.join(valid)}")
+        check(self, dictionary=one_of(("auto",) + valid), candidates=names, refinement=one_of(REFINEMENTS),
+              edge_iterations=integer(1, 10))
 
 
 def _srgb_curve(gray: np.ndarray) -> np.ndarray:
@@ -209,8 +205,34 @@ def detect_markers(image: np.ndarray, options: MarkerOptions = MarkerOptions()) 
     if options.refinement == "lines":
         linear = srgb_to_linear(gray) if options.srgb else gray.astype(np.float32) / 255.0
         bits = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, best_name)).markerSize
+        # a quad with a side too short for its edge profiles resolves its border by ~1 px:
+        # on photos that is a false marker (texture decoded as bits), and the line fit has nothing to fit
+        keep = np.array([_refinable(c, bits) for c in best_corners], dtype=bool)
+        if not keep.any():
+            return Failed(f"{len(best_ids)} marker candidate(s) of {best_name} found in a {gray.shape[1]}x{gray.shape[0]} "
+                          "image, all too small to be real markers (a side shorter than its edge profiles)")
+        best_ids, best_corners = best_ids[keep], best_corners[keep]
         best_corners = np.stack([refine_corners_lines(linear, c, bits, options.edge_iterations) for c in best_corners])
     return Markers(best_ids, best_corners, best_name)
+
+
+def _profile_extent(widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(4,) inner and outer profile extents (px) of the first, uncentred edge fit."""
+    return np.clip(INNER_FRACTION * widths, 1.0, 4.0), np.clip(OUTER_FRACTION * widths, 1.5, 4.0)
+
+
+def _refinable(corners: np.ndarray, bits: int) -> bool:
+    """Whether every edge of a (4, 2) quad is long enough for 3 profiles clear of its ends."""
+    corners = np.asarray(corners, dtype=np.float64)
+    if not np.all(np.isfinite(corners)):
+        return False
+    lengths = np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)
+    if lengths.min() < 1e-6:
+        return False
+    inner, outer = _profile_extent(_border_widths(corners, bits))
+    if not np.all(np.isfinite(inner) & np.isfinite(outer)):
+        return False
+    return bool(np.all(lengths - 2.0 * (np.maximum(inner, outer) + 1.0) >= 1.0))
 
 
 def _edge_profiles(linear: np.ndarray, p: np.ndarray, q: np.ndarray, outward: np.ndarray,
@@ -221,9 +243,11 @@ def _edge_profiles(linear: np.ndarray, p: np.ndarray, q: np.ndarray, outward: np
     ends), (S,) offsets at most 0.25 px apart, and (T, S) bilinear samples.
     """
     length = float(np.linalg.norm(q - p))
-    u = (q - p) / length
-    ts = np.arange(margin, length - margin + 1e-9, 0.5)
     ss = np.linspace(-inner, outer, int(np.ceil((inner + outer) / 0.25)) + 1)
+    ts = np.arange(margin, length - margin + 1e-9, 0.5) if length > 2 * margin else np.zeros(0)
+    if len(ts) == 0:  # an edge shorter than its margins: no profile (cv2.remap refuses an empty map)
+        return np.zeros((0, 2)), ss, np.zeros((0, len(ss)), np.float32)
+    u = (q - p) / length
     base = p + ts[:, None] * u
     maps = (base[:, None, :] + ss[None, :, None] * outward).astype(np.float32)
     vals = cv2.remap(linear, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -257,7 +281,10 @@ def _edge_line(linear: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndar
     the border's width across this edge: the inner end stays inside the black border,
     and profiles whose ends are not dark / bright (inner bits, occluders) are dropped.
     """
-    u = (q - p) / np.linalg.norm(q - p)
+    length = float(np.linalg.norm(q - p))
+    if not length > 2 * (max(inner, outer) + 1.0):  # too short for 3 profiles (or a degenerate quad)
+        return None
+    u = (q - p) / length
     outward = np.array([u[1], -u[0]])
     if np.dot(outward, (p + q) / 2 - centre) < 0:
         outward = -outward
@@ -294,7 +321,8 @@ def _border_widths(corners: np.ndarray, bits: int) -> np.ndarray:
     widths = np.empty(4)
     for k in range(4):
         p, q = corners[k], corners[(k + 1) % 4]
-        u = (q - p) / np.linalg.norm(q - p)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a zero-length edge: NaN, caught by the callers
+            u = (q - p) / np.linalg.norm(q - p)
         opposite = 0.5 * (corners[(k + 2) % 4] + corners[(k + 3) % 4])
         widths[k] = abs(u[0] * (opposite - p)[1] - u[1] * (opposite - p)[0]) / (bits + 2)
     return widths
@@ -317,9 +345,10 @@ def refine_corners_lines(linear: np.ndarray, corners: np.ndarray, bits: int = 4,
     start = corners
     for _ in range(iterations):
         widths = _border_widths(corners, bits)
+        if not np.all(np.isfinite(widths)):  # a degenerate quad (two corners at one point)
+            return start
         centre = corners.mean(axis=0)
-        inner = np.clip(INNER_FRACTION * widths, 1.0, 4.0)
-        outer = np.clip(OUTER_FRACTION * widths, 1.5, 4.0)
+        inner, outer = _profile_extent(widths)
         if corners is not start:  # re-centred: a short window covers the edge ramp with less noise
             inner, outer = np.minimum(inner, FINE_HALFWIDTH_PX), np.minimum(outer, FINE_HALFWIDTH_PX)
         lines = [_edge_line(linear, corners[k], corners[(k + 1) % 4], centre, inner[k], outer[k]) for k in range(4)]

@@ -26,75 +26,12 @@ import numpy as np
 from scipy.ndimage import binary_fill_holes
 
 from .masks import window
+from .options import RegionOptions
 from .parallel import per_view
 
 __all__ = ["RegionOptions", "PlaneEvidence", "warp_into", "plane_evidence", "plane_likeness", "layer_seeds", "object_masks",
            "recut_outline", "local_texture", "dilated", "closed", "ring_around", "plane_around", "exposure_gains",
            "with_gains", "saturated_fraction"]
-
-
-@dataclass(frozen=True)
-class RegionOptions:
-    """Plane-consistency and segmentation options.
-
-    Attributes:
-        blur_sigma: Gaussian blur before the colour difference, px (> 0).
-        diff_threshold: a pixel no plane explains differs by more than this in some
-            channel (8-bit levels, > 0).
-        plane_diff: a confirmed plane pixel differs by less than this (> 0, <= diff_threshold).
-        ncc_radius: half-size of the NCC window of the plane test (>= 1).
-        min_ncc: a confirmed plane pixel's window correlates at least this well, in (0, 1).
-        min_texture: ... and its grey window has at least this standard deviation
-            (levels, >= 0): untextured pixels agree under any warp and prove nothing.
-        min_object_fraction: objects smaller than this fraction of the image are dropped, in (0, 1).
-        grabcut_iterations: ``cv2.grabCut`` iterations (>= 1).
-        grow_px: undecided pixels up to this far from the decided object pixels may
-            join an object (>= 1): parts whose colour agrees in both views.
-        grabcut_scale: run the graph cut on the images resized by this, in (0, 1]
-            (the cut is most of the object step's time; see BENCHMARKS.md).
-        grabcut_model_scale: at ``grabcut_scale`` 1, learn the cut's colour models on
-            the images resized by this, in (0, 1]; the cut itself stays at full size.
-        bg_margin_px: plane-confirmed pixels within this of the seeds are left to the cut
-            instead of being certain background (>= 0): an object's foot has too little
-            parallax to be told from its plane by the warp.
-        unlike_below: an undecided pixel within ``grow_px`` of an object whose (blurred)
-            plane likeness, a log-ratio, is below this is taken as object too. An
-            untextured face warps onto itself under H when the parallax is smaller
-            than the face, so plane consistency alone leaves it undecided; this raised
-            the mask IoU on multi_objects from 0.82 to 0.88.
-    """
-
-    blur_sigma: float = 1.5
-    diff_threshold: float = 25.0
-    plane_diff: float = 15.0
-    ncc_radius: int = 3
-    min_ncc: float = 0.7
-    min_texture: float = 4.0
-    min_object_fraction: float = 0.002
-    grabcut_iterations: int = 5
-    grow_px: int = 40
-    unlike_below: float = -1.0
-    grabcut_scale: float = 1.0
-    grabcut_model_scale: float = 0.35
-    bg_margin_px: int = 0
-
-    def __post_init__(self) -> None:
-        if not self.blur_sigma > 0 or not self.diff_threshold > 0:
-            raise ValueError("blur_sigma and diff_threshold must be > 0")
-        if not 0 < self.plane_diff <= self.diff_threshold:
-            raise ValueError(f"plane_diff {self.plane_diff!r} must be in (0, diff_threshold]")
-        if not isinstance(self.ncc_radius, int) or self.ncc_radius < 1:
-            raise ValueError(f"ncc_radius {self.ncc_radius!r} must be an int >= 1")
-        if not 0 < self.min_ncc < 1 or not self.min_texture >= 0:
-            raise ValueError("min_ncc must be in (0, 1) and min_texture >= 0")
-        if not 0 < self.min_object_fraction < 1:
-            raise ValueError(f"min_object_fraction {self.min_object_fraction!r} must be in (0, 1)")
-        if not 0 < self.grabcut_scale <= 1:
-            raise ValueError(f"grabcut_scale {self.grabcut_scale!r} must be in (0, 1]")
-        if not 0 < self.grabcut_model_scale <= 1:
-            raise ValueError(f"grabcut_model_scale {self.grabcut_model_scale!r} must be in (0, 1]")
-        if not isinstance(self.grabcut_iterations, int) or self.grabcut_iterations < 1:
-            raise ValueError(f"grabcut_iterations {self.grabcut_iterations!r} must be an int >= 1")
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@
   for each added plane (support, spatial extent, and difference from the planes
   already found), so a single-plane scene yields one plane.
 * :func:`fit_epipole_robust`: RANSAC (``skimage.measure.ransac``) over plane-parallax
-  lines (DESIGN §4), then least squares with :func:`shadow.epipolar.fit_epipole`.
+  lines (docs/geometry.md §4), then least squares with :func:`shadow.epipolar.fit_epipole`.
 * :func:`guided_corner_matches`: object corners matched along epipolar lines of
   ``F = [e_b]_x H_ab`` (Hartley & Zisserman eq. 13.3) by patch NCC with a mutual check.
 """
@@ -24,6 +24,8 @@ from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
 from shadow.projective import homogeneous, right_singular
 
+from .checks import check, integer, number
+from .options import HOMOGRAPHY_METHOD_NAMES, EpipoleOptions, HomographyOptions, MultiPlaneOptions
 from .types import EpipoleFit, Matches, PlaneFit, PlaneSet
 
 __all__ = [
@@ -41,102 +43,7 @@ __all__ = [
     "guided_corner_matches",
 ]
 
-HOMOGRAPHY_METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC, "usac_accurate": cv2.USAC_ACCURATE}
-
-
-@dataclass(frozen=True)
-class HomographyOptions:
-    """Robust homography options.
-
-    Attributes:
-        method: one of ``HOMOGRAPHY_METHODS``.
-        threshold_px: inlier threshold on the transfer error in B, pixels (> 0).
-        min_inliers: fewer inliers than this is a failure (>= 4).
-        confidence: RANSAC confidence in (0, 1).
-        max_iters: RANSAC iteration cap (>= 1).
-    """
-
-    method: str = "magsac"
-    threshold_px: float = 2.0
-    min_inliers: int = 30
-    confidence: float = 0.999
-    max_iters: int = 10000
-
-    def __post_init__(self) -> None:
-        if self.method not in HOMOGRAPHY_METHODS:
-            raise ValueError(f"method {self.method!r} is not one of {sorted(HOMOGRAPHY_METHODS)}")
-        if not self.threshold_px > 0:
-            raise ValueError(f"threshold_px {self.threshold_px!r} must be > 0")
-        if not isinstance(self.min_inliers, int) or self.min_inliers < 4:
-            raise ValueError(f"min_inliers {self.min_inliers!r} must be an int >= 4")
-        if not 0.0 < self.confidence < 1.0:
-            raise ValueError(f"confidence {self.confidence!r} must be in (0, 1)")
-        if not isinstance(self.max_iters, int) or self.max_iters < 1:
-            raise ValueError(f"max_iters {self.max_iters!r} must be an int >= 1")
-
-
-@dataclass(frozen=True)
-class MultiPlaneOptions:
-    """When sequential fitting accepts another plane.
-
-    Attributes:
-        homography: options of each single-plane fit (its ``min_inliers`` is the floor).
-        max_planes: stop after this many planes (>= 1).
-        min_support: a further plane needs at least this fraction of all matches, in (0, 1).
-        min_extent: its inliers' convex hull must cover at least this fraction of the
-            hull of all matches in A, in [0, 1) (rejects clustered chance fits).
-        min_separation_px: its inliers' median transfer error under every plane already
-            found must exceed this (else it is the same plane), > 0.
-        min_homology: without a known epipole, ``|mu - 1|`` of its relation to each plane
-            already found must exceed this (:func:`homology_invariant`), in [0, 1): rejects
-            a plane matched to a shifted copy of its repeated texture, but also a plane
-            parallel to one found when the cameras are at equal heights (pass ``e_a``).
-        max_vertex_angle_deg: with a known epipole ``e_a``, the homology's vertex must lie
-            within this angle of it, seen from the matches' centroid in A, > 0.
-        max_pair_split: ``H_1^-1 H_k`` must be a homology: its two closest eigenvalues may
-            differ by at most this fraction, in (0, 1). (Measured on SIFT + MAGSAC planes of
-            the rendered room corner: 0.2 % for the two walls, 7 % for a tiled-texture copy.)
-        layer_spread, layer_min_px: a fit whose inliers' median residual exceeds both
-            ``layer_spread`` times the tightest fit's and ``layer_min_px`` is a *layer*
-            (:func:`is_layer`): a solid seen over a small range of depths, not a plane.
-        max_layers: layers found on the way do not count toward ``max_planes``; at most
-            this many more fits are made for them.
-        tight_threshold_px: where the largest consensus is loose, MAGSAC's threshold for
-            looking for a tight plane inside it first (:func:`_fit_tight_first`), > 0.
-    """
-
-    homography: HomographyOptions = HomographyOptions()
-    max_planes: int = 4
-    min_support: float = 0.1
-    min_extent: float = 0.02
-    min_separation_px: float = 4.0
-    min_homology: float = 0.02
-    max_vertex_angle_deg: float = 2.0
-    max_pair_split: float = 0.03
-    layer_spread: float = 2.5
-    layer_min_px: float = 0.5
-    max_layers: int = 3
-    tight_threshold_px: float = 0.75
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.max_planes, int) or self.max_planes < 1:
-            raise ValueError(f"max_planes {self.max_planes!r} must be an int >= 1")
-        if not 0.0 < self.min_support < 1.0:
-            raise ValueError(f"min_support {self.min_support!r} must be in (0, 1)")
-        if not 0.0 <= self.min_extent < 1.0:
-            raise ValueError(f"min_extent {self.min_extent!r} must be in [0, 1)")
-        if not self.min_separation_px > 0:
-            raise ValueError(f"min_separation_px {self.min_separation_px!r} must be > 0")
-        if not 0.0 <= self.min_homology < 1.0:
-            raise ValueError(f"min_homology {self.min_homology!r} must be in [0, 1)")
-        if not 0.0 < self.max_pair_split < 1.0:
-            raise ValueError(f"max_pair_split {self.max_pair_split!r} must be in (0, 1)")
-        if not self.max_vertex_angle_deg > 0:
-            raise ValueError(f"max_vertex_angle_deg {self.max_vertex_angle_deg!r} must be > 0")
-        if not self.layer_spread > 1 or not self.layer_min_px > 0:
-            raise ValueError("layer_spread must be > 1 and layer_min_px > 0")
-        if not isinstance(self.max_layers, int) or self.max_layers < 0:
-            raise ValueError(f"max_layers {self.max_layers!r} must be an int >= 0")
+HOMOGRAPHY_METHODS = dict(zip(HOMOGRAPHY_METHOD_NAMES, (cv2.USAC_MAGSAC, cv2.RANSAC, cv2.USAC_ACCURATE)))
 
 
 def is_layer(spread_px: float, tightest_px: float, options: MultiPlaneOptions = MultiPlaneOptions()) -> bool:
@@ -192,8 +99,8 @@ def homology_invariant(H_1: np.ndarray, H_k: np.ndarray) -> tuple[float, np.ndar
 
     Two planes of one rigid scene induce ``H_k ~ H_1 + e_b v^T``, so ``H_1^-1 H_k ~ I + e_a w^T``
     is a planar homology with vertex the epipole ``e_a`` and eigenvalues ``(1, 1, mu)`` up to
-    scale (Hartley & Zisserman §13.4, §A7.2; ``mu`` is the ratio ``rho_k / rho_1`` of DESIGN
-    §5, positive for oriented homographies). ``mu = 1`` is an elation: parallel planes seen
+    scale (Hartley & Zisserman §13.4, §A7.2; ``mu`` is the ratio ``rho_k / rho_1`` of
+    docs/geometry.md §5, positive for oriented homographies). ``mu = 1`` is an elation: parallel planes seen
     from cameras at equal heights, or one plane matched to a shifted copy of its repeated
     texture, whose vertex is then the vanishing point of the shift rather than the epipole.
 
@@ -354,34 +261,6 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
     return PlaneSet(tuple(planes), repeated)
 
 
-@dataclass(frozen=True)
-class EpipoleOptions:
-    """Robust epipole options.
-
-    Attributes:
-        threshold_px: inlier threshold on the distance of ``x_b`` from its epipolar line (> 0).
-        min_parallax_px: matches with less plane parallax carry no direction and are skipped (> 0).
-        min_inliers: fewer inliers is a failure (>= 2).
-        max_trials: RANSAC trials (>= 1).
-        seed: RANSAC's random seed.
-    """
-
-    threshold_px: float = 1.5
-    min_parallax_px: float = 3.0
-    min_inliers: int = 8
-    max_trials: int = 1000
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        for name in ("threshold_px", "min_parallax_px"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} {getattr(self, name)!r} must be > 0")
-        if not isinstance(self.min_inliers, int) or self.min_inliers < 2:
-            raise ValueError(f"min_inliers {self.min_inliers!r} must be an int >= 2")
-        if not isinstance(self.max_trials, int) or self.max_trials < 1:
-            raise ValueError(f"max_trials {self.max_trials!r} must be an int >= 1")
-
-
 class _EpipoleModel:
     """RANSAC model for ``skimage.measure.ransac``: the meet of parallax lines.
 
@@ -395,7 +274,7 @@ class _EpipoleModel:
         return self.e is not None
 
     @classmethod
-    def from_estimate(cls, mapped: np.ndarray, x_b: np.ndarray) -> "_EpipoleModel":
+    def from_estimate(cls, mapped: np.ndarray, x_b: np.ndarray) -> _EpipoleModel:
         lines = np.cross(homogeneous(x_b), homogeneous(mapped))
         norms = np.linalg.norm(lines[:, :2], axis=1)
         if np.any(norms < 1e-9):
@@ -476,12 +355,7 @@ class GuidedOptions:
     min_ncc: float = 0.6
 
     def __post_init__(self) -> None:
-        if not self.max_line_distance_px > 0:
-            raise ValueError(f"max_line_distance_px {self.max_line_distance_px!r} must be > 0")
-        if not isinstance(self.patch_radius, int) or self.patch_radius < 1:
-            raise ValueError(f"patch_radius {self.patch_radius!r} must be an int >= 1")
-        if not -1.0 <= self.min_ncc <= 1.0:
-            raise ValueError(f"min_ncc {self.min_ncc!r} must be in [-1, 1]")
+        check(self, max_line_distance_px=number(0, ends="()"), patch_radius=integer(1), min_ncc=number(-1, 1))
 
 
 def _patches(gray: np.ndarray, xy: np.ndarray, r: int) -> np.ndarray:

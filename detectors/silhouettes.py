@@ -4,12 +4,11 @@
   homography carries A's silhouette onto B's (they share at least the contact with
   the plane).
 * :func:`mask_hull`, :func:`common_tangents`: convex outlines and the outer common
-  tangents of two of them. The epipole from the tangents alone (the meet of the
-  common tangents of ``S_B`` and ``H S_A``) was measured 2-48 degrees off on the
-  bundled scenes, because the lower tangent passes through a contact point that both
-  share, and an epipolar NCC search of silhouette vertices found nothing on uniform
-  faces (BENCHMARKS.md §7); both were removed. Epipolar tangency now checks the
-  face-corner epipole instead (:func:`detectors.faces.tangent_residual_px`).
+  tangents of two of them. The meet of the common tangents of ``S_B`` and ``H S_A`` is
+  no epipole: the lower tangent passes through a contact point that both share, and on
+  the bundled scenes the meet is 2-48 degrees off (BENCHMARKS.md §7); an epipolar NCC
+  search of silhouette vertices finds nothing on uniform faces. Epipolar tangency
+  checks the face-corner epipole (:func:`detectors.faces.tangent_residual_px`).
 """
 
 from __future__ import annotations
@@ -19,7 +18,6 @@ import numpy as np
 
 from shadow.failure import Failed
 from shadow.projective import cross2, homogeneous
-
 
 __all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "fill_convex", "outline_on_lines",
            "outline_polygons", "triangulate_polygon"]

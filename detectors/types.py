@@ -50,7 +50,7 @@ class Keypoints:
         return self.descriptors.dtype == np.uint8
 
     @staticmethod
-    def empty(dim: int = 128, dtype: type = np.float32) -> "Keypoints":
+    def empty(dim: int = 128, dtype: type = np.float32) -> Keypoints:
         """No keypoints, with ``dim``-wide descriptors of ``dtype``."""
         return Keypoints(np.zeros((0, 2)), np.zeros((0, dim), dtype), np.zeros(0), np.zeros(0))
 
@@ -83,7 +83,7 @@ class Matches:
     def __len__(self) -> int:
         return len(self.xy_a)
 
-    def subset(self, keep: np.ndarray) -> "Matches":
+    def subset(self, keep: np.ndarray) -> Matches:
         """The matches selected by a boolean mask or index array ``keep``."""
         return Matches(self.xy_a[keep], self.xy_b[keep], self.score[keep], self.idx_a[keep], self.idx_b[keep])
 

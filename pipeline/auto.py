@@ -10,37 +10,41 @@
 The steps are plain functions in ``pipeline.planes``, ``pipeline.objects`` and
 ``pipeline.platforms``, each recording what it found in a ``pipeline.detection.Detection``.
 A step that cannot succeed raises :class:`AutoFailure` with one line saying what was
-found and what was needed; the run then writes ``report.json`` (status ``failed``, the
-diagnostics so far) and the overlays, and nothing else.
+found and what was needed; :func:`detect_pair` returns it with the diagnostics so far,
+and the run (``pipeline.api``) raises it with them, for ``report.json`` and the overlays.
 """
 
 from __future__ import annotations
 
-import json
-from concurrent.futures import Future
-from dataclasses import replace
-from pathlib import Path
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
-from detectors.parallel import beside, own_threads, per_view
+from detectors.parallel import beside, per_view
 from detectors.silhouettes import pair_objects
 from shadow.homography import focal_from_squares
 from shadow.scene import Correspondences, Plane
 
-from .config import Config, to_dict, to_toml
-from .imageio import PNG_PARAMS, read_image
-from .run import (PairSolution, RunResult, Timer, composite, render_views, report_dict, solve_geometry, stability_beside,
-                  staged_output, with_spread, write_shadow_outputs)
-from .synthetic import points_document
+from .config import Config
 from .detection import AutoFailure, Detection, check_pair, detection_image, to_original
-from .objects import (base_plane, face_pairs, find_epipole, find_objects, is_solid_silhouette, model_object,
-                      object_layer, object_regions, recut_and_fit)
+from .objects import (
+    base_plane,
+    face_pairs,
+    find_epipole,
+    find_objects,
+    is_solid_silhouette,
+    model_object,
+    object_layer,
+    object_regions,
+    recut_and_fit,
+)
 from .planes import find_planes, matched_exposure
 from .platforms import find_platforms, platform_object
+from .run import Timer
 
-__all__ = ["AutoFailure", "Detection", "detect_correspondences", "run_auto", "marker_intrinsics"]
+__all__ = ["AutoFailure", "Detection", "DetectedPair", "detect_pair", "detect_correspondences", "draw_overlays",
+           "marker_intrinsics", "lit_off_the_model"]
 
 
 def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config, det: Detection,
@@ -66,7 +70,8 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     by_corners = [layer is None and ok for layer, ok in zip(layer_of, solid)]
     with beside(_feet_and_polygons, img_a, img_b, regions, by_corners, config, timer) as feet_job:
         with timer.stage("faces"):
-            pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(l is not None for l in layer_of))
+            pairings = face_pairs(img_a, img_b, regions, H0, det, skip=tuple(layer is not None for layer in layer_of),
+                                  options=config.detect.faces)
         with timer.stage("epipole"):
             e_b = find_epipole(img_a, img_b, planes, base, (la, lb), regions, pairings, config, det)
         with timer.stage("vertices"):  # from the wait for the feet on, so that the stages add up to the run
@@ -147,83 +152,49 @@ def draw_overlay(image: np.ndarray, det: Detection, view: int, e_other_view: np.
     return out
 
 
-def run_auto(image_a: str | Path, image_b: str | Path, out_dir: str | Path, config: Config) -> RunResult:
-    """``shadowpair run A B --out DIR``: everything from the two photos.
+@dataclass(frozen=True)
+class DetectedPair:
+    """What detection made of a pair: the correspondences in original pixels (None when a
+    step failed, with ``failure`` saying why), what it found, and the detection images."""
+
+    correspondences: Correspondences | None
+    det: Detection
+    images: tuple[np.ndarray, np.ndarray]
+    failure: AutoFailure | None = None
+
+
+def detect_pair(orig_a: np.ndarray, orig_b: np.ndarray, config: Config, timer: Timer) -> DetectedPair:
+    """Detection images (one scale for both views), then :func:`detect_correspondences`.
 
     Raises:
-        AutoFailure: a step failed; ``report.json`` and the overlays were written.
-        InputError: unusable images (nothing written).
+        InputError: a pair no detection can use (blank, or the same image twice).
     """
-    with own_threads():  # the run splits its own work over the cores (detectors.parallel)
-        return _run_auto(image_a, image_b, Path(out_dir), config)
-
-
-def _run_auto(image_a: str | Path, image_b: str | Path, out_dir: Path, config: Config) -> RunResult:
-    timer = Timer()
     with timer.stage("load"):
-        orig_a, orig_b = per_view(read_image, (image_a,), (image_b,))  # PNG and JPEG decoding release the GIL
         det_a, scale_a = detection_image(orig_a, config.detect.max_side)
         det_b, scale_b = detection_image(orig_b, config.detect.max_side)
-    check_pair(det_a, det_b)
-    scale = min(scale_a, scale_b)
-    if scale_a != scale_b:  # one scale for both, so that pixels keep one meaning
-        det_a, _ = detection_image(orig_a, int(round(max(orig_a.shape[:2]) * scale)))
-        det_b, _ = detection_image(orig_b, int(round(max(orig_b.shape[:2]) * scale)))
+        check_pair(det_a, det_b)
+        scale = min(scale_a, scale_b)
+        if scale_a != scale_b:  # one scale for both, so that pixels keep one meaning
+            det_a, _ = detection_image(orig_a, int(round(max(orig_a.shape[:2]) * scale)))
+            det_b, _ = detection_image(orig_b, int(round(max(orig_b.shape[:2]) * scale)))
     det = Detection(scale=scale)
     if scale < 1.0:
         det.warnings.append(f"images downscaled by {scale:.3f} for detection (detect.max_side = {config.detect.max_side})")
     if orig_a.shape[:2] != orig_b.shape[:2]:
         det.warnings.append(f"images differ in size ({orig_a.shape[1]}x{orig_a.shape[0]} and "
                             f"{orig_b.shape[1]}x{orig_b.shape[0]}); each view keeps its own pixels")
-    inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": None}
     try:
         corr = detect_correspondences(det_a, det_b, config, det, timer)
     except AutoFailure as exc:
-        _write_failure(out_dir, str(exc), det, (det_a, det_b), inputs, config, timer)
-        raise
-    corr = _rescale(corr, scale)
-    shapes = (orig_a.shape[:2], orig_b.shape[:2])
-    intrinsics = marker_intrinsics(det, shapes)
-    solved = solve_geometry(corr, config, intrinsics, timer, intrinsics_source="marker squares")
-    # the check runs under this run's BLAS limit: joined before the limit is undone
-    with stability_beside(solved, corr, config, shapes[0], timer) as checked:
-        return _draw_and_write(out_dir, solved, checked, corr, det, (orig_a, orig_b), (det_a, det_b), inputs, config, timer)
+        return DetectedPair(None, det, (det_a, det_b), exc)
+    return DetectedPair(_rescale(corr, scale), det, (det_a, det_b))
 
 
-def _draw_and_write(out_dir: Path, solved: PairSolution, checked: Future, corr: Correspondences, det: Detection,
-                    originals: tuple, detection_images: tuple, inputs: dict, config: Config, timer: Timer) -> RunResult:
-    """Both views' visibility, composites and outputs, written all at once, with the stability
-    check (``checked``, running beside) joined for the report.
-
-    The overlays are drawn and encoded in a thread of their own meanwhile: PNG encoding
-    releases the GIL, and the stability check is small-array work.
-    """
-    frame = solved.geometry[0].frame
-    epipoles = (_to_detection(frame.e_own, det.scale), _to_detection(frame.e_other, det.scale))
-
-    def write_overlays(folder: Path) -> None:
-        with timer.stage("overlays"):
-            _write_overlays(folder, det, detection_images, epipoles)
-
-    with staged_output(out_dir) as scratch:
-        # the overlays write into the scratch folder: joined before it is kept or removed
-        with beside(write_overlays, scratch) as overlays:
-            solution = render_views(solved, tuple(o.shape[:2] for o in originals), config, timer)
-            solution = replace(solution, views=tuple(replace(v, visibility=lit_off_the_model(v.visibility, lab, mine))
-                                                     for v, lab, mine in zip(solution.views, det.labels, det.modelled)))
-            with timer.stage("composite"):
-                shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip(originals, solution.views)]
-            with timer.stage("write"):
-                write_shadow_outputs(scratch, solution, shadowed, config)
-                (scratch / "points.json").write_text(json.dumps(points_document(solution.correspondences or corr), indent=1))
-        overlays.result()
-        solution = with_spread(solution, *checked.result(), first=tuple(det.warnings))
-        report = report_dict(solution, solution.correspondences or corr, inputs, config, timer.seconds)
-        report["status"] = "ok"
-        report["detection"] = det.report()
-        report["total_s"] = round(timer.elapsed(), 6)
-        (scratch / "report.json").write_text(json.dumps(report, indent=2))
-    return RunResult(out_dir, report, solution.warnings)
+def draw_overlays(found: DetectedPair, epipoles: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Both views' :func:`draw_overlay` on the detection images; ``epipoles`` (original pixels,
+    homogeneous: the epipole in A, in B) are drawn when given."""
+    marks = (None, None) if epipoles is None else tuple(_to_detection(e, found.det.scale) for e in epipoles)
+    return per_view(lambda view: draw_overlay(found.images[view], found.det, view, marks[view]), (0,), (1,))
 
 
 # A view's focal length from its marker squares is used when it lies within these multiples
@@ -281,20 +252,3 @@ def _to_detection(e: np.ndarray, scale: float) -> np.ndarray:
     """A homogeneous point from original to detection pixels."""
     S = np.array([[scale, 0, 0.5 * scale - 0.5], [0, scale, 0.5 * scale - 0.5], [0, 0, 1.0]])
     return S @ e
-
-
-def _write_overlays(folder: Path, det: Detection, images, epipoles) -> None:
-    # cv2.imwrite, not write_image: an overlay that cannot be written must not hide the run's own failure
-    per_view(lambda view: cv2.imwrite(str(folder / f"overlay_{'ab'[view]}.png"),
-                                      draw_overlay(images[view], det, view, epipoles[view]), PNG_PARAMS), (0,), (1,))
-
-
-def _write_failure(out_dir: Path, reason: str, det: Detection, images, inputs, config: Config, timer: Timer) -> None:
-    report = {"shadowpair": "report/1", "status": "failed", "error": reason, "inputs": inputs,
-              "detection": det.report(), "warnings": det.warnings,
-              "timings_s": {k: round(v, 6) for k, v in timer.seconds.items()}, "total_s": round(timer.elapsed(), 6)}
-    report["config"] = to_dict(config)
-    with staged_output(out_dir) as scratch:
-        (scratch / "report.json").write_text(json.dumps(report, indent=2))
-        (scratch / "config.toml").write_text(to_toml(config))
-        _write_overlays(scratch, det, images, (None, None))

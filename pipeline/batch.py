@@ -21,6 +21,7 @@ from pathlib import Path
 from shadow.scene import GeometryError
 
 from .config import Config, ConfigError
+from .outputs import POINTS_RUN_OUTPUTS, RUN_OUTPUTS, check_output_folder
 from .points_io import InputError
 
 __all__ = ["PairJob", "find_pairs", "run_batch", "SUMMARY_FIELDS"]
@@ -80,9 +81,10 @@ def find_pairs(root: str | Path) -> list[PairJob]:
 DETECTION_STAGES = ("planes", "objects", "faces", "epipole", "vertices")
 
 
-def _run_one(job: PairJob, out_root: Path, config: Config, detect: bool = False) -> dict:
-    from .auto import AutoFailure, run_auto
-    from .run import import_for, run_with_points
+def _run_one(job: PairJob, out_root: Path, config: Config, detect: bool = False, overwrite: bool = False,
+             protect: tuple = ()) -> dict:
+    from .api import DetectionFailed, run_and_save
+    from .run import import_for
 
     import_for(config)  # a pair's seconds are its own, not the first pair's imports
     row = {f: "" for f in SUMMARY_FIELDS}
@@ -91,11 +93,9 @@ def _run_one(job: PairJob, out_root: Path, config: Config, detect: bool = False)
     row["mode"] = "detected" if automatic else "points"
     start = time.perf_counter()
     try:
-        if automatic:
-            result = run_auto(job.image_a, job.image_b, out_root / job.name, config)
-        else:
-            result = run_with_points(job.image_a, job.image_b, job.points, out_root / job.name, config)
-    except AutoFailure as exc:
+        result = run_and_save(job.image_a, job.image_b, out_root / job.name, None if automatic else job.points, config,
+                              overwrite=overwrite, protect=protect)
+    except DetectionFailed as exc:
         row.update(status="detection failed", message=str(exc))
     except (InputError, ConfigError, GeometryError, OSError) as exc:
         row.update(status="error", message=str(exc))
@@ -103,7 +103,7 @@ def _run_one(job: PairJob, out_root: Path, config: Config, detect: bool = False)
         row.update(status="internal error", message=f"{type(exc).__name__}: {exc}")
     else:
         report = result.report
-        t = report["timings_s"]
+        t = report.timings_s
         detection = report.get("detection", {})
         row.update(
             status="ok",
@@ -112,15 +112,29 @@ def _run_one(job: PairJob, out_root: Path, config: Config, detect: bool = False)
             t_geometry=f"{t.get('geometry', 0):.4f}",
             t_visibility_a=f"{t.get('visibility_a', 0):.4f}",
             t_visibility_b=f"{t.get('visibility_b', 0):.4f}",
-            planes=len(report["planes"]),
-            objects=len(report["objects"]),
-            shadow_pixels_a=report["views"]["a"]["shadow_pixels"],
-            shadow_pixels_b=report["views"]["b"]["shadow_pixels"],
-            warnings=len(report["warnings"]),
-            message="; ".join(report["warnings"])[:500],
+            planes=len(report.planes),
+            objects=len(report.objects),
+            shadow_pixels_a=report.views[0].shadow_pixels,
+            shadow_pixels_b=report.views[1].shadow_pixels,
+            warnings=len(report.warnings),
+            message="; ".join(report.warnings)[:500],
         )
     row["seconds"] = f"{time.perf_counter() - start:.3f}"
     return row
+
+
+def _check_outputs(jobs: list[PairJob], out_root: Path, detect: bool, overwrite: bool, protect: tuple) -> None:
+    """Refuse the batch (one line) when a pair's outputs or the summary could replace an input
+    of any pair, or, without ``overwrite``, an earlier batch's outputs."""
+    inputs = [p for job in jobs for p in (job.image_a, job.image_b, job.points)] + list(protect)
+    for job in jobs:
+        names = RUN_OUTPUTS if detect or job.points is None else POINTS_RUN_OUTPUTS
+        check_output_folder(out_root / job.name, names, inputs, overwrite)
+    summary = out_root / "summary.csv"
+    check_output_folder(out_root, ("summary.csv",), inputs, True)
+    if not overwrite and summary.exists():
+        raise InputError(f"output folder '{out_root}' already holds a batch's summary.csv; pass --overwrite to "
+                         "replace it, or choose another folder")
 
 
 def _progress(done: int, total: int, row: dict) -> None:
@@ -142,25 +156,28 @@ def _worker_context() -> multiprocessing.context.BaseContext:
 
 
 def run_batch(root: str | Path, out_root: str | Path, config: Config, workers: int = 1, progress: bool = True,
-              detect: bool = False) -> tuple[Path, list[dict]]:
+              detect: bool = False, overwrite: bool = False, protect: tuple = ()) -> tuple[Path, list[dict]]:
     """Run every pair under ``root``; write ``OUT/summary.csv``; return its path and rows.
 
-    ``detect``: ignore the pairs' ``points.json`` and detect everything.
+    ``detect``: ignore the pairs' ``points.json`` and detect everything. Every pair's output
+    folder is checked before any pair runs (:func:`pipeline.outputs.check_output_folder`):
+    none may replace an input, nor, without ``overwrite``, an earlier run's outputs.
     """
     if workers < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
     jobs = find_pairs(root)
     out_root = Path(out_root)
+    _check_outputs(jobs, out_root, detect, overwrite, protect)
     out_root.mkdir(parents=True, exist_ok=True)
     rows: dict[str, dict] = {}
     if workers == 1:
         for n, job in enumerate(jobs, 1):
-            rows[job.name] = _run_one(job, out_root, config, detect)
+            rows[job.name] = _run_one(job, out_root, config, detect, overwrite, protect)
             if progress:
                 _progress(n, len(jobs), rows[job.name])
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context()) as pool:
-            futures = {pool.submit(_run_one, job, out_root, config, detect): job for job in jobs}
+            futures = {pool.submit(_run_one, job, out_root, config, detect, overwrite, protect): job for job in jobs}
             for n, future in enumerate(as_completed(futures), 1):
                 row = future.result()
                 rows[row["pair"]] = row

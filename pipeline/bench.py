@@ -15,7 +15,7 @@ one for the full pipeline.
 
 The automatic-run sweep (:func:`run_auto_bench`) does the same for the whole
 pipeline with nothing given but the photos: each feature backend under each preset
-on each scene, ``run_auto`` in-process into a scratch folder, the median wall time
+on each scene, ``run_and_save`` in-process into a scratch folder, the median wall time
 of repeats and the median per-stage times from the report, both views scored
 against the truth. A run that fails is a row with status ``failed`` and its reason.
 It writes ``bench_auto.csv`` and ``chart_auto_pipeline.png``.
@@ -28,15 +28,16 @@ import math
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from detectors.registry import FEATURE_BACKENDS
 
-from .auto import AutoFailure, run_auto
+from .api import run_and_save
+from .auto import AutoFailure
 from .config import PRESETS, Config, apply_overrides, preset, resolve
 from .evaluate import evaluate_run, score_visibility
 from .imageio import read_image
@@ -57,7 +58,7 @@ FIELDS = ("scene", "method", "lights", "refine", "shadow_s", "full_s", *SCORES)
 # The feature backends charted by default for the automatic run (all of
 # detectors.registry.FEATURE_BACKENDS can be asked for).
 AUTO_BACKENDS = ("opencv_sift", "opencv_orb", "kornia_dog")
-# Stages of run_auto's report, in run order; "visibility" is both views together and
+# Stages of the automatic run's report, in run order; "visibility" is both views together and
 # "other" every stage the report has and this list does not name, except the stages that
 # run beside the others (BESIDE_STAGES), which the stacked chart cannot show.
 AUTO_STAGES = ("load", "planes", "objects", "faces", "epipole", "vertices", "refine", "geometry", "visibility", "composite",
@@ -117,7 +118,7 @@ def _bench_scene(name: str, chosen: list[Variant], repeats: int, base: Config) -
     for variant in chosen:
         config = variant.config(base)
 
-        def full():
+        def full(config=config):
             timer = Timer()
             return solve_pair(pf.correspondences, shapes, config, intrinsics, timer), timer
 
@@ -136,7 +137,8 @@ def _mean_scores(scores: list[dict]) -> dict[str, float]:
     return {key: float(np.mean([s[key] for s in scores])) for key in SCORES}
 
 
-def run_bench(out_dir: str | Path, scenes: list[str], chosen: list[Variant], repeats: int = 3, base: Config | None = None, charts: bool = True) -> Path:
+def run_bench(out_dir: str | Path, scenes: list[str], chosen: list[Variant], repeats: int = 3, base: Config | None = None,
+              charts: bool = True) -> Path:
     """Run the sweep, write ``bench.csv`` (and the charts) into ``out_dir``; return the CSV path."""
     base = base or resolve()
     out_dir = Path(out_dir)
@@ -240,9 +242,11 @@ def write_charts(rows: list[dict], out_dir: Path) -> list[Path]:
     """Time (log x) against the shadow-region MAE, Pareto front marked: shadow stage and full run."""
     summary = _summarise(rows)
     styles = {"paper": ("s", "tab:red"), "sampled": ("o", "tab:blue"), "exact": ("*", "tab:green")}
-    names = {"paper": "paper (5-point cross ratio, edge propagation)", "sampled": "closed form, N sampled lights", "exact": "exact visibility"}
+    names = {"paper": "paper (5-point cross ratio, edge propagation)", "sampled": "closed form, N sampled lights",
+             "exact": "exact visibility"}
     paths = []
-    for column, title, name in ((0, "shadow stage (both views)", "chart_shadow_stage.png"), (1, "full run in-process (refine, geometry, shadow)", "chart_full_run.png")):
+    for column, title, name in ((0, "shadow stage (both views)", "chart_shadow_stage.png"),
+                                (1, "full run in-process (refine, geometry, shadow)", "chart_full_run.png")):
         points = [_Point(medians[column], medians[2], *styles[v.method],
                          label=f"{names[v.method]}{'' if v.refine else ', no refinement'}",
                          note=f"N={v.lights}" if v.refine and v.method != "exact" else "",
@@ -266,7 +270,7 @@ class AutoCombo:
         return f"{self.backend}, {self.preset}"
 
     def config(self) -> Config:
-        return apply_overrides(preset(self.preset), {"detect": {"features": self.backend}})
+        return apply_overrides(preset(self.preset), {"detect": {"feature_backend": self.backend}})
 
 
 def auto_combos(backends=AUTO_BACKENDS, presets=tuple(PRESETS)) -> list[AutoCombo]:
@@ -280,9 +284,9 @@ def _one_line(text: str, limit: int = 300) -> str:
 
 
 def _guarded_run_auto(scene, config: Config, out: Path) -> tuple[dict | None, str]:
-    """``run_auto`` into ``out``: ``(timings_s, "")``, or ``(None, the failure line)`` when it fails."""
+    """``run_and_save`` into ``out``: ``(timings_s, "")``, or ``(None, the failure line)`` when it fails."""
     try:
-        result = run_auto(scene.image_a_path, scene.image_b_path, out, config)
+        result = run_and_save(scene.image_a_path, scene.image_b_path, out, config=config)
     except AutoFailure as exc:
         return None, _one_line(str(exc))
     except Exception as exc:  # a failing run is a row of the sweep, never its end
@@ -390,7 +394,7 @@ def summarise_auto(rows: list[dict]) -> dict[AutoCombo, AutoSummary]:
     for combo, rs in groups.items():
         ok = [r for r in rs if r["status"] == "ok"]
 
-        def median(key: str) -> float:
+        def median(key: str, ok: list[dict] = ok) -> float:
             return float(np.median([float(r[key]) for r in ok])) if ok else math.nan
 
         out[combo] = AutoSummary(median("full_s"), median("mae_shadow"), median("iou_shadow"), len(rs),
@@ -405,7 +409,8 @@ def auto_table(rows: list[dict]) -> str:
     for combo, s in summarise_auto(rows).items():
         failed = f"{len(s.failed)} of {s.scenes}" + (f" ({', '.join(s.failed)})" if s.failed else "")
         if s.any_ok:
-            lines.append(f"| {combo.backend} | {combo.preset} | {s.full_s:.2f} | {s.mae_shadow:.4f} | {s.iou_shadow:.3f} | {failed} |")
+            lines.append(f"| {combo.backend} | {combo.preset} | {s.full_s:.2f} | {s.mae_shadow:.4f} | "
+                         f"{s.iou_shadow:.3f} | {failed} |")
         else:
             lines.append(f"| {combo.backend} | {combo.preset} | - | - | - | {failed} |")
     return "\n".join(lines)
@@ -436,5 +441,6 @@ def write_auto_chart(rows: list[dict], out_dir: Path) -> Path:
     footnote = f"no successful run: {'; '.join(none_ok)}" if none_ok else ""
     return _speed_accuracy_chart(points, "automatic run in-process (detection and shadow)",
                                  Path(out_dir) / "chart_auto_pipeline.png", footnote,
-                                 xlabel="seconds (median over the scenes whose run succeeded of the median of repeats)", log_y=False,
+                                 xlabel="seconds (median over the scenes whose run succeeded of the median of repeats)",
+                                 log_y=False,
                                  legend_outside=True, front_label="Pareto front of the combinations with no failed scene")

@@ -38,14 +38,21 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], help="override one key, e.g. shadow.lights=64")
 
 
+def _add_overwrite_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the outputs of an earlier run in the output folder (never an input file)")
+
+
 def _add_shadow_options(p: argparse.ArgumentParser) -> None:
     light = p.add_mutually_exclusive_group()
     light.add_argument("--lights", type=int, metavar="N", help="sample N point lights (the paper's intensity buffer)")
     light.add_argument("--exact", action="store_true", help="exact visibility of the whole light (default)")
-    p.add_argument("--method", choices=("closed-form", "paper"), help="closed-form (default) or the paper's five-point cross ratios")
+    p.add_argument("--method", choices=("closed-form", "paper"),
+                   help="closed-form (default) or the paper's five-point cross ratios")
     p.add_argument("--strength", type=float, help="shadow darkness in [0, 1] (default 0.6)")
     p.add_argument("--light-range", metavar="MU0,MU1", help="the light as a part of the baseline C_A (0) -> C_B (1); default 0,1")
-    p.add_argument("--height-ratio", type=float, metavar="RHO", help="h_B / h_A of the cameras above the base plane (default: from intrinsics, else 1)")
+    p.add_argument("--height-ratio", type=float, metavar="RHO",
+                   help="h_B / h_A of the cameras above the base plane (default: from intrinsics, else 1)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--points", metavar="JSON",
                      help="known correspondences (schema in the README); without it everything is detected")
     run.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    _add_overwrite_option(run)
     _add_config_options(run)
     _add_shadow_options(run)
 
@@ -66,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--scene", default=None, help="bundled scene name (default: the demo default)")
     demo.add_argument("--points", action="store_true",
                       help="use the scene's known correspondences instead of detecting everything")
+    _add_overwrite_option(demo)
     _add_config_options(demo)
     _add_shadow_options(demo)
 
@@ -74,10 +83,13 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--out", required=True, metavar="DIR", help="output folder: one subfolder per pair and summary.csv")
     batch.add_argument("--workers", type=int, default=1, metavar="N", help="pairs in parallel processes (default 1)")
     batch.add_argument("--detect", action="store_true", help="ignore points.json files and detect everything")
+    _add_overwrite_option(batch)
     _add_config_options(batch)
     _add_shadow_options(batch)
 
-    bench = sub.add_parser("bench", help="chart speed against accuracy of the shadow methods and of the automatic run on the bundled scenes")
+    bench = sub.add_parser(
+        "bench", help="chart speed against accuracy of the shadow methods and of the automatic run on the bundled scenes"
+    )
     bench.add_argument("--out", default="bench/out", metavar="DIR", help="where bench.csv, bench_auto.csv and the charts go")
     bench.add_argument("--scenes", default=None, help="comma-separated scene names (default: all but 'curved')")
     bench.add_argument("--repeats", type=int, default=3, help="timing repeats per point (median)")
@@ -145,73 +157,69 @@ def _config(args: argparse.Namespace, with_shadow: bool = True) -> Config:
     return config
 
 
-def _print_result(result) -> None:
+def _print_result(result, out_dir) -> None:
     for w in result.warnings:
         print(f"shadowpair: warning: {w}", file=sys.stderr)
-    t = result.report["timings_s"]
-    print(f"wrote {', '.join(sorted(p.name for p in result.out_dir.iterdir() if not p.name.startswith('.')))} to {result.out_dir}")
+    t = result.report.timings_s
+    print(f"wrote {', '.join(sorted(result.files()))} to {out_dir}")
     # the run's own wall time: the stages that run beside the others overlap them
-    print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (run {result.report['total_s']:.2f} s)")
+    print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (run {result.report.total_s:.2f} s)")
 
 
-def _automatic_run(image_a, image_b, out, config: Config):
-    """``run_auto``'s result, or None after printing its failure as one line (the diagnostics
-    stay in ``out``)."""
-    from .auto import AutoFailure, run_auto
+def _run(args: argparse.Namespace, image_a, image_b, points, config: Config, intrinsics=None):
+    """:func:`pipeline.api.run_and_save` into ``args.out``: its result, or None after printing a
+    failed detection as one line (its diagnostics are saved in ``args.out``)."""
+    from .api import DetectionFailed, run_and_save
 
     try:
-        return run_auto(image_a, image_b, out, config)
-    except AutoFailure as exc:
-        print(f"shadowpair: error: {exc} (diagnostics in {out}/report.json and overlay_a/b.png)", file=sys.stderr)
+        return run_and_save(image_a, image_b, args.out, points, config, intrinsics, overwrite=args.overwrite,
+                            protect=(args.config,) if args.config else ())
+    except DetectionFailed as exc:
+        print(f"shadowpair: error: {exc} (diagnostics in {args.out}/report.json and overlay_a/b.png)", file=sys.stderr)
         return None
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .run import import_for, run_with_points
+    from .run import import_for
 
     config = _config(args)
     import_for(config)
-    if args.points is None:
-        result = _automatic_run(args.image_a, args.image_b, args.out, config)
-        if result is None:
-            return EXIT_DETECTION_FAILED
-        _print_result(result)
-        return 0
-    _print_result(run_with_points(args.image_a, args.image_b, args.points, args.out, config))
+    result = _run(args, args.image_a, args.image_b, args.points, config)
+    if result is None:
+        return EXIT_DETECTION_FAILED
+    _print_result(result, args.out)
     return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The main job on a bundled scene: the automatic run (``--points``: the scene's known
     correspondences), then its scores against the rendered truth."""
-    from .run import import_for, run_with_points
+    from .run import import_for
     from .scenes import DEFAULT_SCENE
 
     config = _config(args)
     import_for(config)
     scene = _load_scene(args.scene or DEFAULT_SCENE)
     print(f"demo: scene '{scene.name}' ({scene.path}), {'known points' if args.points else 'everything detected'}")
-    if args.points:
-        # The bundled scene knows its cameras: their intrinsics let the run estimate the
-        # height ratio, as a user's calibrated cameras would.
-        intrinsics = {v: scene.cameras[v].K for v in "ab"} if scene.cameras else None
-        result = run_with_points(scene.image_a_path, scene.image_b_path, scene.points_path, args.out, config,
-                                 intrinsics)
-    else:
-        result = _automatic_run(scene.image_a_path, scene.image_b_path, args.out, config)
-        if result is None:
-            return EXIT_DETECTION_FAILED
-    _print_result(result)
+    # The bundled scene knows its cameras: with known points, their intrinsics let the run
+    # estimate the height ratio, as a user's calibrated cameras would.
+    intrinsics = {v: scene.cameras[v].K for v in "ab"} if args.points and scene.cameras else None
+    result = _run(args, scene.image_a_path, scene.image_b_path, scene.points_path if args.points else None, config,
+                  intrinsics)
+    if result is None:
+        return EXIT_DETECTION_FAILED
+    _print_result(result, args.out)
     from .evaluate import evaluate_run, format_table
 
-    print(format_table(evaluate_run(result.out_dir, scene)))
+    print(format_table(evaluate_run(args.out, scene)))
     return 0
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
     from .batch import run_batch
 
-    summary, rows = run_batch(args.folder, args.out, _config(args), args.workers, detect=args.detect)
+    summary, rows = run_batch(args.folder, args.out, _config(args), args.workers, detect=args.detect,
+                              overwrite=args.overwrite, protect=(args.config,) if args.config else ())
     failed = [r for r in rows if r["status"] != "ok"]
     print(f"{len(rows) - len(failed)} of {len(rows)} pairs ok; summary in {summary}")
     for r in failed:
@@ -305,7 +313,8 @@ def _load_scene(name: str):
         raise CliError(str(exc)) from None
 
 
-COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "bench": _cmd_bench, "stability": _cmd_stability, "config": _cmd_config, "evaluate": _cmd_evaluate}
+COMMANDS = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "bench": _cmd_bench, "stability": _cmd_stability,
+            "config": _cmd_config, "evaluate": _cmd_evaluate}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -327,7 +336,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # a bug: still one line, with a way to see more
         if os.environ.get("SHADOWPAIR_DEBUG"):
             raise
-        print(f"shadowpair: internal error: {type(exc).__name__}: {exc} (set SHADOWPAIR_DEBUG=1 for a traceback)", file=sys.stderr)
+        print(f"shadowpair: internal error: {type(exc).__name__}: {exc} (set SHADOWPAIR_DEBUG=1 for a traceback)",
+              file=sys.stderr)
         return EXIT_INTERNAL
 
 

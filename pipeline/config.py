@@ -1,9 +1,13 @@
 """Run configuration: named frozen presets, strict overrides, and a TOML round trip.
 
-A config is a tree of frozen dataclasses. Presets are selected by name, then
-overridden from a TOML file and from ``--set section.key=value``. An unknown key or
-a bad value is an error that names the valid choices; nothing is silently dropped.
-Every run writes its resolved config as TOML, and that file reproduces the run.
+A config is a tree of frozen dataclasses. The automatic run's detector options are
+nested in it as the detectors define them (:mod:`detectors.options`), so their defaults
+live in one place and each step passes its group straight to its detector. Presets
+are overrides on the default tree, selected by name, then overridden from a TOML
+file and from ``--set section.key=value`` (``--set detect.features.max_keypoints=3000``).
+An unknown key or a bad value is an error that names the valid choices; nothing is
+silently dropped. Every run writes its resolved config as TOML, and that file
+reproduces the run.
 """
 
 from __future__ import annotations
@@ -15,6 +19,10 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from detectors.checks import Domain, OptionError, check, integer, number, one_of
+from detectors.epipole import ParallaxOptions
+from detectors.options import EpipoleOptions, FaceOptions, FeatureOptions, MultiPlaneOptions, RegionOptions
+
 __all__ = [
     "ConfigError",
     "ShadowConfig",
@@ -22,6 +30,7 @@ __all__ = [
     "DetectConfig",
     "Config",
     "PRESETS",
+    "PRESET_OVERRIDES",
     "preset",
     "apply_overrides",
     "parse_assignments",
@@ -68,11 +77,8 @@ class ShadowConfig:
     stability_draws: int = 8
 
     def __post_init__(self) -> None:
-        _choice("shadow.method", self.method, METHODS)
-        _in_range("shadow.stability_draws", self.stability_draws, 0, 1000)
-        _in_range("shadow.lights", self.lights, 1, 100_000)
-        _in_range("shadow.strength", self.strength, 0.0, 1.0)
-        _in_range("shadow.height_ratio", self.height_ratio, 0.0, 1e6)
+        check(self, method=one_of(METHODS), stability_draws=integer(0, 1000), lights=integer(1, 100_000),
+              strength=number(0.0, 1.0), height_ratio=number(0.0, 1e6))
         lo, hi = self.light_range
         if not (-1e3 <= lo <= 1e3 and -1e3 <= hi <= 1e3 and hi >= lo):
             raise ConfigError(f"shadow.light_range must be two numbers mu0 <= mu1, got {list(self.light_range)}")
@@ -100,45 +106,30 @@ class RefineConfig:
     loss: str = "huber"
 
     def __post_init__(self) -> None:
-        _in_range("refine.sigma_px", self.sigma_px, 1e-3, 100.0)
-        _in_range("refine.max_iter", self.max_iter, 1, 10_000)
-        _choice("refine.loss", self.loss, LOSSES)
+        check(self, sigma_px=number(1e-3, 100.0), max_iter=integer(1, 10_000), loss=one_of(LOSSES))
 
 
 FEATURES = ("opencv_sift", "opencv_orb", "kornia_dog", "kornia_harris", "skimage_orb", "skimage_sift")
+_SIDE, _NEVER = integer(64, 100_000), integer(0, 0)
+MAX_SIDE = Domain(lambda v: _NEVER.accepts(v) or _SIDE.accepts(v), f"0 (never downscale) or {_SIDE.expected}")
 
 
 @dataclass(frozen=True)
 class DetectConfig:
     """Automatic detection (``shadowpair run`` without ``--points``).
 
+    The fields are the run's own; the groups are the detectors' options
+    (:mod:`detectors.options`), whose defaults are the run's.
+
     Attributes:
-        features: keypoint backend (``detectors.registry.FEATURE_BACKENDS``).
-        max_keypoints: keypoints per image at most.
-        contrast_threshold: SIFT-style contrast threshold (lower finds more on plain floors).
-            0.01, not OpenCV's 0.04: Middlebury's concrete floor needs it to give a plane,
-            and the bundled scenes score the same (BENCHMARKS.md §7b, §7d).
+        feature_backend: keypoint backend (``detectors.registry.FEATURE_BACKENDS``).
         max_side: images whose longer side exceeds this are downscaled for detection
             (the shadow is still computed at full size); 0 never downscales.
         markers: use ArUco/AprilTag markers when present.
-        min_plane_inliers: a plane needs at least this many matches; a plane of two or more
-            markers seen in both views needs none (its corners fix it), one of a single marker does.
-        max_planes: planes at most, marker planes included (those of the most markers first).
-        epipole_min_inliers: off-plane descriptor matches that must agree on the epipole when
-            it comes from them (the last resort; the face corners' epipole needs four
-            agreeing corners, and a second plane's homology none).
-        polygon_tol_px: silhouette polygons fit the mask boundary to this (detection pixels).
-        base_px: a matched vertex with less plane parallax than this is a base point.
-        grabcut_scale: the object step's graph cut runs on images resized by this, in
-            (0, 1], and the outline is then recut at full resolution in a band. 0.5 makes
-            the object step 2-3x faster for about 0.01 less mask IoU, but the face
-            corners are sensitive to it (BENCHMARKS.md §7b), so every preset keeps 1.
-        grabcut_model_scale: at ``grabcut_scale`` 1, the cut's colour models are learned
-            on the whole images resized by this, in (0, 1], and the cut itself runs at
-            full resolution in the objects' window (BENCHMARKS.md §7e).
-        bg_margin_px: plane-confirmed pixels within this of an object's seeds are left to
-            the graph cut instead of being certain background (an object's foot has too
-            little parallax for the warp to tell it from the plane).
+        polygon_tol_px: silhouette polygons fit the mask boundary to this (detection
+            pixels); the faces' outlines have their own, ``faces.polygon_tol_px``.
+        base_px: a silhouette vertex or face corner with less plane parallax than this
+            is a base point (detection pixels); ``faces.base_px`` is the face pairing's own.
         layer_outline_px: an object found as a layer (a solid of no flat faces) is modelled
             by its outline simplified to this (detection px): fewer vertices are faster,
             more follow the silhouette (BENCHMARKS.md §7d charts the trade).
@@ -148,42 +139,39 @@ class DetectConfig:
         corner_snap_px: a face corner within this of a silhouette polygon vertex takes
             the vertex's place (detection px); 0 leaves the face corners where they are.
             BENCHMARKS.md §7b has the sweep behind both defaults.
+        features: keypoint detection, for the planes and for the off-plane epipole.
+        planes: the planes. ``max_planes`` counts the marker planes too (those of the
+            most markers first); a plane needs ``homography.min_inliers`` matches, except
+            a plane of two or more markers seen in both views (its corners fix it).
+        regions: the plane regions and the objects' silhouettes (the graph cut).
+        faces: the objects' flat faces, their corners' pairings and epipole.
+        epipole: the epipole from off-plane descriptor matches, the last resort; its
+            ``min_inliers`` matches must agree (the face corners' epipole needs
+            ``faces.min_support`` corners, a second plane's homology none).
+        parallax: the epipole from the plane parallax of all the planes' matches, ghosts of
+            repeated texture left out (``detectors.epipole``): the source after all the
+            others, and an independent check of theirs in the report.
     """
 
-    features: str = "opencv_sift"
-    max_keypoints: int = 4000
-    contrast_threshold: float = 0.01
+    feature_backend: str = "opencv_sift"
     max_side: int = 1600
     markers: bool = True
-    min_plane_inliers: int = 30
-    max_planes: int = 3
-    epipole_min_inliers: int = 8
     polygon_tol_px: float = 1.5
     base_px: float = 2.0
-    grabcut_scale: float = 1.0
-    grabcut_model_scale: float = 0.35
-    bg_margin_px: int = 0
     layer_outline_px: float = 3.0
     foot_band_px: int = 4
     corner_snap_px: float = 5.0
+    features: FeatureOptions = field(default_factory=FeatureOptions)
+    planes: MultiPlaneOptions = field(default_factory=MultiPlaneOptions)
+    regions: RegionOptions = field(default_factory=RegionOptions)
+    faces: FaceOptions = field(default_factory=FaceOptions)
+    epipole: EpipoleOptions = field(default_factory=EpipoleOptions)
+    parallax: ParallaxOptions = field(default_factory=ParallaxOptions)
 
     def __post_init__(self) -> None:
-        _choice("detect.features", self.features, FEATURES)
-        _in_range("detect.max_keypoints", self.max_keypoints, 50, 100_000)
-        _in_range("detect.contrast_threshold", self.contrast_threshold, 1e-4, 0.5)
-        if self.max_side != 0:
-            _in_range("detect.max_side", self.max_side, 64, 100_000)
-        _in_range("detect.min_plane_inliers", self.min_plane_inliers, 4, 100_000)
-        _in_range("detect.max_planes", self.max_planes, 1, 8)
-        _in_range("detect.epipole_min_inliers", self.epipole_min_inliers, 2, 10_000)
-        _in_range("detect.polygon_tol_px", self.polygon_tol_px, 0.1, 20.0)
-        _in_range("detect.base_px", self.base_px, 0.1, 50.0)
-        _in_range("detect.grabcut_scale", self.grabcut_scale, 0.1, 1.0)
-        _in_range("detect.grabcut_model_scale", self.grabcut_model_scale, 0.1, 1.0)
-        _in_range("detect.bg_margin_px", self.bg_margin_px, 0, 100)
-        _in_range("detect.layer_outline_px", self.layer_outline_px, 0.5, 50.0)
-        _in_range("detect.foot_band_px", self.foot_band_px, 0, 50)
-        _in_range("detect.corner_snap_px", self.corner_snap_px, 0.0, 20.0)
+        check(self, feature_backend=one_of(FEATURES), max_side=MAX_SIDE, polygon_tol_px=number(0.1, 20.0),
+              base_px=number(0.1, 50.0), layer_outline_px=number(0.5, 50.0), foot_band_px=integer(0, 50),
+              corner_snap_px=number(0.0, 20.0))
 
 
 @dataclass(frozen=True)
@@ -194,44 +182,6 @@ class Config:
     shadow: ShadowConfig = field(default_factory=ShadowConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
-
-
-def _choice(key: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ConfigError(f"{key} = {value!r} is not valid: expected one of {', '.join(choices)}")
-
-
-def _in_range(key: str, value: float, lo: float, hi: float) -> None:
-    if not lo <= value <= hi:
-        raise ConfigError(f"{key} = {value!r} is out of range: expected {lo} to {hi}")
-
-
-PRESETS: dict[str, Config] = {
-    # Exact visibility is both the fastest and the exact choice (BENCHMARKS.md §4), so
-    # every preset uses it. "fast" skips the refinement (about 17 ms per pair on the
-    # bundled scenes, at the cost of the accuracy it buys on noisy points, §6) and
-    # detects on images of at most 1000 px, with the same 4000 keypoints (with 2000 the
-    # ground of room_corner loses its plane and the shadow goes wrong, §4b; the object step's graph cut
-    # at half resolution would save another 1-2 s per pair, but box_markers A falls
-    # 0.96 -> 0.88 IoU and hard B 0.94 -> 0.80, §7b, so it stays at full resolution);
-    # "accurate" allows 200
-    # refinement iterations and detects at up to 2400 px, with the same 4000 keypoints: with
-    # 6000 or 8000 the bundled 640x480 scenes gain nothing overall and slab misses its targets (B: IoU
-    # 0.874, MAE 0.108; BENCHMARKS.md §7e, session 12). The stability check (§8) costs 0.1-0.2 s
-    # per run; "fast" redraws 4 times instead of 8.
-    "fast": Config(preset="fast", refine=RefineConfig(enabled=False), shadow=ShadowConfig(stability_draws=4),
-                   detect=DetectConfig(max_side=1000)),
-    "balanced": Config(preset="balanced"),
-    "accurate": Config(preset="accurate", refine=RefineConfig(max_iter=200),
-                       detect=DetectConfig(max_side=2400)),
-}
-
-
-def preset(name: str) -> Config:
-    """The named preset."""
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset '{name}': expected one of {', '.join(PRESETS)}")
-    return PRESETS[name]
 
 
 def _field_types(cls: type) -> dict[str, Any]:
@@ -282,6 +232,12 @@ def _coerce(key: str, value: Any, typ: Any) -> Any:
     raise ConfigError(f"{key}: unsupported field type {typ}")
 
 
+def _bad_value(key: str, exc: OptionError) -> ConfigError:
+    """The one-line error of a value outside its field's domain, named by its full key."""
+    problem = "is not valid" if exc.domain.kind == "choice" else "is out of range"
+    return ConfigError(f"{key} = {exc.value!r} {problem}: expected {exc.domain.expected}")
+
+
 def apply_overrides(config: Any, overrides: dict[str, Any], prefix: str = "") -> Any:
     """A copy of ``config`` with nested ``overrides`` applied; unknown keys are errors."""
     types_ = _field_types(type(config))
@@ -302,8 +258,34 @@ def apply_overrides(config: Any, overrides: dict[str, Any], prefix: str = "") ->
         return replace(config, **changes)
     except ConfigError:
         raise
+    except OptionError as exc:
+        raise _bad_value(f"{prefix}{exc.name}", exc) from None
     except (TypeError, ValueError) as exc:
-        raise ConfigError(str(exc)) from None
+        raise ConfigError(f"{prefix.rstrip('.') or 'config'}: {exc}") from None
+
+
+# Exact visibility is both the fastest and the exact choice (BENCHMARKS.md §4), so every
+# preset uses it. "fast" skips the refinement (and the accuracy it buys on noisy points,
+# §6; room_corner then misses its target, §7e), redraws the stability check 4 times
+# instead of 8, and detects on images of at most 1000 px; "accurate" allows 200
+# refinement iterations and detects at up to 2400 px. Every preset keeps 4000 keypoints:
+# with 3000 room_corner loses its ground plane (§7e), and with 6000 or 8000 slab misses
+# its targets. Every preset keeps the object step's graph cut at full resolution: at half
+# resolution it is no faster and slab misses its targets (§7e).
+PRESET_OVERRIDES: dict[str, dict[str, Any]] = {
+    "fast": {"refine": {"enabled": False}, "shadow": {"stability_draws": 4}, "detect": {"max_side": 1000}},
+    "balanced": {},
+    "accurate": {"refine": {"max_iter": 200}, "detect": {"max_side": 2400}},
+}
+PRESETS: dict[str, Config] = {name: apply_overrides(Config(preset=name), overrides)
+                              for name, overrides in PRESET_OVERRIDES.items()}
+
+
+def preset(name: str) -> Config:
+    """The named preset."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}': expected one of {', '.join(PRESETS)}")
+    return PRESETS[name]
 
 
 def parse_assignments(items: list[str]) -> dict[str, Any]:
@@ -378,11 +360,17 @@ def _toml_value(value: Any) -> str:
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
+def _toml_table(table: dict[str, Any], path: str = "") -> list[str]:
+    """The lines of one table: its ``[path]`` header and values, then each of its subtables."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in table.items() if not isinstance(v, dict)]
+    if path:
+        lines = ["", f"[{path}]"] + lines
+    for key, value in table.items():
+        if isinstance(value, dict):
+            lines += _toml_table(value, f"{path}.{key}" if path else key)
+    return lines
+
+
 def to_toml(config: Any) -> str:
     """The config as TOML that :func:`resolve` reads back to an equal config."""
-    data = to_dict(config)
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, table in data.items():
-        if isinstance(table, dict):
-            lines += ["", f"[{section}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
+    return "\n".join(_toml_table(to_dict(config))) + "\n"

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-
 from .imageio import to_dtype
 from .points_io import InputError
 
@@ -32,6 +31,7 @@ class Detection:
     planes: list = field(default_factory=list)
     markers: dict = field(default_factory=dict)
     inliers: list = field(default_factory=list)       # per plane (x_a, x_b)
+    matches: object = None                             # the planes' putative matches (detectors.types.Matches)
     labels: tuple | None = None                        # object labels (A, B)
     plane_labels: tuple | None = None                  # best-explaining plane per pixel (A, B)
     confirmed_labels: tuple | None = None              # the same where a plane confirms the pixel, else -1

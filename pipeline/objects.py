@@ -9,22 +9,40 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 
 import cv2
 import numpy as np
 
 from detectors.corners import fit_polygon, outline_distance
-from detectors.features import FeatureOptions
+from detectors.epipole import (
+    ParallaxEpipole,
+    ParallaxOptions,
+    direction_angle_deg,
+    epipole_from_parallax,
+    epipole_from_plane_pose,
+    ghost_matches,
+    square_normal,
+)
+from detectors.faces import (
+    FaceOptions,
+    Pairing,
+    epipole_from_faces,
+    face_pairings,
+    face_polygons,
+    merge_corners,
+    pairings_for_epipole,
+)
 from detectors.parallel import per_view
+from detectors.regions import PlaneEvidence, object_masks, plane_around, recut_outline
 from detectors.registry import detect_and_match
-from detectors.regions import PlaneEvidence, RegionOptions, object_masks, plane_around, recut_outline
-from detectors.robust import EpipoleOptions, fit_epipole_robust, homology_invariant, is_second_plane
-from detectors.faces import FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons, merge_corners, pairings_for_epipole
-from detectors.silhouettes import (fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer,
-                                   triangulate_polygon)
+from detectors.robust import fit_epipole_robust, homology_invariant, is_second_plane
+from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer, triangulate_polygon
 from detectors.types import Polygon
 from shadow.epipolar import parallax_px
 from shadow.failure import Failed
+from shadow.homography import focal_from_squares
+from shadow.projective import apply_homography
 from shadow.scene import SceneObject
 
 from .config import Config
@@ -32,6 +50,7 @@ from .detection import AutoFailure, Detection
 from .planes import FoundPlane
 
 __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette", "face_pairs", "find_epipole",
+           "parallax_epipole", "marker_pose_epipole",
            "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
            "recut_and_fit", "silhouette_polygon"]
 
@@ -44,10 +63,7 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: De
         AutoFailure: no object is found, or none is seen in both views.
     """
     Hs = [p.H_ab for p in planes]
-    cfg = config.detect
-    options = RegionOptions(grabcut_scale=cfg.grabcut_scale, grabcut_model_scale=cfg.grabcut_model_scale,
-                            bg_margin_px=cfg.bg_margin_px)
-    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, options, [p.H_ab for p in layers])
+    la, lb, ev_a, ev_b = object_masks(img_a, img_b, Hs, config.detect.regions, [p.H_ab for p in layers])
     det.labels = (la, lb)
     det.undecided = tuple(~ev.confirmed & ~ev.unexplained & (lab == 0) for ev, lab in ((ev_a, la), (ev_b, lb)))
     det.plane_labels = (ev_a.label, ev_b.label)
@@ -67,7 +83,7 @@ def base_plane(labels_a: np.ndarray, evidence: PlaneEvidence, n_planes: int) -> 
 def object_regions(labels_a: np.ndarray, labels_b: np.ndarray, pairs: list[tuple[int, int]]) -> list[tuple]:
     """Per paired object, its silhouettes in A and B, each filled to its convex hull.
 
-    The shadow core models an object by the convex hull of its vertices (DESIGN §6),
+    The shadow core models an object by the convex hull of its vertices (docs/geometry.md §6),
     and a silhouette's concave notches are segmentation errors far more often than shape.
     """
     return [(fill_convex(labels_a == ia), fill_convex(labels_b == ib)) for ia, ib in pairs]
@@ -85,7 +101,7 @@ def is_solid_silhouette(masks: tuple, hulls: tuple, det: Detection, k: int) -> b
     A region that fills less is floor taken with an object, or objects merged into one;
     the photos cannot say which. Its hull would make floor an object, so it is not
     modelled. Its faces still vote on the epipole, so that merged objects still stop
-    the run there as before (BENCHMARKS.md §7c measures both cases).
+    the run there (BENCHMARKS.md §7c measures both cases).
     """
     fill = [m.sum() / max(h.sum(), 1) for m, h in zip(masks, hulls)]
     if min(fill) >= MIN_HULL_FILL:
@@ -97,17 +113,19 @@ def is_solid_silhouette(masks: tuple, hulls: tuple, det: Detection, k: int) -> b
 
 
 def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detection,
-               skip: tuple[bool, ...] = ()) -> list[Pairing]:
-    """The flat faces of every object in both views, and their corner matchings (``detectors.faces``);
-    each matching's ``group`` is its object's index. Objects flagged in ``skip`` (layer objects,
-    modelled by :func:`object_from_layer`) are not searched for faces."""
+               skip: tuple[bool, ...] = (), options: FaceOptions = FaceOptions()) -> list[Pairing]:
+    """The flat faces of every object in both views, and their corner matchings (``detectors.faces``
+    with ``options``, the run's ``detect.faces``); each matching's ``group`` is its object's index.
+    Objects flagged in ``skip`` (layer objects, modelled by :func:`object_from_layer`) are not
+    searched for faces."""
     pairings: list[Pairing] = []
     for k, (ma, mb) in enumerate(regions):
         if k < len(skip) and skip[k]:
             det.objects.append({"id": f"object{k}", "faces": [0, 0], "face_pairs": 0})
             continue
-        fa, fb = per_view(face_polygons, (img_a, ma), (img_b, mb))
-        found = face_pairings(fa, fb, H_ab, face_offset=pairings[-1].face + 1 if pairings else 0, group=k)
+        fa, fb = per_view(face_polygons, (img_a, ma, options), (img_b, mb, options))
+        found = face_pairings(fa, fb, H_ab, face_offset=pairings[-1].face + 1 if pairings else 0, group=k,
+                              options=options)
         det.objects.append({"id": f"object{k}", "faces": [len(fa), len(fb)], "face_pairs": len({p.face for p in found}),
                             "_faces_a": [f.polygon for f in fa], "_faces_b": [f.polygon for f in fb]})
         pairings += found
@@ -118,7 +136,143 @@ def face_pairs(img_a, img_b, regions: list[tuple], H_ab: np.ndarray, det: Detect
 def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, regions: list[tuple],
                  pairings: list[Pairing], config: Config, det: Detection) -> np.ndarray:
     """The epipole ``e_b``: a second plane's homology with the base plane, else the objects' face
-    corners, else off-plane descriptor matches.
+    corners, else off-plane descriptor matches on the objects, else the plane parallax of all
+    the planes' matches (:func:`parallax_epipole`, options ``detect.parallax``).
+
+    The parallax fit, whose uncertainty is measured, also checks the epipole of the
+    objects: where they disagree by more than ``check_sigmas`` of its uncertainties (and
+    ``check_floor_deg``), the parallax fit's is used (``prefer_when_disagreeing``), with a
+    warning. The plane's pose from the marker squares (:func:`marker_pose_epipole`) is a
+    check only. The report's ``detection.epipole`` has both checks (``parallax``,
+    ``plane_pose``): their fits, uncertainties and angles to the epipole used at the image
+    centre, or why they failed.
+
+    Raises:
+        AutoFailure: none gives a reliable epipole.
+    """
+    options = config.detect.parallax
+    plane = planes[base]
+    h, w = img_b.shape[:2]
+    centre = np.array([(w - 1) / 2, (h - 1) / 2])
+    if not options.enabled:
+        return _epipole_of_the_objects(img_a, img_b, planes, base, labels, regions, pairings, config, det)
+    par = parallax_epipole(img_a, img_b, plane, det, options)
+    pose = marker_pose_epipole(img_a.shape, img_b.shape, plane, det)
+    try:
+        e_b = _epipole_of_the_objects(img_a, img_b, planes, base, labels, regions, pairings, config, det)
+    except AutoFailure as exc:
+        if isinstance(par, Failed):
+            raise AutoFailure(f"{exc}; plane parallax of all matches: {par.reason}") from None
+        e_b = par.e_b
+        det.epipole = {"source": par.source}
+        det.warnings.append(f"epipole: {str(exc).removeprefix('unreliable epipole: ')}; the {par.source} used")
+    if not isinstance(par, Failed) and det.epipole["source"] != par.source:
+        angle = direction_angle_deg(par.e_b, e_b, centre)
+        if angle > max(options.check_sigmas * par.uncertainty_deg, options.check_floor_deg):
+            used = options.prefer_when_disagreeing
+            det.warnings.append(f"epipole: the one from the {det.epipole['source']} is {angle:.1f} degrees away from "
+                                f"the one from the {par.source} (uncertainty {par.uncertainty_deg:.1f} degrees); the "
+                                f"{'latter' if used else 'former'} used")
+            if used:
+                det.epipole = {"source": par.source, "overruled": det.epipole}
+                e_b = par.e_b
+    det.epipole["parallax"] = _parallax_report(par, e_b, centre)
+    det.epipole["plane_pose"] = {"failed": pose.reason} if isinstance(pose, Failed) else pose[1]
+    if not isinstance(pose, Failed):
+        det.epipole["plane_pose"]["angle_deg"] = round(direction_angle_deg(pose[0], e_b, centre), 3)
+        if not isinstance(par, Failed):
+            det.epipole["plane_pose"]["parallax_angle_deg"] = round(direction_angle_deg(pose[0], par.e_b, centre), 3)
+        angle, unc = det.epipole["plane_pose"]["angle_deg"], det.epipole["plane_pose"]["uncertainty_deg"]
+        if angle > max(options.check_sigmas * unc, options.check_floor_deg):
+            det.warnings.append(f"epipole: the one from the marker squares' plane pose is {angle:.1f} degrees away "
+                                f"from the one used (uncertainty {unc:.1f} degrees); one of them is wrong")
+    return e_b
+
+
+def _parallax_report(par, e_b: np.ndarray, centre: np.ndarray) -> dict:
+    if isinstance(par, Failed):
+        return {"failed": par.reason}
+    return {"inliers": int(par.inliers.sum()), "used": par.used, "residual_px": round(par.residual_px, 3),
+            "uncertainty_deg": round(par.uncertainty_deg, 3), "log10_nfa": round(par.log_nfa, 1),
+            "angle_deg": round(direction_angle_deg(par.e_b, e_b, centre), 3)}
+
+
+def parallax_epipole(img_a, img_b, plane: FoundPlane, det: Detection,
+                     options: ParallaxOptions = ParallaxOptions()) -> ParallaxEpipole | Failed:
+    """The epipole from the plane parallax of all the planes' putative matches (``det.matches``):
+    those the plane explains (on it, or ghosts of repeated texture) left out
+    (:func:`detectors.epipole.ghost_matches`), the rest fitted robustly
+    (:func:`detectors.epipole.epipole_from_parallax`), its uncertainty with the plane's points'."""
+    m = det.matches
+    if m is None or not len(m):
+        return Failed("no putative matches")
+    ghosts = ghost_matches(img_a, img_b, plane.H_ab, m.xy_a, m.xy_b, options)
+    h, w = img_b.shape[:2]
+    fit = epipole_from_parallax(m.xy_a[~ghosts], m.xy_b[~ghosts], plane.H_ab, options,
+                                centre=np.array([(w - 1) / 2, (h - 1) / 2]), plane_points=(plane.x_a, plane.x_b))
+    det.counts["parallax_candidates"] = int((~ghosts).sum())
+    if isinstance(fit, Failed):
+        return Failed(f"{int(ghosts.sum())} of {len(m)} matches are on the plane or ghosts of its texture, "
+                      f"{int((~ghosts).sum())} left: {fit.reason}")
+    return fit
+
+
+# the plausibility of a view's focal length from its squares (as pipeline.auto.marker_intrinsics)
+_FOCAL_RANGE = (0.2, 10.0)
+_MAX_FOCAL_SPREAD = 0.35
+# a marker square is on the base plane when the plane maps its corners in A to within this of
+# a square's corners in B (detection px)
+_SQUARE_ON_PLANE_PX = 3.0
+
+
+def marker_pose_epipole(shape_a: tuple, shape_b: tuple, plane: FoundPlane,
+                        det: Detection) -> tuple[np.ndarray, dict] | Failed:
+    """``(e_b, report)``: the epipole from the base plane's pose, when both views' marker squares
+    give their focal lengths (principal point at the image centre, square pixels): the
+    calibrated homography decomposed (:func:`detectors.epipole.epipole_from_plane_pose`), its
+    twofold ambiguity resolved by the plane's normal from the squares on the base plane in A.
+    The uncertainty is the largest change of direction at the image centre when each focal
+    length moves by half its squares' spread."""
+    sq_a, sq_b = det.squares
+    if not len(sq_a) or not len(sq_b):
+        return Failed(f"{len(sq_a)} marker squares in A, {len(sq_b)} in B; needs both")
+    fs = []
+    for view, sq, shape in (("A", sq_a, shape_a), ("B", sq_b, shape_b)):
+        h, w = shape[:2]
+        f, spread = focal_from_squares(sq, np.array([(w - 1) / 2, (h - 1) / 2]))
+        if not (_FOCAL_RANGE[0] * max(h, w) <= f <= _FOCAL_RANGE[1] * max(h, w)) or not spread <= _MAX_FOCAL_SPREAD:
+            return Failed(f"the squares in {view} give a focal length of {f:.0f} px (spread {spread:.0%}), not usable")
+        fs.append((f, spread, np.array([(w - 1) / 2, (h - 1) / 2])))
+    on = [q for q in sq_a
+          if np.min(np.linalg.norm(apply_homography(plane.H_ab, q)[None] - sq_b, axis=2).max(axis=1)) < _SQUARE_ON_PLANE_PX]
+
+    def estimate(fa: float, fb: float) -> np.ndarray | None:
+        Ka, Kb = (np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]]) for f, c in ((fa, fs[0][2]), (fb, fs[1][2])))
+        normals = [n for n in (square_normal(q, Ka) for q in on) if n is not None]
+        normal = np.mean([n * np.sign(n @ normals[0]) for n in normals], axis=0) if normals else None
+        sols = epipole_from_plane_pose(plane.H_ab, Ka, Kb, plane.x_a, plane.x_b, normal)
+        if isinstance(sols, Failed) or (normal is None and len(sols) > 1):
+            return None
+        return sols[0].e_b
+
+    e_b = estimate(fs[0][0], fs[1][0])
+    if e_b is None:
+        return Failed("the calibrated homography has no single decomposition with the plane in front of both "
+                      f"cameras ({len(on)} squares on the base plane to tell)")
+    h, w = shape_b[:2]
+    centre = np.array([(w - 1) / 2, (h - 1) / 2])
+    moved = [direction_angle_deg(e, e_b, centre)
+             for ka in (-0.5, 0.5) for kb in (-0.5, 0.5)
+             if (e := estimate(fs[0][0] * (1 + ka * fs[0][1]), fs[1][0] * (1 + kb * fs[1][1]))) is not None]
+    unc = max(moved, default=float("nan"))
+    return e_b, {"f_px": [round(fs[0][0], 1), round(fs[1][0], 1)], "squares_on_plane": len(on),
+                 "uncertainty_deg": round(unc, 3)}
+
+
+def _epipole_of_the_objects(img_a, img_b, planes: list[FoundPlane], base: int, labels: tuple, regions: list[tuple],
+                            pairings: list[Pairing], config: Config, det: Detection) -> np.ndarray:
+    """The epipole ``e_b`` from the objects: a second plane's homology with the base plane, else
+    the objects' face corners, else off-plane descriptor matches on the objects.
 
     Raises:
         AutoFailure: none gives a reliable epipole.
@@ -127,7 +281,7 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     for k, p in enumerate(planes):
         if k == base:
             continue
-        if is_second_plane(H0, p.H_ab):
+        if is_second_plane(H0, p.H_ab, config.detect.planes):
             mu, vertex, split = homology_invariant(H0, p.H_ab)
             e_b = H0 @ vertex
             det.epipole = {"source": f"homology of planes {planes[base].id} and {p.id}", "mu": mu, "split": split}
@@ -135,7 +289,7 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     la, lb = labels
     ys, xs = np.nonzero(lb > 0)
     hulls = [tuple(mask_hull(m) for m in r) for r in regions]
-    faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]), hulls=hulls)
+    faces = epipole_from_faces(H0, pairings, np.array([xs.mean(), ys.mean()]), config.detect.faces, hulls=hulls)
     unreliable = None
     if not isinstance(faces, Failed):
         det.epipole = {"source": "object face corners", "support": faces.support, "rival_support": faces.rival_support,
@@ -148,12 +302,9 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     face_reason = unreliable or faces.reason
     near_a = cv2.dilate((la > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
     near_b = cv2.dilate((lb > 0).astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
-    _, _, m = detect_and_match(img_a, img_b, config.detect.features,
-                               FeatureOptions(max_keypoints=config.detect.max_keypoints,
-                                              contrast_threshold=config.detect.contrast_threshold),
+    _, _, m = detect_and_match(img_a, img_b, config.detect.feature_backend, config.detect.features,
                                mask_a=near_a, mask_b=near_b)
-    need = config.detect.epipole_min_inliers
-    fit = fit_epipole_robust(H0, m.xy_a, m.xy_b, EpipoleOptions(min_inliers=need)) if len(m) else Failed("no matches")
+    fit = fit_epipole_robust(H0, m.xy_a, m.xy_b, config.detect.epipole) if len(m) else Failed("no matches")
     det.counts["object_matches"] = len(m)
     if isinstance(fit, Failed):
         if unreliable is not None:
@@ -237,7 +388,8 @@ def touches_plane(points: np.ndarray, mask: np.ndarray, labels: np.ndarray | Non
     for i, (x, y) in enumerate(np.rint(points)):
         if not (np.isfinite(x) and np.isfinite(y)):
             continue
-        x0, x1, y0, y1 = max(int(x) - radius, 0), min(int(x) + radius + 1, w), max(int(y) - radius, 0), min(int(y) + radius + 1, h)
+        x0, x1 = max(int(x) - radius, 0), min(int(x) + radius + 1, w)
+        y0, y1 = max(int(y) - radius, 0), min(int(y) + radius + 1, h)
         if x0 >= x1 or y0 >= y1:
             continue
         outside = ~mask[y0:y1, x0:x1]
@@ -291,7 +443,7 @@ def hidden_contacts(poly: np.ndarray, mask: np.ndarray, transferred: np.ndarray,
     it. The vertex must also have its plane beside it (:func:`touches_plane`, within
     :data:`HIDDEN_TOUCH_RADIUS_PX`). A vertex higher up maps to the plane point
     behind it, which lies further from the other view's epipole and so usually
-    outside that silhouette (BENCHMARKS.md §7b measures what this adds).
+    outside that silhouette (BENCHMARKS.md §7b, "The foot").
     """
     if labels is None or not len(poly):
         return np.zeros(len(poly), bool)
@@ -405,7 +557,8 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     # The epipole is fixed by now (by every object, or by a homology), so each object's
     # faces may miss it by more than the voting tolerance; the B corners then move onto
     # their epipolar lines, so that every vertex pair is consistent with e_b.
-    chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b, FaceOptions(tol_px=CORNER_TOL_PX))
+    chosen = pairings_for_epipole(H_ab, [p for p in pairings if p.group == k], e_b,
+                                  replace(config.detect.faces, tol_px=CORNER_TOL_PX))
     ca, cb = merge_corners(chosen)
     ba, bb, polys = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base, polys)
     if not any(isinstance(p, Failed) for p in polys):

@@ -9,16 +9,15 @@ layers (:func:`split_layers`), not planes.
 from __future__ import annotations
 
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from detectors.features import FeatureOptions
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.parallel import beside, per_view
-from detectors.registry import detect_and_match
 from detectors.regions import exposure_gains, saturated_fraction, with_gains
-from detectors.robust import HomographyOptions, MultiPlaneOptions, fit_planes, is_layer, is_second_plane
+from detectors.registry import detect_and_match
+from detectors.robust import MultiPlaneOptions, fit_planes, is_layer, is_second_plane
 from detectors.types import Matches
 from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
@@ -74,15 +73,16 @@ class FoundPlane:
         return float(np.median(transfer_error(self.H_ab, self.x_a, self.x_b)))
 
 
-def split_layers(planes: list[FoundPlane]) -> tuple[list[FoundPlane], list[FoundPlane]]:
+def split_layers(planes: list[FoundPlane],
+                 options: MultiPlaneOptions = MultiPlaneOptions()) -> tuple[list[FoundPlane], list[FoundPlane]]:
     """(planes, layers): the fits whose residuals are far wider than the tightest plane's are
-    object layers (:func:`detectors.robust.is_layer`); marker planes and the tightest fit are
-    always planes."""
+    object layers (:func:`detectors.robust.is_layer` with ``options``); marker planes and the
+    tightest fit are always planes."""
     if len(planes) < 2:
         return planes, []
     tight = min(p.residual_px for p in planes)
-    loose = [p.markers == 0 and is_layer(p.residual_px, tight) for p in planes]
-    return [p for p, l in zip(planes, loose) if not l], [p for p, l in zip(planes, loose) if l]
+    loose = [p.markers == 0 and is_layer(p.residual_px, tight, options) for p in planes]
+    return [p for p, is_loose in zip(planes, loose) if not is_loose], [p for p, is_loose in zip(planes, loose) if is_loose]
 
 
 def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: float) -> tuple[FoundPlane, np.ndarray] | None:
@@ -109,53 +109,52 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         AutoFailure: no plane has enough support.
     """
     cfg = config.detect
+    options, need = cfg.planes, cfg.planes.homography.min_inliers
     # the markers are found while SIFT runs: its serial parts leave a core idle
     with beside(_marker_planes, img_a, img_b, det) if cfg.markers else nullcontext() as markers:
-        _, _, matches = detect_and_match(img_a, img_b, cfg.features,
-                                         FeatureOptions(max_keypoints=cfg.max_keypoints, contrast_threshold=cfg.contrast_threshold))
+        _, _, matches = detect_and_match(img_a, img_b, cfg.feature_backend, cfg.features)
     groups = markers.result() if markers is not None else []
     det.counts["matches"] = len(matches)
+    det.matches = matches  # all of them, for the epipole from every match's parallax (pipeline.objects)
     claimed = np.zeros(len(matches), bool)
     planes = []
     if cfg.markers:
-        if len(groups) > cfg.max_planes:  # the planes of the most markers first, then in order
+        if len(groups) > options.max_planes:  # the planes of the most markers first, then in order
             groups = sorted(groups, key=lambda g: -len(g[1]))
         for name, ids, xa, xb in groups:
-            if len(planes) == cfg.max_planes:
-                det.warnings.append(f"plane of {name} left out: detect.max_planes is {cfg.max_planes}")
+            if len(planes) == options.max_planes:
+                det.warnings.append(f"plane of {name} left out: detect.planes.max_planes is {options.max_planes}")
                 continue
             found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
             if found is None:
                 continue
             p, near = found
             # one marker's four corners extrapolate poorly: it needs the matches to confirm it
-            if p.markers >= 2 or p.matches >= cfg.min_plane_inliers:
+            if p.markers >= 2 or p.matches >= need:
                 planes.append(p)
                 claimed |= near
             else:  # its matches stay free for the MAGSAC planes below
                 det.warnings.append(f"plane of {name} left out: one marker, confirmed by {p.matches} matches, "
-                                    f"needs {cfg.min_plane_inliers} (detect.min_plane_inliers)")
+                                    f"needs {need} (detect.planes.homography.min_inliers)")
     rest = np.flatnonzero(~claimed)
-    fit_reason = f"{len(rest)} matches left by the markers, a plane needs {cfg.min_plane_inliers}"
-    if len(planes) < cfg.max_planes and len(rest) >= cfg.min_plane_inliers:
-        options = MultiPlaneOptions(homography=HomographyOptions(min_inliers=cfg.min_plane_inliers),
-                                    max_planes=cfg.max_planes - len(planes))
-        fits = fit_planes(matches.subset(rest), options)
+    fit_reason = f"{len(rest)} matches left by the markers, a plane needs {need}"
+    if len(planes) < options.max_planes and len(rest) >= need:
+        fits = fit_planes(matches.subset(rest), replace(options, max_planes=options.max_planes - len(planes)))
         if not isinstance(fits, Failed):
             marker_planes = list(planes)  # fit_planes has vetted its own fits against each other
             tightest = min((p.residual_px for p in marker_planes), default=np.inf)
-            for k, fit in enumerate(fits):
+            for _k, fit in enumerate(fits):
                 idx = rest[fit.inliers]
-                layer = is_layer(fit.spread_px, min(tightest, fit.spread_px))  # no homology partner needed
+                layer = is_layer(fit.spread_px, min(tightest, fit.spread_px), options)  # no homology partner needed
                 if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
-                       or (not layer and not is_second_plane(p.H_ab, fit.H_ab)) for p in marker_planes):
+                       or (not layer and not is_second_plane(p.H_ab, fit.H_ab, options)) for p in marker_planes):
                     continue  # the same plane as a marker plane, or a repeated-texture copy of it
                 sel = idx[_spread(len(idx), PLANE_POINTS)]
                 planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),
                                          matches.xy_a[sel], matches.xy_b[sel], 0, len(idx)))
         else:
             fit_reason = fits.reason
-    planes, layers = split_layers(planes)
+    planes, layers = split_layers(planes, options)
     det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches, "residual_px": round(p.residual_px, 3)}
                   for p in planes]
     det.layers = [{"id": p.id, "matches": p.matches, "residual_px": round(p.residual_px, 3)} for p in layers]

@@ -14,13 +14,14 @@ Schema ``shadowpair.points/1`` (documented with an example in the README)::
      "intrinsics": {"a": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "b": ...}} # optional
 
 Every problem is reported as one :class:`InputError` line that names the place in
-the file and what was expected.
+the file and what was expected. :func:`points_document` writes the same schema.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ import numpy as np
 from shadow.homography import collinear_triples
 from shadow.scene import Correspondences, Plane, SceneObject
 
-__all__ = ["InputError", "PointsFile", "read_points", "parse_points", "SCHEMA"]
+__all__ = ["InputError", "PointsFile", "read_points", "parse_points", "points_document", "SCHEMA"]
 
 SCHEMA = "shadowpair.points/1"
 VIEWS = ("a", "b")
@@ -76,7 +77,9 @@ def _expect(cond: bool, where: str, what: str, got: Any) -> None:
 
 def _point(value: Any, where: str) -> tuple[float, float]:
     _expect(
-        isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value),
+        isinstance(value, list)
+        and len(value) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value),
         where,
         "[x, y] numbers",
         value,
@@ -126,7 +129,8 @@ def _parse_plane(data: Any, n: int) -> Plane:
         for view, p in (("a", pa), ("b", pb)):
             if triples := collinear_triples(p):
                 names = ", ".join(shared[i] for i in triples[0])
-                raise InputError(f"plane '{pid}': reference points {names} are collinear in view {view}; 4 points need no 3 on a line")
+                raise InputError(f"plane '{pid}': reference points {names} are collinear in view {view}; "
+                                 "4 points need no 3 on a line")
     regions = {v: None for v in VIEWS}
     if "region" in data:
         rv = _per_view(data["region"], f"{where}.region")
@@ -220,3 +224,40 @@ def _unshared_warnings(data: dict) -> list[str]:
         if a ^ b:
             out.append(f"plane '{plane['id']}': {len(a ^ b)} reference points are given in one view only and are not used")
     return out
+
+
+def points_document(corr: Correspondences, intrinsics: Mapping[str, np.ndarray] | None = None) -> dict:
+    """The ``--points`` JSON document of some correspondences (schema ``shadowpair.points/1``).
+
+    Args:
+        corr: the correspondences; points that are not finite (unseen in a view) are left out.
+        intrinsics: optional 3x3 ``K`` per view, keyed ``"a"`` and ``"b"`` (as
+            :attr:`PointsFile.intrinsics`), written as the ``intrinsics`` record.
+
+    :func:`parse_points` reads the document back to the same correspondences.
+    """
+
+    def pts(ids, xy):
+        return {i: [float(x), float(y)] for i, (x, y) in zip(ids, xy) if np.isfinite([x, y]).all()}
+
+    doc: dict[str, Any] = {"schema": SCHEMA, "planes": [], "objects": []}
+    for p in corr.planes:
+        plane = {"id": p.id, "points": {"a": pts(p.point_ids, p.points_a), "b": pts(p.point_ids, p.points_b)}}
+        if p.region_a is not None and p.region_b is not None:
+            plane["region"] = {"a": p.region_a.tolist(), "b": p.region_b.tolist()}
+        doc["planes"].append(plane)
+    for o in corr.objects:
+        record = {
+            "id": o.id,
+            "plane": corr.planes[o.plane].id,
+            "vertices": {"a": pts(o.vertex_ids, o.x_a), "b": pts(o.vertex_ids, o.x_b)},
+            "base": [v for v, b in zip(o.vertex_ids, o.base) if b],
+            "faces": [[o.vertex_ids[i] for i in f] for f in o.faces],
+        }
+        if o.on_plane is not None and (on := {v: corr.planes[k].id for v, k, b in zip(o.vertex_ids, o.on_plane, o.base)
+                                              if k >= 0 and not b}):
+            record["on_plane"] = on
+        doc["objects"].append(record)
+    if intrinsics is not None:
+        doc["intrinsics"] = {v: np.asarray(intrinsics[v], dtype=np.float64).tolist() for v in VIEWS}
+    return doc

@@ -1,47 +1,50 @@
-"""A run from known correspondences: the recipe, step by step.
+"""The shadow core's steps for a pair, shared by every run (``pipeline.api``):
 
-    images, points  ->  geometry of each view  ->  visibility of each view
-                    ->  shadowed photos  ->  outputs (written all at once)
+    correspondences -> solve_geometry (refinement, height ratio, both views)
+                    -> render_views (visibility) -> composite, beside check_stability
+                    -> report_dict
 """
 
 from __future__ import annotations
 
 import importlib
-import json
-import os
-import shutil
-import tempfile
 import time
+from collections.abc import Iterator
 from concurrent.futures import Future
 from contextlib import AbstractContextManager, contextmanager
-from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import TYPE_CHECKING, Iterator
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from detectors.parallel import beside, own_threads, per_view
+from detectors.parallel import beside
 from shadow.composite import darken
 from shadow.epipolar import fundamental_from_plane
 from shadow.failure import Failed
 from shadow.homography import fit_homography, height_ratio_from_intrinsics, transfer_error
 from shadow.render import ViewResult, view_visibility
-from shadow.scene import (Correspondences, GeometryError, ViewGeometry, base_point_warnings, check_plane_consistency,
-                          lift_objects, shrunk_noise_px, solve_view)
+from shadow.scene import (
+    Correspondences,
+    GeometryError,
+    ViewGeometry,
+    base_point_warnings,
+    check_plane_consistency,
+    lift_objects,
+    shrunk_noise_px,
+    solve_view,
+)
 from shadow.uncertainty import Spread, refined_noise_px, shadow_spread, spread_warnings
 
-from .config import Config, to_dict, to_toml
-from .imageio import read_image, to_dtype, write_image
-from .points_io import InputError, PointsFile, read_points
+from .config import Config, to_dict
+from .imageio import to_dtype
+from .points_io import PointsFile
 
 if TYPE_CHECKING:
     from shadow.refine import RefineResult
 
-__all__ = ["RunResult", "run_with_points", "import_for", "solve_pair", "solve_geometry", "render_views", "with_stability",
-           "with_spread", "check_stability", "stability_beside", "OUTPUT_FILES", "Timer", "composite", "report_dict",
-           "write_shadow_outputs", "staged_output"]
+__all__ = ["PairSolution", "Timer", "solve_pair", "solve_geometry", "render_views", "with_stability", "with_spread",
+           "check_stability", "stability_beside", "import_for", "composite", "report_dict", "check_points_in_images"]
 
-OUTPUT_FILES = ("visibility_a.npy", "visibility_b.npy", "shadowed_a.png", "shadowed_b.png", "report.json", "config.toml")
 
 
 class Timer:
@@ -82,15 +85,6 @@ class PairSolution:
     correspondences: Correspondences | None = None  # as used (refined when refinement is on)
     stability: Spread | None = None
     lifted: tuple[list, ...] = ()  # per view, the objects placed in its frame (shadow.scene.lift_objects)
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """What a run produced: the report (as written) and where."""
-
-    out_dir: Path
-    report: dict
-    warnings: tuple[str, ...] = field(default=())
 
 
 def _method(config: Config) -> str:
@@ -231,7 +225,8 @@ def stability_beside(solution: PairSolution, raw: Correspondences, config: Confi
 def _raw_base_point_warnings(corr: Correspondences, sigma_px: float) -> list[str]:
     """The base-point check on the data as measured, with a tolerance from their own plane residuals."""
     homographies = [fit_homography(p.points_a, p.points_b) for p in corr.planes]
-    residuals = [transfer_error(H, p.points_a, p.points_b) for H, p in zip(homographies, corr.planes) if not isinstance(H, Failed)]
+    residuals = [transfer_error(H, p.points_a, p.points_b)
+                 for H, p in zip(homographies, corr.planes) if not isinstance(H, Failed)]
     return base_point_warnings(corr, homographies, shrunk_noise_px(residuals, (), sigma_px))
 
 
@@ -314,7 +309,8 @@ def report_dict(solution: PairSolution, corr: Correspondences, inputs: dict, con
         "epipole_a": (geom_a.frame.e_own / np.linalg.norm(geom_a.frame.e_own)).tolist(),
         "epipole_b": (geom_a.frame.e_other / np.linalg.norm(geom_a.frame.e_other)).tolist(),
         "fundamental_ab": fundamental_from_plane(geom_a.homographies[0], geom_a.frame.e_other).tolist(),
-        "epipole_residual_px": {"median": float(np.median(geom_a.epipole.residuals_px)), "max": float(geom_a.epipole.residuals_px.max())},
+        "epipole_residual_px": {"median": float(np.median(geom_a.epipole.residuals_px)),
+                                "max": float(geom_a.epipole.residuals_px.max())},
         "height_ratio": solution.height_ratio,
         "height_ratio_source": solution.height_ratio_source,
         "light_range": list(config.shadow.light_range),
@@ -365,7 +361,7 @@ def _refine_report(result: RefineResult | None) -> dict:
     }
 
 
-def _check_points_in_images(pf: PointsFile, shapes) -> list[str]:
+def check_points_in_images(pf: PointsFile, shapes) -> list[str]:
     out = []
     for plane in pf.correspondences.planes:
         for name, pts, (h, w) in (("a", plane.points_a, shapes[0]), ("b", plane.points_b, shapes[1])):
@@ -373,79 +369,3 @@ def _check_points_in_images(pf: PointsFile, shapes) -> list[str]:
             if outside.any():
                 out.append(f"plane '{plane.id}': {outside.sum()} reference points lie outside image {name} ({w}x{h})")
     return out
-
-
-@contextmanager
-def staged_output(out_dir: Path) -> Iterator[Path]:
-    """A scratch folder inside ``out_dir`` whose files move into it only if the block succeeds.
-
-    Nothing is left behind on failure: the scratch folder goes, and so does
-    ``out_dir`` itself when this run created it.
-    """
-    created = not out_dir.exists()
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create output folder '{out_dir}': {exc.strerror}") from None
-    scratch = Path(tempfile.mkdtemp(prefix=".shadowpair-", dir=out_dir))
-    try:
-        yield scratch
-        for item in scratch.iterdir():
-            os.replace(item, out_dir / item.name)
-    except BaseException:
-        if created:
-            shutil.rmtree(out_dir, ignore_errors=True)
-        raise
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-
-
-def write_shadow_outputs(folder: Path, solution: PairSolution, shadowed: list[np.ndarray], config: Config) -> None:
-    """Visibility arrays, shadowed photos and the resolved config, into ``folder``."""
-    def write_view(name: str, result, image: np.ndarray) -> None:
-        np.save(folder / f"visibility_{name}.npy", result.visibility.astype(np.float32))
-        write_image(folder / f"shadowed_{name}.png", image)
-
-    per_view(write_view, *zip("ab", solution.views, shadowed))  # PNG encoding releases the GIL
-    (folder / "config.toml").write_text(to_toml(config))
-
-
-def run_with_points(
-    image_a: str | Path,
-    image_b: str | Path,
-    points: str | Path,
-    out_dir: str | Path,
-    config: Config,
-    intrinsics: dict[str, np.ndarray] | None = None,
-) -> RunResult:
-    """``shadowpair run A B --points P --out DIR``: shadows from known correspondences.
-
-    Args:
-        intrinsics: optional {"a": K_a, "b": K_b}; overrides the points file's.
-    """
-    with own_threads():  # the run splits its own work over the cores (detectors.parallel)
-        return _run_with_points(image_a, image_b, points, Path(out_dir), config, intrinsics)
-
-
-def _run_with_points(image_a: str | Path, image_b: str | Path, points: str | Path, out_dir: Path, config: Config,
-                     intrinsics: dict[str, np.ndarray] | None) -> RunResult:
-    timer = Timer()
-    with timer.stage("load"):
-        img_a, img_b = read_image(image_a), read_image(image_b)
-        pf = read_points(points)
-    shapes = (img_a.shape[:2], img_b.shape[:2])
-    solved = solve_geometry(pf.correspondences, config, intrinsics or pf.intrinsics, timer)
-    # the check runs while the views are drawn, under this run's BLAS limit: joined before it is undone
-    with stability_beside(solved, pf.correspondences, config, shapes[0], timer) as checked:
-        solution = render_views(solved, shapes, config, timer)
-        with timer.stage("composite"):
-            shadowed = [composite(img, v.visibility, config.shadow.strength) for img, v in zip((img_a, img_b), solution.views)]
-        inputs = {"image_a": str(image_a), "image_b": str(image_b), "points": str(points)}
-        with staged_output(out_dir) as scratch:
-            with timer.stage("write"):
-                write_shadow_outputs(scratch, solution, shadowed, config)
-            solution = with_spread(solution, *checked.result(), first=(*pf.warnings, *_check_points_in_images(pf, shapes)))
-            report = report_dict(solution, solution.correspondences or pf.correspondences, inputs, config, timer.seconds)
-            report["total_s"] = round(timer.elapsed(), 6)
-            (scratch / "report.json").write_text(json.dumps(report, indent=2))
-    return RunResult(out_dir, report, solution.warnings)

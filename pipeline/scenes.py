@@ -17,13 +17,27 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "SCENES_DIR", "DEFAULT_SCENE", "Camera", "PlaneInfo", "Truth", "Scene",
+    "SCENES_DIR", "bundled_scenes_dir", "DEFAULT_SCENE", "Camera", "PlaneInfo", "Truth", "Scene",
     "list_scenes", "load_scene", "load_middlebury", "fit_floor_disparity", "detect_markers",
-    "marker_reprojection",
+    "marker_reprojection", "REAL_DIR", "list_real_pairs", "load_real_pair",
 ]
 
-_DEFAULT_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
-SCENES_DIR: Path = Path(os.environ["SHADOWPAIR_DATA"]) if os.environ.get("SHADOWPAIR_DATA") else _DEFAULT_DIR
+# An installed wheel carries the scenes inside the package (pyproject.toml's force-include);
+# a checkout has them in data/scenes beside the source tree.
+_INSTALLED_DIR = Path(__file__).resolve().parent / "bundled_scenes"
+_CHECKOUT_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
+
+
+def bundled_scenes_dir() -> Path:
+    """Where the bundled scenes are: ``$SHADOWPAIR_DATA`` when set, else the installed
+    package's ``pipeline/bundled_scenes``, else the checkout's ``data/scenes``."""
+    env = os.environ.get("SHADOWPAIR_DATA")
+    if env:
+        return Path(env)
+    return _INSTALLED_DIR if _INSTALLED_DIR.is_dir() else _CHECKOUT_DIR
+
+
+SCENES_DIR: Path = bundled_scenes_dir()
 DEFAULT_SCENE = "box_markers"
 
 VIEWS = ("a", "b")
@@ -121,14 +135,9 @@ class Scene:
         return json.loads(Path(self.points_path).read_text())
 
 
-def _scenes_dir() -> Path:
-    env = os.environ.get("SHADOWPAIR_DATA")
-    return Path(env) if env else SCENES_DIR
-
-
 def list_scenes() -> list[str]:
     """Names of the bundled scenes (directories holding a scene.json)."""
-    d = _scenes_dir()
+    d = bundled_scenes_dir()
     if not d.is_dir():
         return []
     return sorted(p.name for p in d.iterdir() if (p / "scene.json").is_file())
@@ -138,7 +147,7 @@ def load_scene(name_or_path: str | os.PathLike) -> Scene:
     """Load a bundled scene by name, or a scene directory by path."""
     p = Path(name_or_path)
     if not (p / "scene.json").is_file():
-        cand = _scenes_dir() / str(name_or_path)
+        cand = bundled_scenes_dir() / str(name_or_path)
         if (cand / "scene.json").is_file():
             p = cand
         else:
@@ -239,6 +248,81 @@ def load_middlebury() -> Scene:
               "disparity_plane": [float(a), float(b), float(c)], "disparity": disp},
         images=(np.ascontiguousarray(left), np.ascontiguousarray(right)),
     )
+
+
+# ----------------------------------------------------------------------------
+# Real photo pairs (data/real/<name>/: a.png, b.png, origin and licence notes, maybe gt.npz)
+# ----------------------------------------------------------------------------
+
+REAL_DIR: Path = Path(__file__).resolve().parents[1] / "data" / "real"
+
+
+def list_real_pairs() -> list[str]:
+    """Names of the real photo pairs in data/real (folders holding a.png and b.png)."""
+    if not REAL_DIR.is_dir():
+        return []
+    return sorted(p.name for p in REAL_DIR.iterdir() if (p / "a.png").is_file() and (p / "b.png").is_file())
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR chunk, without decoding the image."""
+    head = Path(path).read_bytes()[:24]
+    if head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        raise ValueError(f"{path} is not a PNG")
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def load_real_pair(name_or_path: str | os.PathLike) -> Scene:
+    """A real photo pair of data/real by name (``list_real_pairs()``), or a folder by path.
+
+    Without a ``gt.npz`` the scene has only its images (no cameras, planes or truth).
+    With one (``middlebury2014_playtable_q``: the Middlebury 2014 PlaytableP quarter-size
+    pair and a ray-marched truth from its GT disparity, see its README.txt) it has the
+    cameras, the floor plane and the visibility truth of both views in this module's
+    conventions: metres (gt.npz is in mm), camera A = world, plane ``normal . X = d``
+    with the normal towards the cameras, ``vis_*`` NaN off the floor. The truth knows
+    only the surfaces the GT disparity sees (see data/README.md for its limits);
+    ``meta["gt"]`` holds the raw arrays (``visibility_b_extended`` included).
+    """
+    p = Path(name_or_path)
+    if not ((p / "a.png").is_file() and (p / "b.png").is_file()):
+        cand = REAL_DIR / str(name_or_path)
+        if not ((cand / "a.png").is_file() and (cand / "b.png").is_file()):
+            raise ValueError(f"unknown real pair {str(name_or_path)!r}: expected one of "
+                             f"{', '.join(list_real_pairs()) or '(none: no data/real folder)'} or a folder with a.png, b.png")
+        p = cand
+    p = p.resolve()
+    width, height = _png_size(p / "a.png")
+    notes = {f.name: f.read_text() for f in sorted(p.glob("*.txt"))}
+    meta = {"source": "data/real", "notes": notes}
+    gt_path = p / "gt.npz"
+    if not gt_path.is_file():
+        return Scene(name=p.name, path=p, image_a_path=p / "a.png", image_b_path=p / "b.png", points_path=None,
+                     width=width, height=height, cameras={}, planes=(), height_ratio=None,
+                     truth=Truth(*([None] * 8)), meta=meta)
+    with np.load(gt_path) as z:
+        gt = {k: z[k] for k in z.files}
+    scale = {"mm": 1e-3, "m": 1.0}[str(gt.get("units", "m"))]
+    cams = {}
+    for k, v in enumerate(VIEWS):
+        Rt = np.asarray(gt[f"Rt_{v}"], float)
+        R, t = Rt[:, :3], Rt[:, 3] * scale
+        cams[v] = Camera(np.asarray(gt[f"K_{v}"], float), R, t, np.asarray(gt["centers"][k], float) * scale)
+    planes = []
+    for k, (plane, H) in enumerate(zip(np.asarray(gt["planes"], float), np.asarray(gt["homography_ab"], float))):
+        normal, d = plane[:3] / np.linalg.norm(plane[:3]), plane[3] * scale / np.linalg.norm(plane[:3])
+        h_a, h_b = (float(normal @ cams[v].centre - d) for v in VIEWS)
+        planes.append(PlaneInfo("floor" if k == 0 else f"plane{k}", H / H[2, 2], normal, float(d), h_a, h_b))
+    for v in VIEWS:
+        if gt[f"visibility_{v}"].shape != (height, width):
+            raise ValueError(f"{gt_path}: visibility_{v} is {gt[f'visibility_{v}'].shape}, the images {(height, width)}")
+    truth = Truth(vis_a=gt["visibility_a"].astype(np.float32), vis_b=gt["visibility_b"].astype(np.float32),
+                  plane_id_a=gt["plane_id_a"].astype(np.int8), plane_id_b=gt["plane_id_b"].astype(np.int8),
+                  object_id_a=None, object_id_b=None, vis_point_b_a=None, vis_point_b_b=None)
+    meta["gt"] = gt
+    return Scene(name=p.name, path=p, image_a_path=p / "a.png", image_b_path=p / "b.png", points_path=None,
+                 width=width, height=height, cameras=cams, planes=tuple(planes),
+                 height_ratio=planes[0].height_b / planes[0].height_a, truth=truth, meta=meta)
 
 
 # ----------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Physically built synthetic scenes with exact 3D truth (DESIGN §7).
+"""Physically built synthetic scenes with exact 3D truth (docs/geometry.md §7).
 
 Random cameras (K, R, t), planes ``n . X = d`` with finite polygonal extents, and
 polyhedral objects. Everything a test or a benchmark needs comes from the 3D
@@ -32,7 +32,6 @@ __all__ = [
     "sampled_visibility",
     "light_points",
     "SCENE_KINDS",
-    "points_document",
     "render_flat",
     "view_inputs",
     "shadow_edge_band",
@@ -107,6 +106,10 @@ class Scene3D:
         p = self.planes[k]
         h_a, h_b = (float(p.normal @ c.centre - p.d) for c in self.cameras)
         return h_b / h_a
+
+    def intrinsics(self) -> dict[str, np.ndarray]:
+        """The cameras' ``K`` keyed by view, ``{"a": K_a, "b": K_b}`` (as :func:`pipeline.points_io.points_document` takes)."""
+        return {"a": self.cameras[0].K, "b": self.cameras[1].K}
 
 
 def look_at_camera(centre, target, f: float, size: tuple[int, int], rng=None, pp_jitter: float = 0.0) -> Camera:
@@ -285,7 +288,8 @@ def correspondences(scene: Scene3D, rng=None, noise_px: float = 0.0, n_points: i
     for obj in scene.objects:
         ids = tuple(f"{obj.id}_{i}" for i in range(len(obj.vertices)))
         objects.append(
-            SceneObject(obj.id, obj.plane, ids, noisy(cam_a.project(obj.vertices)), noisy(cam_b.project(obj.vertices)), obj.base.copy(), obj.faces)
+            SceneObject(obj.id, obj.plane, ids, noisy(cam_a.project(obj.vertices)), noisy(cam_b.project(obj.vertices)),
+                        obj.base.copy(), obj.faces)
         )
     return Correspondences(tuple(planes), tuple(objects))
 
@@ -471,38 +475,6 @@ def _union(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return total
 
 
-# --- files for the CLI ----------------------------------------------------------------------
-
-
-def points_document(corr: Correspondences, scene: Scene3D | None = None) -> dict:
-    """The ``--points`` JSON document of some correspondences (schema shadowpair.points/1)."""
-
-    def pts(ids, xy):
-        return {i: [float(x), float(y)] for i, (x, y) in zip(ids, xy) if np.isfinite([x, y]).all()}
-
-    doc = {"schema": "shadowpair.points/1", "planes": [], "objects": []}
-    for p in corr.planes:
-        plane = {"id": p.id, "points": {"a": pts(p.point_ids, p.points_a), "b": pts(p.point_ids, p.points_b)}}
-        if p.region_a is not None and p.region_b is not None:
-            plane["region"] = {"a": p.region_a.tolist(), "b": p.region_b.tolist()}
-        doc["planes"].append(plane)
-    for o in corr.objects:
-        record = {
-            "id": o.id,
-            "plane": corr.planes[o.plane].id,
-            "vertices": {"a": pts(o.vertex_ids, o.x_a), "b": pts(o.vertex_ids, o.x_b)},
-            "base": [v for v, b in zip(o.vertex_ids, o.base) if b],
-            "faces": [[o.vertex_ids[i] for i in f] for f in o.faces],
-        }
-        if o.on_plane is not None and (on := {v: corr.planes[k].id for v, k, b in zip(o.vertex_ids, o.on_plane, o.base)
-                                              if k >= 0 and not b}):
-            record["on_plane"] = on
-        doc["objects"].append(record)
-    if scene is not None:
-        doc["intrinsics"] = {"a": scene.cameras[0].K.tolist(), "b": scene.cameras[1].K.tolist()}
-    return doc
-
-
 def render_flat(scene: Scene3D, view: int) -> np.ndarray:
     """A simple 8-bit BGR picture of a view: checkered planes, grey-shaded objects.
 
@@ -512,7 +484,7 @@ def render_flat(scene: Scene3D, view: int) -> np.ndarray:
     labels, pts = ray_cast(scene, view)
     h, w = labels.shape
     img = np.full((h, w, 3), 40, dtype=np.uint8)
-    for k, plane in enumerate(scene.planes):
+    for k, _plane in enumerate(scene.planes):
         m = labels == k
         u = np.floor(pts[..., 0] * 4) + np.floor(pts[..., 1] * 4) + np.floor(pts[..., 2] * 4)
         shade = np.where(u % 2 == 0, 170, 120) + 20 * k

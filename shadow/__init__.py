@@ -1,7 +1,7 @@
 """shadow: projective geometry, trajectories and linear-light visibility from two views.
 
 Pure numpy (and torch where differentiable); no OpenCV and no file I/O. Each module
-cites the section of Chuang & Kao 2006 or of the project's DESIGN notes it implements.
+cites the section of Chuang & Kao 2006 or of docs/geometry.md it implements.
 """
 
 from .failure import Failed

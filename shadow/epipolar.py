@@ -1,6 +1,6 @@
 """Epipole from plane parallax, the fundamental matrix, and relative affine structure.
 
-DESIGN §4: every off-plane match gives the parallax line ``x_b x H_ab x_a`` through
+docs/geometry.md §4: every off-plane match gives the parallax line ``x_b x H_ab x_a`` through
 the epipole ``e_b`` (the image of C_A in view B). The epipole is kept homogeneous
 end to end: a rectified pair has it at infinity.
 """
@@ -118,7 +118,7 @@ def relative_affine_structure(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray
 
     Solved in least squares from ``x_b x (H x_a + gamma e_b) = 0``:
     ``gamma = -(u . v) / (v . v)`` with ``u = x_b x H x_a`` and ``v = x_b x e_b``
-    (DESIGN §2 writes the same in view A with ``c = -gamma``).
+    (docs/geometry.md §2 writes the same in view A with ``c = -gamma``).
 
     Args:
         H_ab: (3, 3) plane homography A -> B.

@@ -6,13 +6,13 @@ centre in the other view), every scene point is the 4-vector
 
     X = (x_own, y_own, 1, gamma),   x_other ~ H x_own + gamma e_other,
 
-where ``gamma`` is the relative affine structure (DESIGN §2, with ``c = -gamma``).
+where ``gamma`` is the relative affine structure (docs/geometry.md §2, with ``c = -gamma``).
 This is a projective reconstruction with ``P_own = [I | 0]`` and
 ``P_other = [H | e_other]``; nothing metric is recovered. In it:
 
 - the own camera centre is ``(0, 0, 0, 1)``; the other camera centre is
   ``(e_own, 1)`` with ``e_own = -H^-1 e_other`` (the null vector of ``P_other``);
-- plane 0 is ``gamma = 0``; plane k is ``gamma = v_k . x`` (DESIGN §5's
+- plane 0 is ``gamma = 0``; plane k is ``gamma = v_k . x`` (docs/geometry.md §5's
   ``H_k ~ H + e v_k^T``), i.e. the 4-vector ``(-v_k, 1)``;
 - the light point ``L(mu) = C_A + mu (C_B - C_A)`` is
   ``(1 - mu) C_own + mu rho C_other`` with ``rho = h_other / h_own`` measured from
@@ -78,7 +78,7 @@ class ViewFrame:
         return (1.0 - mu) * a + mu * b
 
     def plane_height_ratio(self, k: int) -> float:
-        """``h_other / h_own`` measured from plane k: ``rho (1 - v_k . e_own)`` (DESIGN §5)."""
+        """``h_other / h_own`` measured from plane k: ``rho (1 - v_k . e_own)`` (docs/geometry.md §5)."""
         return float(self.rho * (self.plane_vector(k) @ self.camera_other))
 
 

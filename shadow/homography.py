@@ -165,7 +165,7 @@ def _apply_similarity(T: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def height_ratio_from_intrinsics(H_ab: np.ndarray, K_a: np.ndarray, K_b: np.ndarray) -> float:
-    """``rho = h_B / h_A`` from a plane homography and both cameras' intrinsics (DESIGN §2).
+    """``rho = h_B / h_A`` from a plane homography and both cameras' intrinsics (docs/geometry.md §2).
 
     ``Hhat = K_b^-1 H_ab K_a`` is ``lambda (R + t n^T / d)``; its middle singular value
     is ``|lambda|`` and its determinant ``lambda^3 (1 + n^T R^T t / d) = lambda^3 rho``,

@@ -66,16 +66,16 @@ def line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.cross(p, q)
 
 
-def intersect_lines(l: np.ndarray, m: np.ndarray) -> np.ndarray:
+def intersect_lines(line: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Meeting point of two lines, homogeneous (at infinity for parallel lines)."""
-    return np.cross(l, m)
+    return np.cross(line, m)
 
 
-def normalize_line(l: np.ndarray) -> np.ndarray:
-    """Scale lines so that ``(a, b)`` is a unit normal: ``l . x`` is then a distance in pixels."""
-    l = np.asarray(l, dtype=np.float64)
-    n = np.linalg.norm(l[..., :2], axis=-1, keepdims=True)
-    return l / np.where(n > 0, n, 1.0)
+def normalize_line(line: np.ndarray) -> np.ndarray:
+    """Scale lines so that ``(a, b)`` is a unit normal: ``line . x`` is then a distance in pixels."""
+    line = np.asarray(line, dtype=np.float64)
+    n = np.linalg.norm(line[..., :2], axis=-1, keepdims=True)
+    return line / np.where(n > 0, n, 1.0)
 
 
 def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -153,7 +153,7 @@ def right_singular(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     ``np.linalg.svd``'s default also builds the full (M, M) left factor, which for a
     tall least-squares system (a homography from a thousand matches: M = 2000) costs
-    far more than the answer (BENCHMARKS.md §7e: 2.7 s of a 3.5 s run). The thin
+    far more than the answer (BENCHMARKS.md §7e: 404 ms against 1 ms thin). The thin
     factorisation gives the same ``vt`` when M >= N; for fewer rows than columns the
     full one is needed, since the null vectors are then the rows thin SVD leaves out.
     """

@@ -1,4 +1,4 @@
-"""Refinement of all correspondences to one consistent two-view model (DESIGN §2, §4, §5).
+"""Refinement of all correspondences to one consistent two-view model (docs/geometry.md §2, §4, §5).
 
 The closed forms fit each plane's homography and the epipole separately, each from
 noisy points, so their estimates disagree with each other: the parallax lines miss
@@ -6,7 +6,7 @@ the epipole, and plane k's own homography is not ``H_0 + e_b v_k^T``. This modul
 moves every measured point in *both* views as little as possible, measured in units
 of the detection noise ``sigma`` with a robust loss, until all of them obey one model:
 
-    plane k point:       x_b ~ H_k x_a,  H_k = H_0 + e_b v_k^T   (v_0 = 0; DESIGN §5)
+    plane k point:       x_b ~ H_k x_a,  H_k = H_0 + e_b v_k^T   (v_0 = 0; docs/geometry.md §5)
     object vertex:       x_b ~ H_0 x_a + gamma e_b               (paper property i)
     base vertex:         a point of its plane k, as above (so is a vertex in another
                          plane, ``SceneObject.on_plane``)
@@ -113,7 +113,9 @@ def _point_gamma(V: torch.Tensor, xh: torch.Tensor, gamma: torch.Tensor, plane: 
     return torch.where(plane >= 0, g_plane, gamma)
 
 
-def predict_b(H: torch.Tensor, e: torch.Tensor, V: torch.Tensor, xa: torch.Tensor, gamma: torch.Tensor, plane: torch.Tensor) -> torch.Tensor:
+def predict_b(
+    H: torch.Tensor, e: torch.Tensor, V: torch.Tensor, xa: torch.Tensor, gamma: torch.Tensor, plane: torch.Tensor
+) -> torch.Tensor:
     """Homogeneous ``H_0 x_a + gamma e_b`` of every point, (B, N, 3).
 
     Args:
@@ -125,7 +127,9 @@ def predict_b(H: torch.Tensor, e: torch.Tensor, V: torch.Tensor, xa: torch.Tenso
     return xh @ H.transpose(-1, -2) + g[..., None] * e[:, None, :]
 
 
-def model_residuals(H: torch.Tensor, e: torch.Tensor, V: torch.Tensor, xa: torch.Tensor, gamma: torch.Tensor, obs: Observations) -> torch.Tensor:
+def model_residuals(
+    H: torch.Tensor, e: torch.Tensor, V: torch.Tensor, xa: torch.Tensor, gamma: torch.Tensor, obs: Observations
+) -> torch.Tensor:
     """Displacements of the model's points from the measured ones, in sigma units.
 
     Returns:
@@ -265,7 +269,9 @@ def _inv3(M: torch.Tensor) -> torch.Tensor:
     d, e, f = M[..., 1, 0], M[..., 1, 1], M[..., 1, 2]
     g, h, i = M[..., 2, 0], M[..., 2, 1], M[..., 2, 2]
     co = torch.stack(
-        [e * i - f * h, c * h - b * i, b * f - c * e, f * g - d * i, a * i - c * g, c * d - a * f, d * h - e * g, b * g - a * h, a * e - b * d],
+        [e * i - f * h, c * h - b * i, b * f - c * e,
+         f * g - d * i, a * i - c * g, c * d - a * f,
+         d * h - e * g, b * g - a * h, a * e - b * d],
         dim=-1,
     ).reshape(M.shape)
     det = a * co[..., 0, 0] + b * co[..., 1, 0] + c * co[..., 2, 0]
@@ -581,7 +587,8 @@ def _rebuild(corr: Correspondences, lay: _Layout, xa: np.ndarray, xb: np.ndarray
     planes = []
     for p, a, b in zip(corr.planes, pa, pb):
         keep = np.isfinite(a).all(1)
-        planes.append(replace(p, points_a=np.where(keep[:, None], a, p.points_a), points_b=np.where(keep[:, None], b, p.points_b)))
+        planes.append(replace(p, points_a=np.where(keep[:, None], a, p.points_a),
+                              points_b=np.where(keep[:, None], b, p.points_b)))
     objects = []
     for o, a, b in zip(corr.objects, oa, ob):
         keep = np.isfinite(a).all(1)
@@ -598,7 +605,8 @@ def _warnings(norms: np.ndarray, converged: bool, condition: float, max_iter: in
             "(check sigma_px and the correspondences)"
         )
     if big.any():
-        out.append(f"{int(big.any(axis=1).sum())} of {len(norms)} points moved more than {OUTLIER_SIGMA:g} sigma; they were down-weighted")
+        out.append(f"{int(big.any(axis=1).sum())} of {len(norms)} points moved more than {OUTLIER_SIGMA:g} sigma; "
+                   "they were down-weighted")
     if not converged:
         out.append(f"refinement did not converge in {max_iter} iterations")
     if not condition < CONDITION_WARNING:
@@ -606,7 +614,10 @@ def _warnings(norms: np.ndarray, converged: bool, condition: float, max_iter: in
     return out
 
 
-def refine_correspondences(corr: Correspondences, sigma_px: float = 1.0, max_iter: int = 50, loss: str = "huber", *, device: str | torch.device | None = None) -> RefineResult:
+def refine_correspondences(
+    corr: Correspondences, sigma_px: float = 1.0, max_iter: int = 50, loss: str = "huber", *,
+    device: str | torch.device | None = None,
+) -> RefineResult:
     """Move all points as little as possible (robustly, in sigma) onto one two-view model.
 
     Args:
@@ -638,7 +649,8 @@ def refine_correspondences(corr: Correspondences, sigma_px: float = 1.0, max_ite
         plane=torch.tensor(lay.plane, dtype=torch.int64, device=opts["device"]),
         unit_px=(torch.tensor([[1.0 / Ta[0, 0], 1.0 / Tb[0, 0]]], **opts) / sigma_px).expand(S, -1),
     )
-    m0 = Model(torch.tensor(H, **opts).expand(S, -1, -1), torch.tensor(es, **opts), torch.tensor(Vs, **opts), xa0.expand(S, -1, -1).clone(), torch.tensor(gammas, **opts))
+    m0 = Model(torch.tensor(H, **opts).expand(S, -1, -1), torch.tensor(es, **opts), torch.tensor(Vs, **opts),
+               xa0.expand(S, -1, -1).clone(), torch.tensor(gammas, **opts))
     _, norms0 = _residual_norms(m0, obs)
     # All starts are solved together as one batch; the lowest final cost wins.
     with _single_thread(opts["device"]):

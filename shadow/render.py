@@ -58,7 +58,7 @@ class ViewResult:
     """
 
     visibility: np.ndarray
-    labels: "LabelMap"
+    labels: LabelMap
     warnings: tuple[str, ...]
 
 
@@ -195,7 +195,8 @@ def _cover_convex(frame, obj: LiftedObject, labels, object_depth, origin, scale)
     lab = labels[r, c]
     v = frame.plane_v[np.maximum(lab, 0)]
     current = np.where(lab >= 0, v[:, 0] * x + v[:, 1] * y + v[:, 2], object_depth[r, c])
-    coplanar = [(f, k) for f, tri in enumerate(corners[usable]) for k in range(len(frame.plane_v)) if _coplanar(frame, k, tri, scale)]
+    coplanar = [(f, k) for f, tri in enumerate(corners[usable])
+                for k in range(len(frame.plane_v)) if _coplanar(frame, k, tri, scale)]
     entry = np.argmin(face_gamma, axis=0) if coplanar else None
     gamma = face_gamma.min(axis=0)
     hides = gamma > current
@@ -298,7 +299,8 @@ def _plane_pixels(lm: LabelMap, k: int, width: int, window, hull: np.ndarray | N
     cols = slice(max(window[1].start, lm.cols.start), min(window[1].stop, lm.cols.stop))
     if rows.start >= rows.stop or cols.start >= cols.stop:
         return np.empty((0, 2)), np.empty(0, dtype=np.int64)
-    mask = lm.labels[rows.start - lm.rows.start : rows.stop - lm.rows.start, cols.start - lm.cols.start : cols.stop - lm.cols.start] == k
+    mask = lm.labels[rows.start - lm.rows.start : rows.stop - lm.rows.start,
+                     cols.start - lm.cols.start : cols.stop - lm.cols.start] == k
     if hull is not None and len(hull) >= 3:
         mask &= polygon_mask(hull - [cols.start, rows.start], mask.shape)
     r, c = np.nonzero(mask)
@@ -375,6 +377,8 @@ def _objects_on_plane(frame, k, objects, lm: LabelMap, reaches: dict, width: int
             continue
         if obj.convex:
             tris = _facing_some(frame, obj, tris, k, pix)
+            if not len(tris):  # no casting triangle faces these pixels: the object shades none of them
+                continue
         yield obj.points[tris], obj.convex, pix, flat
 
 
@@ -651,7 +655,7 @@ def _paper_plane(geom, corr, k, objects, lm, reaches, mus, out) -> list[str]:
     unreached = 0
     for mu in mus:
         tau = tau_from_mu(mu, rho_k)
-        for x_own, far, fixed, edges, seed, c_seed, e_own, tris, pix, flat in jobs:
+        for x_own, far, fixed, edges, seed, c_seed, e_own, tris, _pix, _flat in jobs:
             s = homogeneous(x_own[seed]) + tau * c_seed * e_own
             shadows = propagate_edges(x_own, far, fixed, edges, seed, s[:2] / s[2])
             for t in tris:

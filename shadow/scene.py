@@ -13,8 +13,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .failure import Failed
 from .epipolar import Epipole, fit_epipole, relative_affine_structure
+from .failure import Failed
 from .frame import ViewFrame, lift_plane_points
 from .homography import fit_homography, transfer_error, transfer_leverage
 from .projective import cofactor4, homogeneous
@@ -122,7 +122,7 @@ class Correspondences:
     planes: tuple[Plane, ...]
     objects: tuple[SceneObject, ...]
 
-    def swapped(self) -> "Correspondences":
+    def swapped(self) -> Correspondences:
         """The same scene with the roles of views A and B exchanged."""
         planes = tuple(
             replace(p, points_a=p.points_b, points_b=p.points_a, region_a=p.region_b, region_b=p.region_a)
@@ -198,7 +198,7 @@ def _parallax_matches(corr: Correspondences) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _plane_vectors(corr: Correspondences, H0: np.ndarray, e_other: np.ndarray) -> np.ndarray:
-    """``v_k`` per plane from its reference points: their ``gamma`` is affine in x (DESIGN §5)."""
+    """``v_k`` per plane from its reference points: their ``gamma`` is affine in x (docs/geometry.md §5)."""
     vs = [np.zeros(3)]
     for plane in corr.planes[1:]:
         gamma = relative_affine_structure(H0, e_other, plane.points_a, plane.points_b)
@@ -248,7 +248,8 @@ def solve_view(corr: Correspondences, rho: float, noise_px: float = DEFAULT_NOIS
         e_other, v, support = -e_other, -v, -support
     wrong = np.count_nonzero(support < -1e-3 * np.abs(support).max())
     if wrong:
-        warnings.append(f"{wrong} of {support.size} object vertices fall on the far side of their plane; check the correspondences")
+        warnings.append(f"{wrong} of {support.size} object vertices fall on the far side of their plane; "
+                        "check the correspondences")
     e_own = -np.linalg.solve(H0, e_other)
     frame = ViewFrame(H=H0, e_other=e_other, e_own=e_own, plane_v=v, rho=float(rho))
     warnings += _frame_warnings(frame, corr, epipole)
@@ -312,7 +313,8 @@ def _frame_warnings(frame: ViewFrame, corr: Correspondences, epipole: Epipole) -
     # Above 0.6 the lines hardly agree on a point; lower ratios come from noise alone
     # and the stability check (shadow.uncertainty) judges their effect on the shadow.
     if epipole.conditioning > EPIPOLE_CONDITIONING_WARNING:
-        warnings.append(f"epipole poorly constrained (singular value ratio {epipole.conditioning:.2f}): parallax lines nearly parallel")
+        warnings.append(f"epipole poorly constrained (singular value ratio {epipole.conditioning:.2f}): "
+                        "parallax lines nearly parallel")
     if np.median(epipole.residuals_px) > 2.0:
         warnings.append(f"parallax lines miss the epipole by {np.median(epipole.residuals_px):.1f} px (median)")
     for k, plane in enumerate(corr.planes):

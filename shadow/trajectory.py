@@ -2,7 +2,7 @@
 
 Two constructions:
 
-- the closed form (DESIGN §2): ``s_X(tau) ~ x + tau c_X e`` with
+- the closed form (docs/geometry.md §2): ``s_X(tau) ~ x + tau c_X e`` with
   ``tau(mu) = mu rho / (1 - mu (1 - rho))``; one ``tau`` is the same light for every
   point. In the view frame it is the central projection of ``X`` from ``L(mu)`` onto
   the receiving plane, which also covers other planes and clipping;
@@ -35,7 +35,7 @@ __all__ = [
 
 
 def tau_from_mu(mu: np.ndarray | float, rho: float) -> np.ndarray:
-    """``tau = mu rho / (1 - mu (1 - rho))`` (DESIGN §2); monotone for rho > 0."""
+    """``tau = mu rho / (1 - mu (1 - rho))`` (docs/geometry.md §2); monotone for rho > 0."""
     mu = np.asarray(mu, dtype=np.float64)
     return mu * rho / (1.0 - mu * (1.0 - rho))
 
@@ -47,11 +47,11 @@ def mu_from_tau(tau: np.ndarray | float, rho: float) -> np.ndarray:
 
 
 def closed_form_shadow(x_own: np.ndarray, c: np.ndarray, e_own: np.ndarray, tau: float) -> np.ndarray:
-    """Homogeneous shadows ``x + tau c e`` on the base plane, (N, 3) (DESIGN §2).
+    """Homogeneous shadows ``x + tau c e`` on the base plane, (N, 3) (docs/geometry.md §2).
 
     Args:
         x_own: (N, 2) object points in this view.
-        c: (N,) their relative affine structure in DESIGN's sign (``c = -gamma``).
+        c: (N,) their relative affine structure in the sign of docs/geometry.md §2 (``c = -gamma``).
         e_own: (3,) oriented epipole in this view (image of the other camera).
         tau: light parameter; 0 is the own camera, 1 the other.
     """

@@ -19,14 +19,26 @@ that crosses the light's height).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .render import view_visibility
-from .scene import (CHI2_1_MEDIAN, CHI2_2_MEDIAN, Correspondences, GeometryError, ViewGeometry, lift_objects,
-                    pooled_noise_px, shrink_noise_px, shrunk_noise_px, solve_view, vertex_planes)
+from .scene import (
+    CHI2_1_MEDIAN,
+    CHI2_2_MEDIAN,
+    Correspondences,
+    GeometryError,
+    ViewGeometry,
+    lift_objects,
+    pooled_noise_px,
+    shrink_noise_px,
+    shrunk_noise_px,
+    solve_view,
+    vertex_planes,
+)
 
 if TYPE_CHECKING:  # torch, which the refinement needs, is imported only by runs that refine
     from .refine import RefineResult

@@ -1,4 +1,4 @@
-"""Exact linear-light visibility, with no sampling (DESIGN §3, made exact in 3D).
+"""Exact linear-light visibility, with no sampling (docs/geometry.md §3, made exact in 3D).
 
 For a plane pixel ``P`` and a light point ``L(mu)``, ``P`` is shadowed by a triangle
 ``(X_i, X_j, X_k)`` iff the segment ``L P`` crosses it. With oriented 4-vectors of
@@ -10,7 +10,7 @@ triangle's plane and ``s = sign(N . P)``:
 
 Every determinant is linear in ``L``, and ``L(mu) = (1 - mu) L_0 + mu L_1`` is linear
 in ``mu``, so each condition is a half-line of ``mu`` and the triangle blocks an
-interval of the light. The DESIGN note's 2D orientation test is the projection of
+interval of the light. The 2D orientation test of docs/geometry.md §3 is the projection of
 the first three conditions; the fourth is what it lacks: it rejects occluders
 behind the receiving plane and lights below an occluder, so one formula serves the
 floor, the walls and a raised slab. The visibility of a pixel is one minus the

@@ -27,3 +27,26 @@ def test_points_example_in_readme_is_valid():
     block = README.split("### The points file", 1)[1].split("```json", 1)[1].split("```", 1)[0]
     pf = parse_points(json.loads(block))
     assert pf.correspondences.objects[0].base.sum() == 4
+
+
+def test_python_example_runs_as_written(tmp_path):
+    """The README's Python example, verbatim, in a fresh interpreter and an empty folder."""
+    import subprocess
+    import sys
+
+    block = README.split("## Python", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    done = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "detected" in done.stdout and "shadow pixels in A" in done.stdout
+    assert (tmp_path / "out" / "api" / "report.json").is_file()
+
+
+def test_readme_and_benchmarks_are_references_of_bounded_size():
+    assert len(README.encode()) <= 10_500
+    assert len((ROOT / "BENCHMARKS.md").read_bytes()) <= 31_000
+
+
+def test_every_local_link_and_picture_in_the_readme_exists():
+    for target in re.findall(r"\]\(([^)#]+)\)", README):
+        if "://" not in target:
+            assert (ROOT / target).exists(), target

@@ -10,7 +10,6 @@ integers. The mask filters keypoints after detection.
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,13 +33,13 @@ def _kornia():
     return torch, KF
 
 
-def _tensor(gray: np.ndarray) -> "torch.Tensor":
+def _tensor(gray: np.ndarray) -> torch.Tensor:
     """(1, 1, H, W) float32 tensor in [0, 1] from an (H, W) uint8 image."""
     torch, _ = _kornia()
     return torch.from_numpy(gray.astype(np.float32) / 255.0)[None, None]
 
 
-def _to_keypoints(lafs: "torch.Tensor", responses: "torch.Tensor", descs: "torch.Tensor", threshold: float,
+def _to_keypoints(lafs: torch.Tensor, responses: torch.Tensor, descs: torch.Tensor, threshold: float,
                   mask: np.ndarray | None, k: int) -> Keypoints:
     """Keypoints from kornia's (1, N, 2, 3) LAFs, (1, N) responses and (1, N, D) descriptors.
 

@@ -1,11 +1,12 @@
 """One tiny render: the generator still runs and its truth is consistent."""
 import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.conftest import script_module
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -16,11 +17,7 @@ pytestmark = pytest.mark.render
 def tiny(tmp_path_factory):
     if importlib.util.find_spec("mitsuba") is None:
         pytest.skip("mitsuba not installed (pip install .[render])")
-    sys.path.insert(0, str(ROOT / "data"))
-    try:
-        import generate as gen
-    finally:
-        sys.path.pop(0)
+    gen = script_module("data/generate.py")
     gen.init_mitsuba()   # llvm_ad_rgb when libLLVM is found, else scalar_rgb
     out = tmp_path_factory.mktemp("render")
     gen.generate("box_markers", out, scale=0.1, spp=8, n_light=8, verbose=False)

@@ -5,14 +5,21 @@ from __future__ import annotations
 import json
 
 import cv2
+import det_synth as syn
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import det_synth as syn
-from detectors.markers import (MarkerOptions, detect_markers, group_markers_by_plane, marker_correspondences,
-                               plane_from_markers, refine_corners_lines, srgb_to_linear)
+from detectors.markers import (
+    MarkerOptions,
+    detect_markers,
+    group_markers_by_plane,
+    marker_correspondences,
+    plane_from_markers,
+    refine_corners_lines,
+    srgb_to_linear,
+)
 from detectors.types import Markers
 from shadow.failure import Failed
 
@@ -186,8 +193,8 @@ def test_markers_group_by_plane_on_bundled_scenes(name):
 
 
 def test_one_multi_dictionary_pass_finds_what_a_detector_per_dictionary_finds():
-    from detectors.markers import _CV_REFINE, AUTO_DICTIONARIES, _detect
     from detectors.features import to_gray
+    from detectors.markers import _CV_REFINE, AUTO_DICTIONARIES, _detect
     from pipeline.scenes import load_scene
 
     gray = to_gray(load_scene("room_corner").load_images()[0])
@@ -245,3 +252,61 @@ def test_short_median_is_numpys(n, rng):
 
     x = rng.standard_normal(n)
     assert _median(x) == np.median(x)
+
+
+def _squeezed_marker(img: np.ndarray, marker_id: int, x: int, y: int, w: int, h: int) -> None:
+    """Draw a DICT_4X4_50 marker squeezed to w x h px (a marker seen at a grazing angle, or a
+    marker-like patch of texture) onto a white image, in place."""
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    img[y:y + h, x:x + w] = cv2.resize(cv2.aruco.generateImageMarker(d, marker_id, 48), (w, h),
+                                       interpolation=cv2.INTER_AREA)
+
+
+@pytest.mark.parametrize("w,h", [(6, 24), (8, 36), (10, 48)])
+def test_a_marker_too_thin_for_its_edge_profiles_is_rejected_not_a_crash(w, h):
+    """OpenCV decodes an 8 x 36 px squeezed marker (1.3 px modules across); its short sides are
+    shorter than the line refinement's profile margins, which used to reach ``cv2.remap`` with an
+    empty map (an internal error of the automatic run on a real photo). Such a quad is a false
+    marker for the run: rejected, with a reason."""
+    img = np.full((120, 120), 255, np.uint8)
+    _squeezed_marker(img, 3, 30, 30, w, h)
+    raw = detect_markers(img, MarkerOptions(dictionary="DICT_4X4_50", refinement="subpix"))
+    assert raw and list(raw.ids) == [3]  # OpenCV does find it
+    found = detect_markers(img, MarkerOptions(dictionary="DICT_4X4_50"))
+    assert isinstance(found, Failed) and "too small" in found.reason
+    assert isinstance(detect_markers(np.ascontiguousarray(img.T), MarkerOptions(dictionary="DICT_4X4_50")), Failed)
+
+
+def test_a_thin_false_marker_beside_a_real_one_is_left_out():
+    img = np.full((120, 200), 255, np.uint8)
+    _squeezed_marker(img, 3, 30, 30, 8, 36)
+    _squeezed_marker(img, 7, 100, 30, 60, 60)
+    assert list(detect_markers(img, MarkerOptions(dictionary="DICT_4X4_50", refinement="subpix")).ids) == [3, 7]
+    found = detect_markers(img, MarkerOptions(dictionary="DICT_4X4_50"))
+    assert found and list(found.ids) == [7]
+
+
+def test_line_refinement_of_a_tiny_or_degenerate_quad_keeps_its_corners():
+    linear = np.ones((40, 40), np.float32)
+    tiny = np.array([[10.0, 10.0], [13.0, 10.0], [13.0, 13.0], [10.0, 13.0]])
+    assert np.array_equal(refine_corners_lines(linear, tiny), tiny)
+    degenerate = np.array([[10.0, 10.0], [10.0, 10.0], [30.0, 30.0], [10.0, 30.0]])
+    assert np.array_equal(refine_corners_lines(linear, degenerate), degenerate)
+
+
+def test_a_false_marker_in_a_real_photo_is_rejected_not_a_crash():
+    """skimage's rocket photo under a mild perspective warp: OpenCV decodes a 55 x 8 px sliver of
+    it as DICT_ARUCO_ORIGINAL id 0, which used to crash the line refinement (``cv2.remap`` on an
+    empty map) and with it the automatic run on this pair."""
+    skimage_data = pytest.importorskip("skimage.data")
+    photo = np.ascontiguousarray(skimage_data.rocket()[..., ::-1])   # BGR, as cv2.imread gives it
+    h, w = photo.shape[:2]
+    src = np.float32([[0, 0], [w, 0], [w, h], [0, h]])
+    dst = src + np.float32([[23.4, 15.8], [1.2, -11.0], [-34.3, -6.0], [-7.0, -23.3]])
+    warped = cv2.warpPerspective(photo, cv2.getPerspectiveTransform(src, dst), (w, h), borderMode=cv2.BORDER_REFLECT)
+    raw = detect_markers(warped, MarkerOptions(refinement="subpix"))
+    assert raw and raw.dictionary == "DICT_ARUCO_ORIGINAL" and list(raw.ids) == [0]
+    sides = np.linalg.norm(raw.corners[0] - np.roll(raw.corners[0], -1, axis=0), axis=1)
+    assert sides.min() < 10 < 50 < sides.max()
+    found = detect_markers(warped)
+    assert isinstance(found, Failed) and "too small" in found.reason

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import det_synth as syn
 import numpy as np
 import pytest
 
-import det_synth as syn
-from detectors.robust import (EpipoleOptions, GuidedOptions, HomographyOptions, MultiPlaneOptions,
-                              fit_epipole_robust, fit_plane_homography, fit_planes, guided_corner_matches,
-                              homology_invariant)
+from detectors.robust import (
+    EpipoleOptions,
+    GuidedOptions,
+    HomographyOptions,
+    MultiPlaneOptions,
+    fit_epipole_robust,
+    fit_plane_homography,
+    fit_planes,
+    guided_corner_matches,
+    homology_invariant,
+)
 from detectors.types import Matches
 from shadow.failure import Failed
 from shadow.homography import transfer_error
@@ -176,7 +184,7 @@ def test_parallel_plane_from_cameras_at_different_heights(rng):
 
 
 def test_homology_invariant_of_two_physical_planes():
-    """mu = rho_k / rho_1 (DESIGN §5) and the vertex is the epipole, for the ground and a slab z = 0.5."""
+    """mu = rho_k / rho_1 (docs/geometry.md §5) and the vertex is the epipole, for the ground and a slab z = 0.5."""
     r = syn.rig(SIZE)
     H_1 = syn.ground_homography(r)
     lift = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 0.0]])   # (x, y, 1) -> (x, y, z=0.5, 1)
@@ -276,8 +284,12 @@ def test_guided_matching_along_epipolar_lines(rng):
             continue
         if min(q.min() for q in new_b) < 10 or max((q - [SIZE[0] - 10, SIZE[1] - 10]).max() for q in new_b) > 0:
             continue
-        xa.append(pa); xb.append(pb); line_decoys.append(on_line); far_decoys.append(off_line)
-        stamped_a.append(pa); stamped_b.extend(new_b)
+        xa.append(pa)
+        xb.append(pb)
+        line_decoys.append(on_line)
+        far_decoys.append(off_line)
+        stamped_a.append(pa)
+        stamped_b.extend(new_b)
         if len(xa) == 10:
             break
     assert len(xa) == 10

@@ -6,10 +6,10 @@ import functools
 import json
 
 import cv2
+import det_synth as syn
 import numpy as np
 import pytest
 
-import det_synth as syn
 from detectors.corners import fit_polygon
 from detectors.features import FeatureOptions, match_keypoints
 from detectors.registry import get_backend
@@ -52,7 +52,7 @@ def test_single_plane_scene_with_a_tiled_texture_gets_one_plane():
 
 def test_low_texture_floor_of_the_motorcycle_pair():
     """Middlebury motorcycle (rectified, skimage.data): the concrete floor (bottom 100 rows) gives
-    ~50 SIFT matches at defaults and ~290 with contrast 0.01 + CLAHE inside a floor mask."""
+    ~50 SIFT matches at OpenCV's default contrast 0.04 and ~290 with contrast 0.01 + CLAHE inside a floor mask."""
     try:
         import skimage.data
         left, right, _ = skimage.data.stereo_motorcycle()
@@ -68,9 +68,9 @@ def test_low_texture_floor_of_the_motorcycle_pair():
         assert np.all(m.xy_a[:, 1] >= 399.5)
         return int(np.count_nonzero(np.abs(m.xy_a[:, 1] - m.xy_b[:, 1]) < 1.0))   # rectified: same row
 
-    default = rectified_matches(FeatureOptions())
+    opencv_default = rectified_matches(FeatureOptions(contrast_threshold=0.04))  # OpenCV's SIFT default
     floor_settings = rectified_matches(FeatureOptions(contrast_threshold=0.01, clahe=True))
-    assert floor_settings >= 4 * default
+    assert floor_settings >= 4 * opencv_default
     assert floor_settings >= 150
 
 
@@ -94,7 +94,7 @@ def test_room_corner_planes_are_true_planes():
     assert found == {"wall_back", "wall_left"}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _silhouette_polygon(name: str, index: int, view: str):
     masks = np.load(syn.SCENES / name / "truth.npz")
     return fit_polygon(masks[f"object_id_{view}"] == index, tol_px=1.0)

@@ -9,8 +9,15 @@ import cv2
 import numpy as np
 import pytest
 
-from detectors.faces import (FaceOptions, Pairing, epipole_from_faces, face_pairings, face_polygons,
-                             merge_corners, pairings_for_epipole)
+from detectors.faces import (
+    FaceOptions,
+    Pairing,
+    epipole_from_faces,
+    face_pairings,
+    face_polygons,
+    merge_corners,
+    pairings_for_epipole,
+)
 from detectors.silhouettes import transfer
 from pipeline.synthetic import make_scene
 from shadow.failure import Failed
@@ -143,7 +150,7 @@ def test_silhouette_tangency_tells_the_true_epipole(box_pair):
 @pytest.mark.parametrize("roll", range(4))
 def test_tangency_of_a_wide_silhouette_near_the_epipole(roll):
     """Seen from an epipole close by, a silhouette spans more than 90 degrees: the tangents must
-    still be the extreme lines, wherever the outline starts (review finding)."""
+    still be the extreme lines, wherever the outline starts."""
     from detectors.faces import tangent_residual_px
 
     square = np.roll(np.array([[0.0, 0], [100, 0], [100, 100], [0, 100]]), roll, axis=0)
@@ -212,8 +219,8 @@ def _noisy_box_faces(draw: int, noise_px: float = 1.2):
 def test_the_refit_never_loses_a_hypothesis_support():
     """The refit's wider first pass can let in a wrong matching of the other face (the spurious
     vertex matched to a true corner, far along the wrong line); its meet then drags the epipole
-    off, and before the refit kept its best iterate the hypothesis could end with no support at
-    all (slab at detect.grabcut_model_scale 0.3 or 0.4: "no face corners agree on an epipole")."""
+    off, and a refit that kept its last iterate instead of its best could end with no support at
+    all (slab at detect.regions.grabcut_model_scale 0.3 or 0.4: "no face corners agree on an epipole")."""
     from detectors.faces import _Corners, _hypotheses, _refit
 
     opts = FaceOptions()

@@ -123,7 +123,7 @@ def test_view_threads_work_in_a_forked_child():
 
 
 def test_work_nested_across_the_pools_always_ends():
-    """No pool thread waits for a full pool (the review's two deadlocks): threads beside that
+    """No pool thread waits for a full pool (the two deadlocks nested calls can make): threads beside that
     start threads beside, and view threads that start threads beside which split by view,
     more of each than the pools have threads."""
     from concurrent.futures import wait as wait_all

@@ -4,8 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from detectors.regions import (RegionOptions, dilated, exposure_gains, object_masks, plane_evidence, warp_into,
-                               with_gains)
+from detectors.regions import RegionOptions, dilated, exposure_gains, object_masks, plane_evidence, warp_into, with_gains
 from detectors.silhouettes import common_tangents, pair_objects, transfer
 from pipeline.scenes import load_scene
 

@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.detection import check_pair, detection_image, to_original
 from pipeline.cli import EXIT_DETECTION_FAILED, main
 from pipeline.config import ConfigError, resolve
+from pipeline.detection import check_pair, detection_image, to_original
 from pipeline.evaluate import evaluate_run
 from pipeline.points_io import InputError
 from pipeline.scenes import load_scene
@@ -62,7 +62,7 @@ def test_the_blank_check_reads_numpys_mean_and_deviation(shape, dtype):
 
 
 def test_the_blank_check_keeps_numpys_verdict_at_its_threshold():
-    """The review's image: numpy's deviation is 1.0 (not blank), cv2.meanStdDev's rounds to
+    """An image at the threshold: numpy's deviation is 1.0 (not blank), cv2.meanStdDev's rounds to
     0.9999999999999999; at the threshold numpy's own value decides."""
     from pipeline.detection import BLANK_STD, _mean_std
 
@@ -93,7 +93,7 @@ def test_composite_changes_the_shaded_pixels_only_and_as_darken_does(shape, dtyp
 
 
 def _one_line(err):
-    lines = [l for l in err.strip().splitlines() if l]
+    lines = [line for line in err.strip().splitlines() if line]
     assert len(lines) == 1 and "Traceback" not in err
     return lines[0]
 
@@ -157,7 +157,7 @@ def test_unknown_preset_and_bad_detect_values(tmp_path, box, capsys):
     assert main(["run", str(box[0]), str(box[1]), "--out", str(tmp_path / "o"), "--preset", "turbo"]) == 2
     assert "unknown preset 'turbo'" in _one_line(capsys.readouterr().err)
     with pytest.raises(ConfigError, match="opencv_sift"):
-        resolve(None, None, ["detect.features=superpoint"])
+        resolve(None, None, ["detect.feature_backend=superpoint"])
 
 
 def test_bad_toml_is_one_line(tmp_path, box, capsys):
@@ -173,13 +173,13 @@ def test_presets_set_the_detector_budget():
 
 
 def test_the_accurate_preset_meets_slabs_targets(tmp_path):
-    """`accurate` detected with 8000 keypoints until session 12: on slab (640x480) the extra matches
-    moved its one-face epipole, and B fell to IoU 0.874, MAE 0.108. With balanced's 4000 it scores
-    as balanced does (0.922 / 0.942, 0.047 / 0.039), since the images are below both presets' sizes."""
-    from pipeline.auto import run_auto
+    """`accurate` keeps balanced's 4000 keypoints: with 8000, on slab (640x480) the extra matches
+    move its one-face epipole, and B falls to IoU 0.874, MAE 0.108. With 4000 it scores as balanced
+    does (0.922 / 0.942, 0.047 / 0.039), since the images are below both presets' sizes."""
+    from pipeline.api import run_and_save
 
     sc = load_scene("slab")
-    run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve("accurate"))
+    run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve("accurate"))
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
     assert max(views[v]["mae_shadow"] for v in "ab") < 0.05
@@ -197,8 +197,8 @@ def _blurred_pair(scene, sigma: float, folder) -> list:
 
 def test_blurred_pair_fails_clearly_instead_of_a_wrong_shadow(tmp_path, capsys):
     """Gaussian blur of 2 px: the cut takes blobs of floor with the cube, whose silhouette's tangents
-    then miss even the cameras' epipole by 47 px. The face corners find that epipole (0.3 degrees
-    off; before their hypotheses were weighted by parallax they agreed on one 83 degrees off), but
+    then miss even the cameras' epipole by 47 px. The face corners, their hypotheses weighted by
+    parallax, find that epipole (0.3 degrees off; unweighted they agree on one 83 degrees off), but
     the silhouettes cannot confirm it, and the run stops (BENCHMARKS.md §7c). Exit 4, one line."""
     paths = _blurred_pair(load_scene("multi_objects"), 2.0, tmp_path)
     out = tmp_path / "out"
@@ -328,7 +328,7 @@ def test_noisy_photos_give_the_face_corners_epipole(tmp_path):
     three objects agree with the cameras' epipole within 3 px, but no unweighted hypothesis came
     near it and 6 corners of one face chose a direction 8 degrees off, which the tangency
     rejected. With the hypotheses weighted by parallax the run completes on the right epipole."""
-    from pipeline.auto import run_auto
+    from pipeline.api import run_and_save
     from pipeline.stability import degrade
 
     sc = load_scene("multi_objects")
@@ -336,7 +336,7 @@ def test_noisy_photos_give_the_face_corners_epipole(tmp_path):
     for k, src in enumerate((sc.image_a_path, sc.image_b_path)):
         paths.append(tmp_path / f"{'ab'[k]}.png")
         cv2.imwrite(str(paths[-1]), degrade(cv2.imread(str(src)), "noise", 8.0, seed=k))
-    result = run_auto(paths[0], paths[1], tmp_path / "out", resolve())
+    result = run_and_save(paths[0], paths[1], tmp_path / "out", config=resolve())
     epipole = result.report["detection"]["epipole"]
     assert epipole["source"] == "object face corners" and epipole["support"] >= 12
     e = np.asarray(result.report["epipole_b"], float)
@@ -354,31 +354,35 @@ def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
     (BENCHMARKS.md §7c; modelled, the blob gave 0.652 / 0.529 any-shadow IoU with no warning
     about it). At the default model size (0.35) the ring joins the box itself: the one region is
     too hollow to be a solid, and the run stops and says so."""
-    from pipeline.auto import AutoFailure, run_auto
+    from pipeline.api import run_and_save
+    from pipeline.auto import AutoFailure
 
     sc = load_scene("box_markers")
     paths = _blurred_pair(sc, 3.0, tmp_path)
-    result = run_auto(paths[0], paths[1], tmp_path / "out", resolve(assignments=["detect.grabcut_model_scale=0.5"]))
+    result = run_and_save(paths[0], paths[1], tmp_path / "out",
+                          config=resolve(assignments=["detect.regions.grabcut_model_scale=0.5"]))
     assert any("convex hull" in w and "left out" in w for w in result.report["warnings"])
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.75
     with pytest.raises(AutoFailure, match="1 too hollow to be a solid"):
-        run_auto(paths[0], paths[1], tmp_path / "default", resolve())
+        run_and_save(paths[0], paths[1], tmp_path / "default", config=resolve())
     assert json.loads((tmp_path / "default" / "report.json").read_text())["status"] == "failed"
 
 
 def test_unequal_camera_heights_come_from_the_marker_squares(tmp_path):
     """unequal_heights: the cameras' heights differ (ratio 0.6); each view's marker squares give
-    its focal length, and with it the height ratio (BENCHMARKS.md §7b: 0.639, MAE 0.041 / 0.039;
-    assuming 1 gave 0.111 / 0.082)."""
-    from pipeline.auto import run_auto
-
+    its focal length, and with it the height ratio (BENCHMARKS.md §7b: 0.639, MAE 0.040 / 0.022)."""
     from threadpoolctl import threadpool_info
 
+    from pipeline.api import run_and_save
+
     sc = load_scene("unequal_heights")
-    pools = [p["num_threads"] for p in threadpool_info()]
-    result = run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
-    assert [p["num_threads"] for p in threadpool_info()] == pools  # the run's thread limits are undone
+    pools = {p["filepath"]: p["num_threads"] for p in threadpool_info()}
+    result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
+    after = {p["filepath"]: p["num_threads"] for p in threadpool_info()}
+    # the run's thread limits are undone (a library the run loads first, such as torch's
+    # OpenMP when this test runs alone, adds a pool of its own)
+    assert {k: after[k] for k in pools} == pools
     assert result.report["stability"]["checked"]  # the check that ran beside the writes is reported
     assert result.report["height_ratio_source"] == "marker squares"
     assert abs(result.report["height_ratio"] - 0.6) < 0.06
@@ -399,8 +403,8 @@ def test_marker_intrinsics_need_squares_in_both_views_that_agree():
 
 
 def test_a_marker_plane_keeps_a_bounded_spread_of_its_matches_and_fits_on_all():
-    from pipeline.planes import PLANE_POINTS, _plane_from_points
     from detectors.types import Matches
+    from pipeline.planes import PLANE_POINTS, _plane_from_points
     from shadow.homography import transfer_error
 
     rng = np.random.default_rng(3)
@@ -421,7 +425,7 @@ def test_a_marker_plane_keeps_a_bounded_spread_of_its_matches_and_fits_on_all():
 
 @pytest.mark.parametrize("model_scale", [0.3, 0.4])
 def test_slab_completes_at_other_colour_model_resolutions(tmp_path, model_scale):
-    """slab at detect.grabcut_model_scale 0.3 and 0.4 (default 0.35; both failed before): the box's two side faces,
+    """slab at detect.regions.grabcut_model_scale 0.3 and 0.4 (default 0.35; both failed before): the box's two side faces,
     merged in one outline (the right one a sliver in B), get a spurious vertex and never agree
     within 3 px; the top face alone supports the epipole, and the refit must not lose it to the
     sides' wrong matching (it did: "no face corners agree on an epipole"). The scores stay near those
@@ -429,11 +433,13 @@ def test_slab_completes_at_other_colour_model_resolutions(tmp_path, model_scale)
     0.921 / 0.933, 0.048 / 0.041 at 0.4. One face's four corners pin the epipole's direction to
     2-3 degrees but not its distance, so which of the equally supported refits the tangency picks
     moves the scores by about 0.005 (0.926 / 0.936, 0.046 / 0.041 at 0.3 with unweighted hypotheses)."""
-    from pipeline.auto import run_auto
+    from pipeline.api import run_and_save
 
     sc = load_scene("slab")
-    result = run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out",
-                      resolve(assignments=[f"detect.grabcut_model_scale={model_scale}"]))
+    # the face corners' own epipole, not the parallax fit that replaces it by default (test_epipole)
+    result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out",
+                          config=resolve(assignments=[f"detect.regions.grabcut_model_scale={model_scale}",
+                                                      "detect.parallax.prefer_when_disagreeing=false"]))
     assert result.report["detection"]["epipole"]["source"] == "object face corners"
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.9
@@ -448,8 +454,9 @@ def test_a_run_without_the_refinement_never_imports_torch(tmp_path):
     from pathlib import Path
 
     sc = load_scene("box_markers")
-    code = ("import sys; from pipeline.auto import run_auto; from pipeline.config import resolve; "
-            f"r = run_auto({str(sc.image_a_path)!r}, {str(sc.image_b_path)!r}, {str(tmp_path / 'out')!r}, resolve('fast')); "
+    code = ("import sys; from pipeline.api import run_and_save; from pipeline.config import resolve; "
+            f"r = run_and_save({str(sc.image_a_path)!r}, {str(sc.image_b_path)!r}, "
+            f"{str(tmp_path / 'out')!r}, config=resolve('fast')); "
             "assert r.report['stability']['checked']; print('torch' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=Path(__file__).resolve().parents[2], timeout=300)
@@ -459,10 +466,11 @@ def test_a_run_without_the_refinement_never_imports_torch(tmp_path):
 
 def test_the_off_plane_fallback_detects_with_the_configured_contrast(tmp_path, monkeypatch):
     """curved has no face corners that agree, so its epipole falls back to descriptor matches near
-    the objects: that detection takes detect.contrast_threshold from the config (it was fixed at
+    the objects: that detection takes detect.features.contrast_threshold from the config (not a fixed
     0.01), and the run still fails with its one line."""
     import pipeline.objects as objects
-    from pipeline.auto import AutoFailure, run_auto
+    from pipeline.api import run_and_save
+    from pipeline.auto import AutoFailure
 
     seen = []
     real = objects.detect_and_match
@@ -474,15 +482,16 @@ def test_the_off_plane_fallback_detects_with_the_configured_contrast(tmp_path, m
     monkeypatch.setattr(objects, "detect_and_match", spy)
     sc = load_scene("curved")
     with pytest.raises(AutoFailure, match="descriptor matches on the objects"):
-        run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve(assignments=["detect.contrast_threshold=0.02"]))
+        run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out",
+                     config=resolve(assignments=["detect.features.contrast_threshold=0.02"]))
     assert seen == [(0.02, True)]
 
 
 @pytest.mark.parametrize("max_planes", [1, 2])
 def test_max_planes_caps_the_marker_planes_too(max_planes):
-    """room_corner has three marker planes (floor and two walls). detect.max_planes used to cap
-    only the MAGSAC planes, so all three were kept at any setting; now the planes of the most
-    markers are kept and each one left out is a warning."""
+    """room_corner has three marker planes (floor and two walls). detect.planes.max_planes caps the
+    marker planes as well as the MAGSAC planes: the planes of the most markers are kept and each
+    one left out is a warning."""
     from pipeline.detection import Detection
     from pipeline.planes import find_planes
 
@@ -491,10 +500,10 @@ def test_max_planes_caps_the_marker_planes_too(max_planes):
     ids = ["markers 14,16", "markers 17,18", "markers 10"]  # two, two and one marker
     assert [p.id for p in find_planes(a, b, resolve(), Detection())[0]] == ids
     det = Detection()
-    planes = find_planes(a, b, resolve(assignments=[f"detect.max_planes={max_planes}"]), det)[0]
+    planes = find_planes(a, b, resolve(assignments=[f"detect.planes.max_planes={max_planes}"]), det)[0]
     assert [p.id for p in planes] == ids[:max_planes]
     assert [w for w in det.warnings if "max_planes" in w] == [
-        f"plane of {i} left out: detect.max_planes is {max_planes}" for i in ids[max_planes:]]
+        f"plane of {i} left out: detect.planes.max_planes is {max_planes}" for i in ids[max_planes:]]
 
 
 def _jpeg_with_orientation(image: np.ndarray, path, orientation: int) -> None:
@@ -548,18 +557,18 @@ def test_a_sideways_phone_pair_gives_an_upright_shadow(tmp_path, capsys):
 @pytest.mark.parametrize("gains", [(1.15, 1.15, 1.15), (0.9, 1.0, 1.1)])
 def test_a_pair_exposed_differently_is_matched_before_the_colours_are_compared(tmp_path, gains):
     """box_markers with B exposed 15 % brighter, or white-balanced warmer: phones set both per
-    shot. The plane-consistency test compares A with B warped onto it level by level, so before
-    the exposure was matched the floor failed it and the run stopped ("no object could be
-    modelled", or an unreliable epipole, on every bundled scene but room_corner). Now B's gains
-    onto A are measured on the plane (0.872 for 1.15), B is brought to A for the object steps, and
+    shot. The plane-consistency test compares A with B warped onto it level by level, so with the
+    exposure unmatched the floor fails it and the run stops ("no object could be modelled", or an
+    unreliable epipole, on every bundled scene but room_corner).
+    B's gains onto A are measured on the plane (0.872 for 1.15), B is brought to A for the object steps, and
     the shadow scores near the equal pair's (0.958 / 0.985, MAE 0.026 / 0.010): 0.946 / 0.983 and
     0.023 / 0.012 at 1.15, 0.968 / 0.986 and 0.019 / 0.008 with the warmer balance."""
-    from pipeline.auto import run_auto
+    from pipeline.api import run_and_save
 
     sc = load_scene("box_markers")
     b = np.clip(cv2.imread(str(sc.image_b_path)).astype(np.float64) * np.array(gains), 0, 255).round().astype(np.uint8)
     cv2.imwrite(str(tmp_path / "b.png"), b)
-    result = run_auto(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", resolve())
+    result = run_and_save(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", config=resolve())
     exposure = result.report["detection"]["exposure"]
     assert exposure["applied"] and np.allclose(exposure["gains_b_to_a"], 1.0 / np.array(gains), rtol=0.01)
     assert not any("saturated" in w for w in result.warnings)  # 2 % more of B clipped at most
@@ -598,11 +607,11 @@ def test_matched_exposure_applies_plausible_gains_only():
 def test_a_brighter_b_that_clips_is_warned(tmp_path):
     """B 1.3 times brighter saturates 8.5 % of box_markers' B (0.6 % of A): no gain brings those
     colours back, and at that gain three bundled scenes get wrong shadows, so the run says so."""
-    from pipeline.auto import run_auto
+    from pipeline.api import run_and_save
 
     sc = load_scene("box_markers")
     b = np.clip(cv2.imread(str(sc.image_b_path)).astype(np.float64) * 1.3, 0, 255).round().astype(np.uint8)
     cv2.imwrite(str(tmp_path / "b.png"), b)
-    result = run_auto(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", resolve())
+    result = run_and_save(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", config=resolve())
     assert result.report["detection"]["exposure"]["b_clipped"] == pytest.approx(0.079, abs=0.005)
     assert any("B is brighter than A" in w and "8% more of its pixels are saturated" in w for w in result.warnings)

@@ -1,23 +1,14 @@
 """The automatic-run benches (bench/auto_*.py) on the smallest inputs that exercise them."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from pipeline.scenes import load_scene
-
-BENCH = Path(__file__).resolve().parents[2] / "bench"
+from tests.conftest import script_module
 
 
 def _load(name):
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+    return script_module(f"bench/{name}.py")
 
 
 @pytest.fixture(scope="module")
@@ -120,11 +111,12 @@ def test_tradeoff_target_use_is_one_at_the_targets_and_the_csv_round_trips(tmp_p
     assert set(tradeoff.TARGETS) == {"box_markers", "multi_objects", "no_markers", "room_corner", "slab", "unequal_heights"}
     checked = {name: tradeoff.checked(tradeoff.config_of(name)) for name in tradeoff.CONFIGS}
     assert checked["balanced"] and checked["accurate"] and not checked["fast"]
-    rows = [{"config": "balanced", "preset": "balanced", "overrides": "", "checked": True, "ratio": 3.1, "ratio_q1": 3.0, "ratio_q3": 3.3, "run_s": 1.1,
-             "baseline_s": 0.35, "target_use": 0.94, "worst": "slab", "failed": "", "mae_sum": 0.4},
+    rows = [{"config": "balanced", "preset": "balanced", "overrides": "", "checked": True, "ratio": 3.1, "ratio_q1": 3.0,
+             "ratio_q3": 3.3, "run_s": 1.1, "baseline_s": 0.35, "target_use": 0.94, "worst": "slab", "failed": "",
+             "mae_sum": 0.4},
             {"config": "fast", "preset": "fast", "overrides": "shadow.stability_draws=0", "checked": False,
-             "ratio": 2.4, "ratio_q1": 2.3, "ratio_q3": 2.6, "run_s": 0.9, "baseline_s": 0.37, "target_use": math.inf, "worst": "room_corner",
-             "failed": "room_corner", "mae_sum": 0.3}]
+             "ratio": 2.4, "ratio_q1": 2.3, "ratio_q3": 2.6, "run_s": 0.9, "baseline_s": 0.37, "target_use": math.inf,
+             "worst": "room_corner", "failed": "room_corner", "mae_sum": 0.3}]
     import csv
 
     with open(tmp_path / "tradeoff.csv", "w", newline="") as f:
@@ -165,7 +157,7 @@ def test_tradeoff_accuracy_names_the_worst_scene_and_speed_takes_each_runs_own_b
         clock[0] += 3.0 * last[0]  # 3x the baseline that ran just before it
 
     monkeypatch.setattr(tradeoff, "baseline", base)
-    monkeypatch.setattr(tradeoff, "run_auto", lambda a, b, out, c: run() if out.name != "warm" else None)
+    monkeypatch.setattr(tradeoff, "run_and_save", lambda a, b, out, config: run() if out.name != "warm" else None)
     monkeypatch.setattr(tradeoff, "import_for", lambda c: None)
     got = tradeoff.speed(["balanced", "fast"], 3, tmp_path)
     for name in ("balanced", "fast"):

@@ -6,6 +6,7 @@ import pytest
 
 from pipeline import synthetic as syn
 from pipeline.cli import main
+from pipeline.points_io import points_document
 from tests.conftest import scene
 
 
@@ -14,7 +15,7 @@ def make_pair(folder, kind):
     folder.mkdir(parents=True)
     for v, key in enumerate("ab"):
         cv2.imwrite(str(folder / f"{key}.png"), syn.render_flat(sc, v))
-    (folder / "points.json").write_text(json.dumps(syn.points_document(syn.correspondences(sc), sc)))
+    (folder / "points.json").write_text(json.dumps(points_document(syn.correspondences(sc), sc.intrinsics())))
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -3,8 +3,18 @@ import csv
 import pytest
 
 from pipeline import bench
-from pipeline.bench import (AUTO_STAGES, AutoCombo, Variant, auto_combos, auto_table, pareto_front, run_auto_bench,
-                            run_bench, summarise_auto, write_auto_chart)
+from pipeline.bench import (
+    AUTO_STAGES,
+    AutoCombo,
+    Variant,
+    auto_combos,
+    auto_table,
+    pareto_front,
+    run_auto_bench,
+    run_bench,
+    summarise_auto,
+    write_auto_chart,
+)
 from pipeline.cli import main
 from shadow.scene import GeometryError
 
@@ -70,7 +80,7 @@ def test_auto_bench_records_any_exception_of_a_run_as_a_failed_row(tmp_path, mon
     def degenerate(*args, **kwargs):
         raise GeometryError("the detected base points are collinear")
 
-    monkeypatch.setattr(bench, "run_auto", degenerate)
+    monkeypatch.setattr(bench, "run_and_save", degenerate)
     path = run_auto_bench(tmp_path, ["box_markers"], auto_combos(["opencv_orb"], ["balanced"]), repeats=2, charts=False)
     (row,) = list(csv.DictReader(open(path)))
     assert (row["status"], row["message"]) == ("failed", "GeometryError: the detected base points are collinear")

@@ -10,7 +10,7 @@ import pytest
 from pipeline import synthetic as syn
 from pipeline.cli import main
 from pipeline.config import resolve
-from pipeline.run import OUTPUT_FILES
+from pipeline.points_io import points_document
 from tests.conftest import scene, truth
 
 
@@ -22,7 +22,7 @@ def pair(tmp_path):
     paths = {"a": tmp_path / "a.png", "b": tmp_path / "b.png", "points": tmp_path / "points.json"}
     for v, key in enumerate("ab"):
         cv2.imwrite(str(paths[key]), syn.render_flat(sc, v))
-    paths["points"].write_text(json.dumps(syn.points_document(corr, sc)))
+    paths["points"].write_text(json.dumps(points_document(corr, sc.intrinsics())))
     return paths
 
 
@@ -38,7 +38,8 @@ def test_run_writes_the_output_contract(pair, tmp_path):
     before = digest(pair)
     out = tmp_path / "out"
     assert run_cli(pair, out) == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted(("visibility_a.npy", "visibility_b.npy", "shadowed_a.png",
+                                                        "shadowed_b.png", "report.json", "config.toml"))
     assert digest(pair) == before  # inputs untouched
     report = json.loads((out / "report.json").read_text())
     for view in (0, 1):
@@ -76,7 +77,8 @@ def test_shadowed_image_darkens_only_plane_pixels(pair, tmp_path):
     assert np.array_equal(dst[labels == -2], src[labels == -2])
 
 
-@pytest.mark.parametrize("extra", [["--lights", "16"], ["--method", "paper", "--lights", "12"], ["--light-range=0.2,0.6", "--height-ratio", "1.3"]])
+@pytest.mark.parametrize("extra", [["--lights", "16"], ["--method", "paper", "--lights", "12"],
+                                   ["--light-range=0.2,0.6", "--height-ratio", "1.3"]])
 def test_run_options_are_recorded_in_the_config(pair, tmp_path, extra):
     out = tmp_path / "out"
     assert run_cli(pair, out, *extra) == 0
@@ -120,7 +122,8 @@ def test_bad_input_is_one_line_and_leaves_nothing(pair, tmp_path, what, capsys):
 
 def test_console_script_prints_no_traceback(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "run", str(tmp_path / "x.png"), str(tmp_path / "y.png"), "--points", "p.json", "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "pipeline.cli", "run", str(tmp_path / "x.png"), str(tmp_path / "y.png"),
+         "--points", "p.json", "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
     )

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from detectors.regions import _with_layer_objects
-from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects, triangulate_polygon
 from detectors.robust import MultiPlaneOptions
+from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects, triangulate_polygon
 from pipeline.planes import FoundPlane, split_layers
 
 LAYER_SPREAD = MultiPlaneOptions().layer_spread
@@ -99,8 +99,8 @@ def test_outline_polygons_keep_each_large_piece_and_drop_specks():
 
 def test_objects_pair_by_iou_not_by_the_smaller_ones_cover():
     """A small object of B inside the transfer of a large object of A covers itself entirely;
-    the large object of B is still the large one's partner (Middlebury: the motorcycle was
-    paired with a sink on the shelf behind it)."""
+    the large object of B is still the large one's partner (Middlebury: by the smaller one's
+    cover, the motorcycle pairs with a sink on the shelf behind it)."""
     la = np.zeros((100, 100), np.int32)
     la[20:80, 10:90] = 1
     lb = np.zeros_like(la)
@@ -121,10 +121,10 @@ def motorcycle():
 def test_the_motorcycle_pair_gives_its_floor_and_the_motorcycle_as_a_layer(motorcycle):
     """Default settings: the floor within 1 px on the truth floor pixels, and the dominant
     homography (the motorcycle, nearly parallel to the image) recognised as a layer."""
-    from pipeline.detection import Detection
-    from pipeline.planes import find_planes
     from pipeline.config import resolve
+    from pipeline.detection import Detection
     from pipeline.evaluate import score_homography
+    from pipeline.planes import find_planes
 
     a, b = (np.ascontiguousarray(im[..., ::-1]) for im in motorcycle.images)
     planes, layers = find_planes(a, b, resolve("balanced"), Detection())
@@ -155,12 +155,12 @@ def test_the_motorcycle_run_models_it_as_a_sheet_and_shades_the_floor_beside_its
     bike = max(row["objects"], key=lambda o: o["vertices"])
     # V - 2 triangles per simple piece; a self-touching outline may lose a few
     assert bike.get("layer") and bike["triangles"] >= 0.9 * (bike["vertices"] - 2 * bike["pieces"])
-    assert row["iou_shadow"] > 0.4       # 0.50 measured (BENCHMARKS.md §7d)
+    assert row["iou_shadow"] > 0.4       # about 0.5 (BENCHMARKS.md §7d: 0.486 with 64 lights)
 
 
 def test_an_unreliable_face_corner_epipole_falls_back_to_the_off_plane_matches(motorcycle, monkeypatch):
     """Face corners that agree on an epipole the silhouettes do not touch (as the motorcycle's
-    colour patches did) no longer stop the run when the objects' descriptor matches give one:
+    colour patches do) do not stop the run when the objects' descriptor matches give one:
     it is used with a warning. The pair is rectified, so the true epipole is at infinity along x."""
     import types
 
@@ -210,10 +210,10 @@ def _plane_and_layer(n_plane: int, n_layer: int, seed: int = 3):
 
 @pytest.mark.parametrize("n_plane, n_layer", [(250, 500), (600, 300)])
 def test_a_plane_and_a_layer_are_both_kept_whichever_is_larger(n_plane, n_layer):
-    """Sequential fitting with a plane and a layer that are no homology partners. The old code
-    kept whichever came first and threw the other away as a repeated-texture copy (with the
-    layer larger, the plane's 250 matches). Now the plane comes first (a tight search inside a
-    loose consensus finds it), the layer after it, and neither is dropped."""
+    """Sequential fitting with a plane and a layer that are no homology partners: neither is
+    thrown away as a repeated-texture copy of the other, whichever is larger (with the layer
+    larger, the plane has 250 matches). The plane comes first (a tight search inside a loose
+    consensus finds it), the layer after it."""
     from detectors.robust import HomographyOptions, fit_planes, is_layer
 
     fits = fit_planes(_plane_and_layer(n_plane, n_layer),

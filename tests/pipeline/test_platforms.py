@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from detectors.regions import plane_around
-from pipeline.platforms import (outside_top, parallax_side, plane_region, platform_silhouette, stays_on_its_side,
-                                touches_border)
+from pipeline.platforms import outside_top, parallax_side, plane_region, platform_silhouette, stays_on_its_side, touches_border
 from tests.detectors.det_synth import rig
 
 
@@ -147,12 +146,13 @@ def test_platform_silhouette_takes_the_untextured_sides_and_leaves_the_floor():
 def test_a_lone_platform_is_modelled_when_no_other_object_is(tmp_path, monkeypatch):
     """With the box on the slab left out, the slab alone is modelled and the run succeeds."""
     import pipeline.auto as auto
+    from pipeline.api import run_and_save
     from pipeline.config import resolve
     from pipeline.scenes import load_scene
 
     monkeypatch.setattr(auto, "is_solid_silhouette", lambda *args: False)
     sc = load_scene("slab")
-    result = auto.run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
     assert [o["id"] for o in result.report["objects"]] == ["platform0"]
 
 
@@ -165,15 +165,15 @@ def test_base_points_lie_outside_the_top():
 
 def test_the_slab_is_modelled_as_a_platform_and_casts_its_shadow(tmp_path):
     """The bundled slab: the slab's top is found as a plane, bounded by its region, and the slab
-    as an object on the ground (BENCHMARKS.md §7b: 0.922 / 0.942 any-shadow IoU; before
-    platforms, 0.344 / 0.458, with only the box on it modelled)."""
-    from pipeline.auto import run_auto
+    as an object on the ground (BENCHMARKS.md §7b: 0.922 / 0.942 any-shadow IoU; with
+    only the box on it modelled, 0.344 / 0.458)."""
+    from pipeline.api import run_and_save
     from pipeline.config import resolve
     from pipeline.evaluate import evaluate_run
     from pipeline.scenes import load_scene
 
     sc = load_scene("slab")
-    run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     platforms = [o for o in report["detection"]["objects"] if o["id"].startswith("platform")]
     assert len(platforms) == 1 and platforms[0]["base"] >= 2 and platforms[0]["off_plane"] >= 4
@@ -188,16 +188,16 @@ def test_the_slab_is_modelled_as_a_platform_and_casts_its_shadow(tmp_path):
 
 
 def test_the_slab_is_a_platform_at_a_low_detection_resolution_too(tmp_path):
-    """At detect.max_side 400 the homology of the top and the ground put their meeting line
-    across the image, and the top was taken as unbounded (0.32 / 0.44 any-shadow IoU, no
-    warning). Judged around the top's region, it is bounded there (0.70 / 0.58)."""
-    from pipeline.auto import run_auto
+    """At detect.max_side 400 the homology of the top and the ground puts their meeting line
+    across the image, so a test of that line would take the top as unbounded (0.32 / 0.44
+    any-shadow IoU, no warning). Judged around the top's region, it is bounded (0.70 / 0.58)."""
+    from pipeline.api import run_and_save
     from pipeline.config import resolve
     from pipeline.evaluate import evaluate_run
     from pipeline.scenes import load_scene
 
     sc = load_scene("slab")
-    result = run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve(assignments=["detect.max_side=400"]))
+    result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve(assignments=["detect.max_side=400"]))
     assert [o["id"] for o in result.report["detection"]["objects"]] == ["object0", "platform0"]
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.5
@@ -205,11 +205,11 @@ def test_the_slab_is_a_platform_at_a_low_detection_resolution_too(tmp_path):
 
 @pytest.mark.parametrize("name", ["room_corner", "box_markers"])
 def test_walls_and_single_planes_are_not_platforms(tmp_path, name):
-    from pipeline.auto import run_auto
+    from pipeline.api import run_and_save
     from pipeline.config import resolve
     from pipeline.scenes import load_scene
 
     sc = load_scene(name)
-    run_auto(sc.image_a_path, sc.image_b_path, tmp_path / "out", resolve())
+    run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert not [o for o in report["detection"]["objects"] if o["id"].startswith("platform")]

@@ -4,14 +4,14 @@ import json
 import pytest
 
 from pipeline import synthetic as syn
-from pipeline.points_io import InputError, parse_points, read_points
+from pipeline.points_io import InputError, parse_points, points_document, read_points
 from tests.conftest import scene
 
 
 @pytest.fixture
 def doc():
     sc = scene("slab")
-    return syn.points_document(syn.correspondences(sc), sc)
+    return points_document(syn.correspondences(sc), sc.intrinsics())
 
 
 def test_round_trip_keeps_every_correspondence(doc):
@@ -32,12 +32,12 @@ def test_vertices_in_another_plane_round_trip():
     corr = syn.correspondences(sc)
     slab = corr.objects[0]
     marked = replace(corr, objects=(replace(slab, on_plane=np.where(slab.base, -1, 1)), *corr.objects[1:]))
-    doc = syn.points_document(marked, sc)
+    doc = points_document(marked, sc.intrinsics())
     assert doc["objects"][0]["on_plane"] == {f"slab_{i}": "slab" for i in range(4, 8)}
     assert "on_plane" not in doc["objects"][1]
     back = parse_points(json.loads(json.dumps(doc))).correspondences.objects
     assert list(back[0].on_plane) == [-1] * 4 + [1] * 4 and back[1].on_plane is None
-    assert "on_plane" not in syn.points_document(corr, sc)["objects"][0]
+    assert "on_plane" not in points_document(corr, sc.intrinsics())["objects"][0]
 
 
 def mutate(doc, path, value):

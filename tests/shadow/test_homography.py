@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from shadow.homography import fit_homography, height_ratio_from_intrinsics, transfer_error
 from shadow.failure import Failed
+from shadow.homography import fit_homography, height_ratio_from_intrinsics, transfer_error
 from tests.conftest import scene
 
 

@@ -69,7 +69,8 @@ def test_analytic_jacobians_equal_autograd():
         e = (m.e[0] + T_e @ de)[None]
         return rf.model_residuals(H, e, m.V + dv.reshape(m.V.shape), m.xa, m.gamma, obs)[0, :, 1]
 
-    zeros = (torch.zeros(8, dtype=torch.float64), torch.zeros(2, dtype=torch.float64), torch.zeros(m.V.numel(), dtype=torch.float64))
+    zeros = (torch.zeros(8, dtype=torch.float64), torch.zeros(2, dtype=torch.float64),
+             torch.zeros(m.V.numel(), dtype=torch.float64))
     jac = torch.autograd.functional.jacobian(view_b, zeros)
     auto_g = torch.cat([j.reshape(N, 2, -1) for j in jac], dim=-1)
     assert torch.allclose(J_g[0], auto_g, atol=1e-9, rtol=1e-9)
@@ -182,7 +183,8 @@ def test_residuals_before_and_after_are_reported_per_plane_and_parallax():
     truth = clean("wall", 1, 20)
     corr = noisy(truth, np.random.default_rng(1), 2.0)
     res = rf.refine_correspondences(corr, sigma_px=2.0)
-    on_plane = [len(p.point_ids) + sum(int((o.base & (o.plane == k)).sum()) for o in corr.objects) for k, p in enumerate(corr.planes)]
+    on_plane = [len(p.point_ids) + sum(int((o.base & (o.plane == k)).sum()) for o in corr.objects)
+                for k, p in enumerate(corr.planes)]
     assert [len(r) for r in res.plane_residuals_px_before] == on_plane == [24, 20]
     assert [len(r) for r in res.plane_residuals_px_after] == on_plane
     assert len(res.parallax_residuals_px_after) == int((~corr.objects[0].base).sum())

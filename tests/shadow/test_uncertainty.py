@@ -7,10 +7,9 @@ import pytest
 
 from pipeline import synthetic as syn
 from pipeline.stability import add_noise
-from shadow.scene import residual_noise_px, solve_view
 from shadow.refine import refine_correspondences
-from shadow.uncertainty import (SPREAD_WARNING, Spread, noise_estimate_px, refined_noise_px, scaled, shadow_spread,
-                                spread_warnings)
+from shadow.scene import residual_noise_px, solve_view
+from shadow.uncertainty import SPREAD_WARNING, Spread, noise_estimate_px, refined_noise_px, scaled, shadow_spread, spread_warnings
 
 SIZE = (320, 240)
 SHAPE = (SIZE[1], SIZE[0])
