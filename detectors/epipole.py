@@ -593,12 +593,22 @@ def square_normal(corners: np.ndarray, K: np.ndarray) -> np.ndarray | None:
     """The unit normal (camera frame, ``n . X = d > 0`` on the plane: it points away from the
     camera) of the plane of a square seen at ``corners`` (4, 2, in order around it) by a
     camera with intrinsics ``K``; None if degenerate."""
+    G = square_homography(corners)
+    return None if G is None else normal_from_square_homography(G, K)
+
+
+def square_homography(corners: np.ndarray) -> np.ndarray | None:
+    """The homography from the unit square onto a square seen at ``corners``, None if degenerate:
+    what :func:`normal_from_square_homography` needs, the same for every ``K``."""
     from shadow.homography import fit_homography  # noqa: PLC0415
 
     unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     G = fit_homography(unit, np.asarray(corners, np.float64), tol_px=1e-9)
-    if isinstance(G, Failed):
-        return None
+    return None if isinstance(G, Failed) else G
+
+
+def normal_from_square_homography(G: np.ndarray, K: np.ndarray) -> np.ndarray | None:
+    """:func:`square_normal` from the square's :func:`square_homography` ``G``."""
     M = np.linalg.inv(K) @ G
     r1, r2, t = M[:, 0], M[:, 1], M[:, 2]
     n = np.cross(r1, r2)

@@ -22,7 +22,8 @@ from detectors.epipole import (
     epipole_from_parallax,
     epipole_from_plane_pose,
     ghost_matches,
-    square_normal,
+    normal_from_square_homography,
+    square_homography,
 )
 from detectors.faces import (
     FaceOptions,
@@ -246,9 +247,11 @@ def marker_pose_epipole(shape_a: tuple, shape_b: tuple, plane: FoundPlane,
     on = [q for q in sq_a
           if np.min(np.linalg.norm(apply_homography(plane.H_ab, q)[None] - sq_b, axis=2).max(axis=1)) < _SQUARE_ON_PLANE_PX]
 
+    squares = [G for G in (square_homography(q) for q in on) if G is not None]  # the same for every focal length
+
     def estimate(fa: float, fb: float) -> np.ndarray | None:
         Ka, Kb = (np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]]) for f, c in ((fa, fs[0][2]), (fb, fs[1][2])))
-        normals = [n for n in (square_normal(q, Ka) for q in on) if n is not None]
+        normals = [n for n in (normal_from_square_homography(G, Ka) for G in squares) if n is not None]
         normal = np.mean([n * np.sign(n @ normals[0]) for n in normals], axis=0) if normals else None
         sols = epipole_from_plane_pose(plane.H_ab, Ka, Kb, plane.x_a, plane.x_b, normal)
         if isinstance(sols, Failed) or (normal is None and len(sols) > 1):

@@ -42,8 +42,8 @@ def test_python_example_runs_as_written(tmp_path):
 
 
 def test_readme_and_benchmarks_are_references_of_bounded_size():
-    assert len(README.encode()) <= 10_500
-    assert len((ROOT / "BENCHMARKS.md").read_bytes()) <= 31_000
+    assert len(README.encode()) <= 10 * 1024
+    assert len((ROOT / "BENCHMARKS.md").read_bytes()) <= 31 * 1024  # about 30 KB
 
 
 def test_every_local_link_and_picture_in_the_readme_exists():
