@@ -645,17 +645,15 @@ def _paper_plane(geom, corr, k, objects, lm, reaches, mus, out) -> list[str]:
         moving = placed & (vertex_planes(obj_in) != k)
         if moving.sum() < 2 or (k, n) not in reaches:
             continue
-        _, window, hull = reaches[k, n]
-        pix, flat = _plane_pixels(lm, k, out.shape[1], window, hull)
         e_own = _trajectory_epipole(x_own[moving], far[moving])
         seed, c_seed = _paper_seed(x_own, far, moving, e_own)
         tris = [t for t in obj.triangles if _casts_on(frame, k, obj.points[t], scale)]
-        jobs.append((x_own, far, ~moving & placed, _object_edges(obj), seed, c_seed, e_own, tris, pix, flat))
+        jobs.append((x_own, far, ~moving & placed, _object_edges(obj), seed, c_seed, e_own, tris))
     buffer = _IntensityBuffer(out)
     unreached = 0
     for mu in mus:
         tau = tau_from_mu(mu, rho_k)
-        for x_own, far, fixed, edges, seed, c_seed, e_own, tris, _pix, _flat in jobs:
+        for x_own, far, fixed, edges, seed, c_seed, e_own, tris in jobs:
             s = homogeneous(x_own[seed]) + tau * c_seed * e_own
             shadows = propagate_edges(x_own, far, fixed, edges, seed, s[:2] / s[2])
             for t in tris:
