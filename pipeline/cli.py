@@ -166,14 +166,15 @@ def _print_result(result, out_dir) -> None:
     print("timings: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()) + f" (run {result.report.total_s:.2f} s)")
 
 
-def _run(args: argparse.Namespace, image_a, image_b, points, config: Config, intrinsics=None):
+def _run(args: argparse.Namespace, image_a, image_b, points, config: Config, intrinsics=None, protect: tuple = ()):
     """:func:`pipeline.api.run_and_save` into ``args.out``: its result, or None after printing a
-    failed detection as one line (its diagnostics are saved in ``args.out``)."""
+    failed detection as one line (its diagnostics are saved in ``args.out``). Neither the
+    ``--config`` file nor the files in ``protect`` are ever replaced."""
     from .api import DetectionFailed, run_and_save
 
     try:
         return run_and_save(image_a, image_b, args.out, points, config, intrinsics, overwrite=args.overwrite,
-                            protect=(args.config,) if args.config else ())
+                            protect=((args.config,) if args.config else ()) + protect)
     except DetectionFailed as exc:
         print(f"shadowpair: error: {exc} (diagnostics in {args.out}/report.json and overlay_a/b.png)", file=sys.stderr)
         return None
@@ -204,8 +205,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     # The bundled scene knows its cameras: with known points, their intrinsics let the run
     # estimate the height ratio, as a user's calibrated cameras would.
     intrinsics = {v: scene.cameras[v].K for v in "ab"} if args.points and scene.cameras else None
+    # the bundled scene's own files are inputs too, whether the run reads them or not
+    folder = (scene.path / "truth.npz", scene.path / "scene.json") if scene.path else ()
+    scene_files = tuple(p for p in (scene.points_path, *folder) if p)
     result = _run(args, scene.image_a_path, scene.image_b_path, scene.points_path if args.points else None, config,
-                  intrinsics)
+                  intrinsics, scene_files)
     if result is None:
         return EXIT_DETECTION_FAILED
     _print_result(result, args.out)

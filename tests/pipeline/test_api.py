@@ -214,3 +214,18 @@ def test_an_object_whose_triangles_face_none_of_its_pixels_shades_nothing():
     a, b = (np.ascontiguousarray(im[250:, 370:, ::-1]) for im in (left, right))
     result = synthesize(a, b, config="fast")
     assert result.report.mode == "detected" and result.visibility[0].shape == a.shape[:2]
+
+
+def test_demo_never_replaces_its_scenes_files(tmp_path, capsys):
+    """The demo's output folder set to a copy of the bundled scene: its points.json is an
+    output of a detected run, and is refused even with --overwrite."""
+    import shutil
+
+    from pipeline.scenes import load_scene
+
+    scene_dir = tmp_path / "box_markers"
+    shutil.copytree(load_scene("box_markers").path, scene_dir)
+    before = digest(scene_dir)
+    code = main(["demo", "--scene", str(scene_dir), "--out", str(scene_dir), "--overwrite", "--preset", "fast"])
+    assert code == 2 and "would replace the input" in capsys.readouterr().err
+    assert digest(scene_dir) == before
