@@ -164,3 +164,99 @@ def test_tradeoff_accuracy_names_the_worst_scene_and_speed_takes_each_runs_own_b
         assert got[name]["ratio"] == pytest.approx(3.0)
         assert got[name]["ratio_q1"] == pytest.approx(3.0) and got[name]["ratio_q3"] == pytest.approx(3.0)
     assert got["balanced"]["baseline_s"] == pytest.approx(0.5) and got["fast"]["baseline_s"] == pytest.approx(0.25)
+
+
+@pytest.fixture(scope="module")
+def fuzz():
+    return _load("auto_fuzz")
+
+
+def test_fuzz_table_is_well_formed_and_quick_covers_every_step(fuzz):
+    """bench/auto_fuzz.py: every case names a known source and known steps, names are unique and
+    rebuilt from the specs, and QUICK (a subset) uses every op and every kind of source."""
+    assert len(fuzz.CASES) == len(fuzz.ROWS) > 200
+    for name, (source, steps) in fuzz.CASES.items():
+        assert source in fuzz.SOURCES and fuzz.case_name(source, steps) == name
+        for op, _ in steps:
+            assert op in fuzz.PAIR_OPS or op.removesuffix("_a").removesuffix("_b") in fuzz.OPS, (name, op)
+    assert set(fuzz.QUICK) <= set(fuzz.CASES) and fuzz.select_cases(quick=True) == [n for n in fuzz.CASES if n in fuzz.QUICK]
+    used = {op.removesuffix("_a").removesuffix("_b") for n in fuzz.QUICK for op, _ in fuzz.CASES[n][1]}
+    assert used == set(fuzz.OPS) | set(fuzz.PAIR_OPS)
+    kinds = {fuzz.CASES[n][0].split("_")[0] for n in fuzz.QUICK}
+    assert {"box", "mb", "moto", "sk", "flat"} <= kinds
+    assert fuzz.select_cases(patterns=["box_markers_x0.2*"]) == ["box_markers_x0.2", "box_markers_x0.25"]
+
+
+def test_fuzz_cases_build_valid_deterministic_pairs(fuzz, tmp_path):
+    """A few cases written and read back as the CLI reads them: the shapes and pixel formats the
+    steps promise, the same pixels from the same name, and B changed only where a step says so."""
+    import cv2
+
+    from pipeline.imageio import read_image
+
+    a0, b0 = fuzz.source_pair("box_markers")
+    expect = {"box_markers_x0.5": ((240, 320, 3), (240, 320, 3), np.uint8),
+              "box_markers_16bit": ((480, 640, 3), (480, 640, 3), np.uint16),
+              "box_markers_bgra": ((480, 640, 4), (480, 640, 4), np.uint8),
+              "box_markers_gray": ((480, 640), (480, 640), np.uint8),
+              "box_markers_rot90": ((640, 480, 3), (640, 480, 3), np.uint8),
+              "box_markers_x0.9_b": ((480, 640, 3), (432, 576, 3), np.uint8),
+              "box_markers_x0.025_crop_tl16": ((12, 16, 3), (12, 16, 3), np.uint8),
+              "box_markers_noise12": ((480, 640, 3), (480, 640, 3), np.uint8),
+              "box_markers_gain1.4_b": ((480, 640, 3), (480, 640, 3), np.uint8),
+              "box_markers_swap": ((480, 640, 3), (480, 640, 3), np.uint8),
+              "box_markers_planewarp": ((480, 640, 3), (480, 640, 3), np.uint8),
+              "blank_crop_px1": ((1, 1, 3), (1, 1, 3), np.uint8)}
+    for name, (shape_a, shape_b, dtype) in expect.items():
+        pa, pb = fuzz.write_case(name, tmp_path / name)
+        if name == "blank_crop_px1":   # too small for read_image, which is the point of the case
+            a, b = (cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in (pa, pb))
+        else:
+            a, b = read_image(pa), read_image(pb)
+        assert (a.shape, b.shape, a.dtype, b.dtype) == (shape_a, shape_b, dtype, dtype), name
+    again = fuzz.build_pair(*fuzz.CASES["box_markers_noise12"], fuzz.case_seed("box_markers_noise12"))
+    assert np.array_equal(read_image(tmp_path / "box_markers_noise12" / "b.png"), again[1])
+    assert np.abs(again[0].astype(float) - a0).mean() > 5   # noisy, and the source left alone
+    assert np.array_equal(fuzz.source_pair("box_markers")[0], a0)
+    gained = read_image(tmp_path / "box_markers_gain1.4_b" / "a.png"), read_image(tmp_path / "box_markers_gain1.4_b" / "b.png")
+    assert np.array_equal(gained[0], a0) and gained[1].mean() > 1.2 * b0.mean()
+    swapped = read_image(tmp_path / "box_markers_swap" / "a.png")
+    assert np.array_equal(swapped, b0)
+
+
+def test_fuzz_classify_follows_the_cli_contract(fuzz):
+    """Exit 2/4 with one error line is a clean failure, more lines or a traceback or exit 3 a bug;
+    exit 0 with no shadow in either view is silent-empty; None is a timeout; warnings never count."""
+    warn = "shadowpair: warning: epipole: few corners\n"
+    err = "shadowpair: error: no receiving plane: 0 markers in A, 0 in B (diagnostics in x/report.json)\n"
+    shadow = {"views": {"a": {"shadow_pixels": 10}, "b": {"shadow_pixels": 0}}, "warnings": []}
+    empty = {"views": {"a": {"shadow_pixels": 0}, "b": {"shadow_pixels": 0}}, "warnings": ["w"]}
+    classify = fuzz.classify
+    assert classify(0, warn, shadow) == ("ok", "shadow pixels 10 / 0")
+    assert classify(0, "", empty)[0] == "silent_empty"
+    assert classify(0, "", None)[0] == "internal" and classify(0, "", {"views": {}})[0] == "internal"
+    assert classify(4, warn + err, None) == ("failed", err.strip())
+    assert classify(2, "shadowpair: error: image 'a.png' is 1x1\n", None)[0] == "failed"
+    assert classify(4, err + err, None)[0] == "internal"
+    assert classify(4, "", None)[0] == "internal"
+    assert classify(3, "shadowpair: internal error: ValueError: boom (set SHADOWPAIR_DEBUG=1)\n", None) == \
+        ("internal", "shadowpair: internal error: ValueError: boom (set SHADOWPAIR_DEBUG=1)")
+    tb = 'Traceback (most recent call last):\n  File "x.py", line 1, in <module>\nIndexError: index 0 is out of bounds\n'
+    assert classify(1, tb, None) == ("internal", "exit 1, traceback: IndexError: index 0 is out of bounds")
+    assert classify(0, tb, shadow)[0] == "internal"
+    assert classify(-9, "", None)[0] == "internal"
+    assert classify(None, "", None)[0] == "timeout"
+    rows = [{"case": "c1", "outcome": "ok", "message": ""}, {"case": "c2", "outcome": "internal", "message": "boom"}]
+    table = fuzz.summarize(rows)
+    assert "| ok | 1 |" in table and "| internal | 1 |" in table and "- c2 (internal): boom" in table
+
+
+def test_auto_scaling_builds_its_cases(tmp_path):
+    import cv2
+
+    scaling = _load("auto_scaling")
+    a, b = scaling.case_pair("320x240", tmp_path)
+    assert cv2.imread(str(a)).shape == (240, 320, 3) and cv2.imread(str(b)).shape == (240, 320, 3)
+    assert scaling.case_pair("playtable_q", tmp_path)[0].name == "a.png"
+    with pytest.raises(SystemExit, match="unknown case"):
+        scaling.case_pair("huge", tmp_path)
