@@ -137,9 +137,22 @@ class Report(Mapping):
 
 # ----------------------------------------------------------------------------- results
 
-def _write_overlays(folder: Path, overlays: tuple[np.ndarray, np.ndarray] | None) -> None:
-    if overlays is not None:
-        per_view(lambda name, image: write_image(folder / f"overlay_{name}.png", image), *zip("ab", overlays))
+def _save_run(out_dir: str | os.PathLike, names: tuple[str, ...], inputs: tuple, overwrite: bool, report: Mapping,
+              config: Config, overlays: tuple[np.ndarray, np.ndarray] | None,
+              write_more: Callable[[Path], None] | None = None) -> Path:
+    """Check ``out_dir`` for ``names`` (:func:`pipeline.outputs.check_output_folder`), then write,
+    all at once: what ``write_more(scratch)`` writes, the overlays, ``config.toml`` and
+    ``report.json``. What a finished run and a failed detection save alike."""
+    out_dir = Path(out_dir)
+    check_output_folder(out_dir, names, inputs, overwrite)
+    with staged_output(out_dir, replace_previous=overwrite) as scratch:
+        if write_more is not None:
+            write_more(scratch)
+        if overlays is not None:
+            per_view(lambda name, image: write_image(scratch / f"overlay_{name}.png", image), *zip("ab", overlays))
+        (scratch / "config.toml").write_text(to_toml(config))
+        (scratch / "report.json").write_text(json.dumps(report, indent=2))
+    return out_dir
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,21 +187,18 @@ class ShadowResult:
         (or a path in ``protect``), and when ``out_dir`` holds a run's outputs already,
         unless ``overwrite``.
         """
-        out_dir = Path(out_dir)
-        check_output_folder(out_dir, self.files(), (*self.inputs, *protect), overwrite)
 
-        def write_view(name: str, visibility: np.ndarray, image: np.ndarray) -> None:
-            np.save(scratch / f"visibility_{name}.npy", visibility.astype(np.float32, copy=False))
-            write_image(scratch / f"shadowed_{name}.png", image)
+        def write_arrays(folder: Path) -> None:
+            def write_view(name: str, visibility: np.ndarray, image: np.ndarray) -> None:
+                np.save(folder / f"visibility_{name}.npy", visibility.astype(np.float32, copy=False))
+                write_image(folder / f"shadowed_{name}.png", image)
 
-        with staged_output(out_dir, replace_previous=overwrite) as scratch:
             per_view(write_view, *zip("ab", self.visibility, self.shadowed))  # PNG encoding releases the GIL
-            _write_overlays(scratch, self.overlays)
             if self.points is not None:
-                (scratch / "points.json").write_text(json.dumps(self.points, indent=1))
-            (scratch / "config.toml").write_text(to_toml(self.config))
-            (scratch / "report.json").write_text(json.dumps(self.report.data, indent=2))
-        return out_dir
+                (folder / "points.json").write_text(json.dumps(self.points, indent=1))
+
+        return _save_run(out_dir, self.files(), (*self.inputs, *protect), overwrite, self.report.data, self.config,
+                         self.overlays, write_arrays)
 
 
 class DetectionFailed(AutoFailure):
@@ -205,13 +215,9 @@ class DetectionFailed(AutoFailure):
         return ("report.json", "config.toml", "overlay_a.png", "overlay_b.png")
 
     def save(self, out_dir: str | os.PathLike, overwrite: bool = False, protect: tuple = ()) -> Path:
-        out_dir = Path(out_dir)
-        check_output_folder(out_dir, self.files(), (*self.inputs, *protect), overwrite)
-        with staged_output(out_dir, replace_previous=overwrite) as scratch:
-            (scratch / "report.json").write_text(json.dumps(self.report, indent=2))
-            (scratch / "config.toml").write_text(to_toml(self.config))
-            _write_overlays(scratch, self.overlays)
-        return out_dir
+        """The diagnostics into ``out_dir``, refused as :meth:`ShadowResult.save` refuses."""
+        return _save_run(out_dir, self.files(), (*self.inputs, *protect), overwrite, self.report, self.config,
+                         self.overlays)
 
 
 # ----------------------------------------------------------------------------- inputs

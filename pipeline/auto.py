@@ -23,11 +23,10 @@ import numpy as np
 
 from detectors.parallel import beside, per_view
 from detectors.silhouettes import pair_objects
-from shadow.homography import focal_from_squares
 from shadow.scene import Correspondences, Plane
 
 from .config import Config
-from .detection import AutoFailure, Detection, check_pair, detection_image, to_original
+from .detection import AutoFailure, Detection, check_pair, detection_image, square_focal, to_original
 from .objects import (
     base_plane,
     face_pairs,
@@ -197,13 +196,6 @@ def draw_overlays(found: DetectedPair, epipoles: tuple[np.ndarray, np.ndarray] |
     return per_view(lambda view: draw_overlay(found.images[view], found.det, view, marks[view]), (0,), (1,))
 
 
-# A view's focal length from its marker squares is used when it lies within these multiples
-# of the image's longer side, and its squares agree to this relative spread (interquartile
-# range over median; 0.11-0.22 on the bundled scenes, BENCHMARKS.md §7b).
-FOCAL_RANGE = (0.2, 10.0)
-MAX_FOCAL_SPREAD = 0.35
-
-
 def marker_intrinsics(det: Detection, shapes: tuple) -> dict | None:
     """``{"a": K_a, "b": K_b}`` (original pixels) from each view's marker squares, or None.
 
@@ -220,9 +212,9 @@ def marker_intrinsics(det: Detection, shapes: tuple) -> dict | None:
         if not len(squares):
             return None
         centre = np.array([(w - 1) / 2, (h - 1) / 2])
-        f, spread = focal_from_squares(to_original(squares.reshape(-1, 2), det.scale).reshape(-1, 4, 2), centre)
+        f, spread, usable = square_focal(to_original(squares.reshape(-1, 2), det.scale).reshape(-1, 4, 2), (h, w))
         det.focal[view] = {"f_px": f, "spread": spread, "squares": len(squares)}
-        if not (FOCAL_RANGE[0] * max(h, w) <= f <= FOCAL_RANGE[1] * max(h, w)) or not spread <= MAX_FOCAL_SPREAD:
+        if not usable:
             det.warnings.append(f"height ratio: the {len(squares)} marker square(s) in {view.upper()} give a focal "
                                 f"length of {f:.0f} px (spread {spread:.0%}), not usable; assuming equal camera "
                                 "heights (set shadow.height_ratio if they differ)")

@@ -130,11 +130,7 @@ def _check_outputs(jobs: list[PairJob], out_root: Path, detect: bool, overwrite:
     for job in jobs:
         names = RUN_OUTPUTS if detect or job.points is None else POINTS_RUN_OUTPUTS
         check_output_folder(out_root / job.name, names, inputs, overwrite)
-    summary = out_root / "summary.csv"
-    check_output_folder(out_root, ("summary.csv",), inputs, True)
-    if not overwrite and summary.exists():
-        raise InputError(f"output folder '{out_root}' already holds a batch's summary.csv; pass --overwrite to "
-                         "replace it, or choose another folder")
+    check_output_folder(out_root, ("summary.csv",), inputs, overwrite, previous=("summary.csv",), what="a batch's summary")
 
 
 def _progress(done: int, total: int, row: dict) -> None:

@@ -12,10 +12,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from shadow.homography import focal_from_squares
+
 from .imageio import to_dtype
 from .points_io import InputError
 
-__all__ = ["AutoFailure", "Detection", "detection_image", "to_original", "check_pair"]
+__all__ = ["AutoFailure", "Detection", "detection_image", "to_original", "check_pair", "square_focal"]
 
 
 class AutoFailure(RuntimeError):
@@ -108,3 +110,21 @@ def check_pair(img_a: np.ndarray, img_b: np.ndarray) -> None:
             raise InputError(f"image {name} is blank (all pixels within one level of {mean:.0f}); expected a photo")
     if img_a.shape == img_b.shape and np.array_equal(img_a, img_b):
         raise InputError("images A and B are identical; expected two photos from different viewpoints")
+
+
+# A view's focal length from its marker squares is used when it lies within these multiples
+# of the image's longer side, and its squares agree to this relative spread (interquartile
+# range over median; 0.11-0.22 on the bundled scenes, BENCHMARKS.md §7b).
+FOCAL_RANGE = (0.2, 10.0)
+MAX_FOCAL_SPREAD = 0.35
+
+
+def square_focal(squares: np.ndarray, shape: tuple) -> tuple[float, float, bool]:
+    """``(f, spread, usable)``: the focal length the marker squares (N, 4, 2) of a view of
+    ``shape`` give (:func:`shadow.homography.focal_from_squares`, principal point at the
+    image centre), its squares' relative spread, and whether it is plausible
+    (:data:`FOCAL_RANGE`, :data:`MAX_FOCAL_SPREAD`)."""
+    h, w = shape[:2]
+    f, spread = focal_from_squares(squares, np.array([(w - 1) / 2, (h - 1) / 2]))
+    usable = FOCAL_RANGE[0] * max(h, w) <= f <= FOCAL_RANGE[1] * max(h, w) and spread <= MAX_FOCAL_SPREAD
+    return f, spread, bool(usable)

@@ -42,12 +42,11 @@ from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outl
 from detectors.types import Polygon
 from shadow.epipolar import parallax_px
 from shadow.failure import Failed
-from shadow.homography import focal_from_squares
 from shadow.projective import apply_homography
 from shadow.scene import SceneObject
 
 from .config import Config
-from .detection import AutoFailure, Detection
+from .detection import AutoFailure, Detection, square_focal
 from .planes import FoundPlane
 
 __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette", "face_pairs", "find_epipole",
@@ -218,9 +217,6 @@ def parallax_epipole(img_a, img_b, plane: FoundPlane, det: Detection,
     return fit
 
 
-# the plausibility of a view's focal length from its squares (as pipeline.auto.marker_intrinsics)
-_FOCAL_RANGE = (0.2, 10.0)
-_MAX_FOCAL_SPREAD = 0.35
 # a marker square is on the base plane when the plane maps its corners in A to within this of
 # a square's corners in B (detection px)
 _SQUARE_ON_PLANE_PX = 3.0
@@ -240,8 +236,8 @@ def marker_pose_epipole(shape_a: tuple, shape_b: tuple, plane: FoundPlane,
     fs = []
     for view, sq, shape in (("A", sq_a, shape_a), ("B", sq_b, shape_b)):
         h, w = shape[:2]
-        f, spread = focal_from_squares(sq, np.array([(w - 1) / 2, (h - 1) / 2]))
-        if not (_FOCAL_RANGE[0] * max(h, w) <= f <= _FOCAL_RANGE[1] * max(h, w)) or not spread <= _MAX_FOCAL_SPREAD:
+        f, spread, usable = square_focal(sq, shape)
+        if not usable:
             return Failed(f"the squares in {view} give a focal length of {f:.0f} px (spread {spread:.0%}), not usable")
         fs.append((f, spread, np.array([(w - 1) / 2, (h - 1) / 2])))
     on = [q for q in sq_a

@@ -38,7 +38,8 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def check_output_folder(out_dir: str | os.PathLike, names: Iterable[str], inputs: Iterable[str | os.PathLike | None],
-                        overwrite: bool = False, flag: str = "--overwrite") -> None:
+                        overwrite: bool = False, flag: str = "--overwrite", previous: Iterable[str] = RUN_OUTPUTS,
+                        what: str = "a run's outputs") -> None:
     """Raise :class:`InputError` (one line) when writing ``names`` into ``out_dir`` could lose data.
 
     Args:
@@ -47,6 +48,7 @@ def check_output_folder(out_dir: str | os.PathLike, names: Iterable[str], inputs
         inputs: the run's input files (None entries are skipped): none may be replaced.
         overwrite: allow replacing a previous run's outputs (never an input).
         flag: how the caller spells ``overwrite``, for the message.
+        previous: the names that mark ``out_dir`` as holding ``what`` already.
     """
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
@@ -59,9 +61,9 @@ def check_output_folder(out_dir: str | os.PathLike, names: Iterable[str], inputs
                                  "output folder")
     if overwrite or not out_dir.is_dir():
         return
-    held = sorted(n for n in RUN_OUTPUTS if (out_dir / n).exists())
+    held = sorted(n for n in previous if (out_dir / n).exists())
     if held:
-        raise InputError(f"output folder '{out_dir}' already holds a run's outputs ({', '.join(held)}); pass {flag} "
+        raise InputError(f"output folder '{out_dir}' already holds {what} ({', '.join(held)}); pass {flag} "
                          "to replace them, or choose another folder")
 
 
