@@ -17,7 +17,8 @@ from dataclasses import dataclass
 from .checks import check, integer, number, one_of
 
 __all__ = ["HOMOGRAPHY_METHOD_NAMES", "FeatureOptions", "HomographyOptions", "MultiPlaneOptions", "EpipoleOptions",
-           "RegionOptions", "FaceOptions"]
+           "RegionOptions", "FaceOptions",
+           "DenseParallaxOptions"]
 
 # the robust estimators of cv2.findHomography, by name (detectors.robust.HOMOGRAPHY_METHODS maps them)
 HOMOGRAPHY_METHOD_NAMES: tuple[str, ...] = ("magsac", "ransac", "usac_accurate")
@@ -231,3 +232,53 @@ class FaceOptions:
         positive = number(0, ends="()")
         check(self, edge_threshold=positive, min_face_px=integer(1), polygon_tol_px=positive, max_colour_diff=positive,
               base_px=positive, tol_px=positive, max_parallax=positive, min_support=integer(3))
+
+
+@dataclass(frozen=True)
+class DenseParallaxOptions:
+    """Dense plane parallax (:func:`gamma_map`).
+
+    Attributes:
+        enabled: measure it at all (off: objects are modelled from their corners only).
+        max_side: the images are matched at most this large (longer side, pixels);
+            the map is returned at the input's size (>= 64).
+        block_size: SGBM's matching block, odd (>= 1).
+        max_parallax_px: the largest plane parallax searched (at ``max_side``), pixels;
+            0 takes it from the off-plane matches given (their 99th percentile, with a
+            margin), else a quarter of the longer side.
+        below_px: parallax of the other sign searched as well (points under the plane,
+            noise), pixels (>= 0).
+        uniqueness: SGBM's uniqueness ratio, per cent (>= 0).
+        lr_tolerance_px: the left-right check: the two disparities agree to this (> 0).
+        min_texture: the grey-level gradient along the epipolar line (Sobel, box-averaged
+            over the block) below which a match has no confidence (>= 0).
+        min_parallax_px: a confident match with at least this much parallax (matching
+            pixels) stands off the plane (> 0).
+        max_gap_px: unmatched cells between two off-plane cells of an epipolar line, at
+            most this far apart, are filled (:func:`occluder_sheet`; >= 0).
+        min_area_px: off-plane regions of fewer cells are matching noise (>= 1).
+        link_fraction: neighbouring off-plane cells whose gammas differ by less than this
+            part of the largest gamma are one surface, whose shadow is continuous
+            (``shadow.sheet.sheet_visibility``; > 0).
+    """
+
+    enabled: bool = True
+    max_side: int = 640
+    block_size: int = 1
+    max_parallax_px: float = 0.0
+    below_px: float = 16.0
+    uniqueness: int = 5
+    lr_tolerance_px: float = 1.0
+    min_texture: float = 4.0
+    min_parallax_px: float = 1.5
+    max_gap_px: float = 0.0
+    min_area_px: int = 40
+    link_fraction: float = 0.05
+
+    def __post_init__(self) -> None:
+        check(self, max_side=integer(64), block_size=integer(1), max_parallax_px=number(0), below_px=number(0),
+              uniqueness=integer(0), lr_tolerance_px=number(0, ends="()"), min_texture=number(0),
+              min_parallax_px=number(0, ends="()"), max_gap_px=number(0), min_area_px=integer(1),
+              link_fraction=number(0, ends="()"))
+        if self.block_size % 2 == 0:
+            raise ValueError(f"block_size must be odd, got {self.block_size}")

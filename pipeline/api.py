@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from detectors.parallel import beside, own_threads, per_view
+from shadow.failure import Failed
 from shadow.scene import Correspondences
 
 from .config import Config, preset, to_dict, to_toml
@@ -377,6 +378,7 @@ def _detected_run(orig_a: np.ndarray, orig_b: np.ndarray, config: Config, intrin
                   files: tuple[Path, ...], timer: Timer) -> ShadowResult:
     """The shadow from correspondences found in the photos (:mod:`pipeline.auto`)."""
     from .auto import detect_pair, draw_overlays, lit_off_the_model, marker_intrinsics
+    from .dense import with_dense_sheet
 
     found = detect_pair(orig_a, orig_b, config, timer)
     if isinstance(found.failure, AutoFailure):
@@ -393,8 +395,16 @@ def _detected_run(orig_a: np.ndarray, orig_b: np.ndarray, config: Config, intrin
         with timer.stage("overlays"):
             return draw_overlays(found, (frame.e_own, frame.e_other))
 
+    sheets = _dense_sheets(found, solved, config, timer)
+
     def unmodelled_lit(view: int, visibility: np.ndarray) -> np.ndarray:
-        return lit_off_the_model(visibility, found.det.labels[view], found.det.modelled[view])
+        visibility = lit_off_the_model(visibility, found.det.labels[view], found.det.modelled[view])
+        if sheets is None or isinstance(sheets[view], Failed):
+            return visibility
+        mus = config.shadow.light_range if view == 0 else tuple(1.0 - m for m in config.shadow.light_range[::-1])
+        with timer.stage(f"sheet_{'ab'[view]}"):
+            return with_dense_sheet(visibility, sheets[view], solved.geometry[view].frame, mus, config.shadow.lights,
+                                    config.detect.dense)
 
     solution, shadowed, spread, drawn = _render_with_stability(solved, found.correspondences, (orig_a, orig_b), config,
                                                                timer, unmodelled_lit, overlays)
@@ -404,11 +414,34 @@ def _detected_run(orig_a: np.ndarray, orig_b: np.ndarray, config: Config, intrin
                               "receiving-plane pixel in either view (see overlay_a/b.png)")
         raise _failure(replace(found, failure=nothing), inputs, config, files, timer) from None
     solution = with_spread(solution, *spread, first=tuple(found.det.warnings))
-    report = _report(solution, found.correspondences, inputs, config, timer, mode="detected",
-                     detection=found.det.report())
+    detection = found.det.report()
+    if sheets is None:
+        detection["dense"] = {"used": False, "why": "off (detect.dense.enabled)" if not config.detect.dense.enabled
+                              else "every object found is modelled from its corners"}
+    else:
+        detection["dense"] = {"used": True, **{v: ({"failed": sh.reason} if isinstance(sh, Failed) else sh.report())
+                                               for v, sh in zip("ab", sheets)}}
+    report = _report(solution, found.correspondences, inputs, config, timer, mode="detected", detection=detection)
     document = points_document(solution.correspondences or found.correspondences)
     return ShadowResult(tuple(v.visibility for v in solution.views), tuple(shadowed), report, config, document,
                         tuple(drawn), files)
+
+
+def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> tuple | None:
+    """Both views' :class:`pipeline.dense.DenseSheet` (or the reason one failed), None when off."""
+    from .dense import measure_sheets
+
+    if not config.detect.dense.enabled:
+        return None
+    det = found.det
+    if len(det.polyhedra[0]) >= det.counts.get("objects_paired", 0):
+        return None  # every object found is a polyhedron from its corners: nothing left for a sheet
+    polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
+    others = tuple((lab >= 0) & (lab != det.base_plane) for lab in det.plane_labels)
+    confirmed = tuple(lab == det.base_plane for lab in det.confirmed_labels)
+    with timer.stage("dense"):
+        return measure_sheets(found.images, (solved.geometry[0].frame, solved.geometry[1].frame), det.scale,
+                              polyhedra, others, confirmed, config.detect.dense)
 
 
 def _failure(found, inputs: dict, config: Config, files: tuple[Path, ...], timer: Timer) -> DetectionFailed:

@@ -23,7 +23,8 @@ import numpy as np
 
 from detectors.parallel import beside, per_view
 from detectors.silhouettes import pair_objects
-from shadow.scene import Correspondences, Plane
+from shadow.failure import Failed
+from shadow.scene import Correspondences, Plane, SceneObject
 
 from .config import Config
 from .detection import AutoFailure, Detection, check_pair, detection_image, square_focal, to_original
@@ -55,6 +56,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with timer.stage("objects"):
         la, lb, ev_a = find_objects(img_a, img_b, planes, config, det, layers)
         base = base_plane(la, ev_a, len(planes))
+        det.base_plane = base
         H0 = planes[base].H_ab
         pairs = pair_objects(la, lb, H0)
         det.counts["objects_paired"] = len(pairs)
@@ -80,19 +82,42 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                                                            det, base, layer_of[k], feet[k][1]))]
             objects = [o for _, o in modelled]
             det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
+            det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None) for v in range(2))
     order = [base] + [k for k in range(len(planes)) if k != base]
     with timer.stage("platforms"):
         tops = find_platforms(img_a, img_b, planes, e_b, objects, base, det)
         platforms = [o for k, j in tops if (o := platform_object(k, j, tops[(k, j)], planes, order, config, det))]
     if not objects and not platforms:
-        raise AutoFailure(f"no object could be modelled: {len(pairs)} seen in both views, none with 4 matched vertices "
-                          f"and one off the plane, {sum(not ok for ok in solid)} too hollow to be a solid, and no "
-                          "platform (see the report's detection.objects and warnings)")
+        unmodelled = (f"{len(pairs)} seen in both views, none with 4 matched vertices and one off the plane, "
+                      f"{sum(not ok for ok in solid)} too hollow to be a solid, and no platform")
+        with timer.stage("sheet"):
+            sheet = _sheet_or_fail(img_a, img_b, H0, e_b, config, det, unmodelled)
+        objects = [sheet]
     objects += platforms
     top_regions = {k: tops[(k, j)][0] for k, j in tops}
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
                              *top_regions.get(k, (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
+
+
+def _sheet_or_fail(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np.ndarray, config: Config,
+                   det: Detection, unmodelled: str) -> SceneObject:
+    """The scene's dense sheet (:func:`pipeline.dense.sheet_object`) when no object could be
+    modelled from its corners, with a warning; else :class:`AutoFailure` saying why neither."""
+    from .dense import sheet_object
+
+    m = det.matches
+    matches = (m.xy_a, m.xy_b) if m is not None else (np.empty((0, 2)), np.empty((0, 2)))
+    objects_a = det.labels[0] > 0 if det.labels is not None else np.zeros(img_a.shape[:2], bool)
+    sheet = (sheet_object(img_a, img_b, H_ab, e_b, matches, objects_a, config.detect.dense)
+             if config.detect.dense.enabled else Failed("detect.dense.enabled is off"))
+    if isinstance(sheet, Failed):
+        raise AutoFailure(f"no object could be modelled: {unmodelled}; dense parallax: {sheet.reason} (see the "
+                          "report's detection.objects and warnings)")
+    det.counts["sheet_points"] = len(sheet.vertex_ids)
+    det.warnings.append(f"no object could be modelled from its corners ({unmodelled}); what stands off the plane is "
+                        "shaded as a dense sheet (detection.dense)")
+    return sheet
 
 
 def _feet_and_polygons(img_a: np.ndarray, img_b: np.ndarray, regions: list[tuple], by_corners: list[bool],

@@ -21,7 +21,14 @@ from typing import Any
 
 from detectors.checks import Domain, OptionError, check, integer, number, one_of
 from detectors.epipole import ParallaxOptions
-from detectors.options import EpipoleOptions, FaceOptions, FeatureOptions, MultiPlaneOptions, RegionOptions
+from detectors.options import (
+    DenseParallaxOptions,
+    EpipoleOptions,
+    FaceOptions,
+    FeatureOptions,
+    MultiPlaneOptions,
+    RegionOptions,
+)
 
 __all__ = [
     "ConfigError",
@@ -151,6 +158,9 @@ class DetectConfig:
         parallax: the epipole from the plane parallax of all the planes' matches, ghosts of
             repeated texture left out (``detectors.epipole``): the source after all the
             others, and an independent check of theirs in the report.
+        dense: the dense plane parallax of each view after the geometry is solved
+            (``pipeline.dense``): pixels off the base plane do not receive its shadow, and
+            those no model covers cast one as a sheet.
     """
 
     feature_backend: str = "opencv_sift"
@@ -167,6 +177,7 @@ class DetectConfig:
     faces: FaceOptions = field(default_factory=FaceOptions)
     epipole: EpipoleOptions = field(default_factory=EpipoleOptions)
     parallax: ParallaxOptions = field(default_factory=ParallaxOptions)
+    dense: DenseParallaxOptions = field(default_factory=DenseParallaxOptions)
 
     def __post_init__(self) -> None:
         check(self, feature_backend=one_of(FEATURES), max_side=MAX_SIDE, polygon_tol_px=number(0.1, 20.0),

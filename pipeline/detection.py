@@ -36,10 +36,12 @@ class Detection:
     matches: object = None                             # the planes' putative matches (detectors.types.Matches)
     labels: tuple | None = None                        # object labels (A, B)
     plane_labels: tuple | None = None                  # best-explaining plane per pixel (A, B)
+    base_plane: int = 0                                # the index in plane_labels of the base plane
     confirmed_labels: tuple | None = None              # the same where a plane confirms the pixel, else -1
     epipole: dict = field(default_factory=dict)
     layers: list = field(default_factory=list)         # homographies that fit an object, not a plane
     modelled: tuple = ((), ())                         # object labels (A, B) that the shadow core models
+    polyhedra: tuple = ((), ())                        # those of them modelled from their corners (A, B)
     objects: list = field(default_factory=list)        # per object dicts with polygons
     undecided: tuple | None = None                     # neither confirmed, unexplained nor object (A, B)
     squares: tuple = (np.zeros((0, 4, 2)), np.zeros((0, 4, 2)))  # marker corners per view (A, B)

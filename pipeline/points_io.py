@@ -10,7 +10,8 @@ Schema ``shadowpair.points/1`` (documented with an example in the README)::
                   "vertices": {"a": {"v0": [x, y], ...}, "b": {...}},
                   "base": ["v0", ...],                                     # optional
                   "on_plane": {"v4": "slab", ...},                         # optional
-                  "faces": [["v0", "v1", "v2"], ...]}],                    # optional
+                  "faces": [["v0", "v1", "v2"], ...],                      # optional
+                  "solid": false}],                # optional: points that cast nothing here
      "intrinsics": {"a": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "b": ...}} # optional
 
 Every problem is reported as one :class:`InputError` line that names the place in
@@ -152,8 +153,10 @@ def _parse_object(data: Any, n: int, plane_ids: list[str]) -> SceneObject:
     x_b = np.array([verts["b"].get(i, nan) for i in ids])
     faces = _parse_faces(data.get("faces", []), f"{where}.faces", ids)
     on_plane = _parse_on_plane(data.get("on_plane", {}), f"{where}.on_plane", ids, base, plane_ids, plane_name)
+    solid = data.get("solid", True)
+    _expect(isinstance(solid, bool), f"{where}.solid", "true or false", solid)
     return SceneObject(oid, plane_ids.index(plane_name), tuple(ids), x_a, x_b, np.array([i in base for i in ids]), faces,
-                       on_plane)
+                       on_plane, solid)
 
 
 def _parse_on_plane(value: Any, where: str, ids: list[str], base: list[str], plane_ids: list[str],
@@ -257,6 +260,8 @@ def points_document(corr: Correspondences, intrinsics: Mapping[str, np.ndarray] 
         if o.on_plane is not None and (on := {v: corr.planes[k].id for v, k, b in zip(o.vertex_ids, o.on_plane, o.base)
                                               if k >= 0 and not b}):
             record["on_plane"] = on
+        if not o.solid:
+            record["solid"] = False
         doc["objects"].append(record)
     if intrinsics is not None:
         doc["intrinsics"] = {v: np.asarray(intrinsics[v], dtype=np.float64).tolist() for v in VIEWS}

@@ -23,6 +23,8 @@ __all__ = [
     "Scene3D",
     "look_at_camera",
     "box",
+    "cylinder",
+    "sphere",
     "make_scene",
     "correspondences",
     "visible_in_both",
@@ -32,9 +34,12 @@ __all__ = [
     "sampled_visibility",
     "light_points",
     "SCENE_KINDS",
+    "CURVED_KINDS",
     "render_flat",
+    "render_textured",
     "view_inputs",
     "shadow_edge_band",
+    "surface_gamma",
 ]
 
 
@@ -141,6 +146,62 @@ def box(centre_xy, size_xyz, yaw: float = 0.0, z0: float = 0.0, ident: str = "bo
     return Object3D(ident, np.vstack([bottom, top]), _BOX_FACES, base, plane)
 
 
+def _ring(centre_xy, radius: float, z: float, count: int) -> np.ndarray:
+    """(count, 3) points on a horizontal circle, counter-clockwise seen from above."""
+    angle = 2 * np.pi * np.arange(count) / count
+    xy = np.asarray(centre_xy, float) + radius * np.c_[np.cos(angle), np.sin(angle)]
+    return np.c_[xy, np.full(count, z)]
+
+
+def _band_faces(lower: int, upper: int, count: int) -> tuple[tuple[int, ...], ...]:
+    """Outward quads between two rings of ``count`` vertices starting at indices ``lower`` and ``upper``."""
+    return tuple((lower + i, lower + (i + 1) % count, upper + (i + 1) % count, upper + i) for i in range(count))
+
+
+def cylinder(centre_xy, radius: float, height: float, facets: int = 24, z0: float = 0.0, ident: str = "cylinder",
+             plane: int = 0) -> Object3D:
+    """A vertical prism over a regular ``facets``-gon (a faceted cylinder) standing on the plane z = z0.
+
+    Vertices: the bottom ring (the base, on the plane) then the top ring; faces: the
+    bottom and top polygons and one quad per facet, ordered like :func:`box`'s
+    (counter-clockwise seen from outside).
+    """
+    if facets < 3:
+        raise ValueError(f"a cylinder needs at least 3 facets, got {facets}")
+    bottom, top = _ring(centre_xy, radius, z0, facets), _ring(centre_xy, radius, z0 + height, facets)
+    faces = ((0, *range(facets - 1, 0, -1)), tuple(range(facets, 2 * facets)), *_band_faces(0, facets, facets))
+    base = np.r_[np.ones(facets, bool), np.zeros(facets, bool)]
+    return Object3D(ident, np.vstack([bottom, top]), faces, base, plane)
+
+
+def sphere(centre_xy, radius: float, rings: int = 8, segments: int = 16, z0: float = 0.0, ident: str = "sphere",
+           plane: int = 0) -> Object3D:
+    """A UV sphere (all vertices on the sphere) resting on the plane z = z0 at its bottom pole.
+
+    Vertices: the bottom pole (the one base vertex, touching the plane), ``rings - 1``
+    rings of ``segments`` vertices from the bottom up, the top pole. Faces: triangle
+    fans at the poles and planar trapezoids between rings, ordered like :func:`box`'s
+    (counter-clockwise seen from outside). The polyhedron is convex.
+    """
+    if rings < 2 or segments < 3:
+        raise ValueError(f"a sphere needs rings >= 2 and segments >= 3, got {rings} and {segments}")
+    polar = np.pi * np.arange(1, rings) / rings
+    centre_z = z0 + radius
+    circles = [_ring(centre_xy, radius * np.sin(a), centre_z - radius * np.cos(a), segments) for a in polar]
+    bottom_pole = np.r_[np.asarray(centre_xy, float), z0]
+    top_pole = np.r_[np.asarray(centre_xy, float), z0 + 2 * radius]
+    vertices = np.vstack([bottom_pole, *circles, top_pole])
+    top = len(vertices) - 1
+    last = 1 + (rings - 2) * segments
+    faces = [(0, 1 + (j + 1) % segments, 1 + j) for j in range(segments)]
+    for r in range(rings - 2):
+        faces += _band_faces(1 + r * segments, 1 + (r + 1) * segments, segments)
+    faces += [(top, last + j, last + (j + 1) % segments) for j in range(segments)]
+    base = np.zeros(len(vertices), bool)
+    base[0] = True
+    return Object3D(ident, vertices, tuple(faces), base, plane)
+
+
 def _ground(extent: float = 6.0, z: float = 0.0, ident: str = "ground") -> Plane3D:
     poly = np.array([[-extent, -extent, z], [extent, -extent, z], [extent, extent, z], [-extent, extent, z]])
     return Plane3D(ident, np.array([0.0, 0.0, 1.0]), z, poly)
@@ -172,10 +233,13 @@ def _cameras(rng, size, f, heights=(2.2, 2.2), baseline=1.0, rectified=False) ->
 
 
 SCENE_KINDS = ("box", "rectified", "unequal", "wall", "slab", "two_boxes")
+# Scenes with faceted curved objects or several objects; kept out of SCENE_KINDS, which
+# the exact-visibility benchmarks and tests sweep.
+CURVED_KINDS = ("cylinder", "sphere", "clutter")
 
 
 def make_scene(kind: str, seed: int = 0, size: tuple[int, int] = (240, 180)) -> Scene3D:
-    """A random physical scene of a given kind (see :data:`SCENE_KINDS`)."""
+    """A random physical scene of a given kind (see :data:`SCENE_KINDS` and :data:`CURVED_KINDS`)."""
     rng = np.random.default_rng(seed)
     f = 0.9 * size[0]
     yaw = rng.uniform(0, np.pi / 2)
@@ -198,7 +262,46 @@ def make_scene(kind: str, seed: int = 0, size: tuple[int, int] = (240, 180)) -> 
         top = Plane3D("slab", np.array([0.0, 0.0, 1.0]), slab_top, slab.vertices[4:])
         on_slab = box([0.05, -0.05], [0.2, 0.2, 0.3], yaw, z0=slab_top, ident="cube", plane=1)
         return Scene3D(_cameras(rng, size, f), (_ground(), top), (slab, on_slab))
-    raise ValueError(f"unknown scene kind '{kind}': expected one of {', '.join(SCENE_KINDS)}")
+    if kind == "cylinder":
+        drum = cylinder(rng.normal(0, 0.05, 2), rng.uniform(0.15, 0.25), rng.uniform(0.3, 0.6))
+        return Scene3D(_cameras(rng, size, f), (_ground(),), (drum, _side_box(rng, yaw)))
+    if kind == "sphere":
+        ball = sphere(rng.normal(0, 0.05, 2), rng.uniform(0.18, 0.26))
+        return Scene3D(_cameras(rng, size, f), (_ground(),), (ball, _side_box(rng, yaw)))
+    if kind == "clutter":
+        cameras = _cameras(rng, size, f)
+        return Scene3D(cameras, (_ground(),), _clutter(rng, cameras))
+    raise ValueError(f"unknown scene kind '{kind}': expected one of {', '.join(SCENE_KINDS + CURVED_KINDS)}")
+
+
+def _side_box(rng, yaw: float) -> Object3D:
+    """A smaller box beside an object at the origin."""
+    return box(rng.normal([0.55, 0.45], 0.03), rng.uniform([0.2, 0.2, 0.2], [0.28, 0.28, 0.45]), -yaw, ident="box")
+
+
+def _clutter(rng, cameras: tuple[Camera, Camera]) -> tuple[Object3D, ...]:
+    """Four objects laid out in the cameras' frame: a low cylinder in front hides part of a tall box from view A.
+
+    ``u`` points from the origin towards the cameras (horizontally), ``s`` from camera A
+    towards camera B. Seen from A, the front cylinder (on A's side) covers the lower
+    part of the tall box behind it; from B it stands clear of it.
+    """
+    ca, cb = (c.centre for c in cameras)
+    s = np.r_[(cb - ca)[:2], 0.0]
+    s /= np.linalg.norm(s)
+    u = np.cross(s, [0.0, 0.0, 1.0])
+    u *= np.sign(u @ (ca + cb))
+
+    def at(du, ds):
+        return (du * u + ds * s)[:2] + rng.normal(0, 0.015, 2)
+
+    facing = np.arctan2(u[1], u[0])
+    return (
+        box(at(-0.45, 0.0), rng.uniform([0.24, 0.24, 0.7], [0.28, 0.28, 0.85]), facing + rng.uniform(-0.2, 0.2), ident="tall"),
+        cylinder(at(0.15, -0.22), rng.uniform(0.09, 0.11), rng.uniform(0.5, 0.55), ident="front"),
+        box(at(0.3, 0.38), rng.uniform([0.16, 0.16, 0.18], [0.22, 0.22, 0.3]), rng.uniform(0, np.pi / 2), ident="small"),
+        cylinder(at(-0.3, 0.55), rng.uniform(0.13, 0.16), rng.uniform(0.15, 0.25), facets=16, ident="drum"),
+    )
 
 
 # --- 2D data from the 3D model -------------------------------------------------------------
@@ -339,8 +442,40 @@ def _plane_hits(plane: Plane3D, origins: np.ndarray, dirs: np.ndarray) -> np.nda
     return np.where((t > 1e-9) & inside & np.isfinite(t), t, np.inf)
 
 
-def _first_hit(scene: Scene3D, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest hit of each ray: parameter (N,) and label (N,) = plane index, -2 object, -1 none."""
+def _rays_near(origins: np.ndarray, dirs: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool: rays whose line passes within ``radius`` of ``centre`` (with a small margin)."""
+    rel = centre - origins
+    along = np.einsum("nk,nk->n", rel, dirs) / np.einsum("nk,nk->n", dirs, dirs)
+    miss = rel - along[:, None] * dirs
+    return np.einsum("nk,nk->n", miss, miss) <= (radius * (1 + 1e-6) + 1e-9) ** 2
+
+
+def _object_hits(scene: Scene3D, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest object triangle of each ray: parameter (N,) (inf for none) and index into :func:`_triangles` (-1).
+
+    Each object's triangles are tested only on the rays that pass its bounding sphere.
+    """
+    best = np.full(len(dirs), np.inf)
+    index = np.full(len(dirs), -1)
+    tris, owner = _triangles(scene)
+    for n in range(len(scene.objects)):
+        own = np.flatnonzero(owner == n)
+        corners = tris[own].reshape(-1, 3)
+        centre = (corners.min(axis=0) + corners.max(axis=0)) / 2
+        radius = float(np.linalg.norm(corners - centre, axis=1).max())
+        rays = np.flatnonzero(_rays_near(origins, dirs, centre, radius))
+        for chunk in range(0, len(rays), 4096):
+            r = rays[chunk : chunk + 4096]
+            t = _ray_triangles(origins[r], dirs[r], tris[own])
+            j = t.argmin(axis=1)
+            t = t[np.arange(len(r)), j]
+            closer = t < best[r]
+            best[r[closer]], index[r[closer]] = t[closer], own[j[closer]]
+    return best, index
+
+
+def _nearest_hits(scene: Scene3D, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest hit of each ray: parameter, label (plane index, -2 object, -1 none) and object triangle (-1), all (N,)."""
     origins, dirs = np.asarray(origins, float), np.asarray(dirs, float)
     best = np.full(len(dirs), np.inf)
     label = np.full(len(dirs), -1)
@@ -348,22 +483,33 @@ def _first_hit(scene: Scene3D, origins: np.ndarray, dirs: np.ndarray) -> tuple[n
         t = _plane_hits(plane, origins, dirs)
         better = t < best
         best[better], label[better] = t[better], k
-    tris, _ = _triangles(scene)
-    for chunk in range(0, len(dirs), 4096):
-        sl = slice(chunk, chunk + 4096)
-        t = _ray_triangles(origins[sl], dirs[sl], tris).min(axis=1)
-        better = t < best[sl] - 1e-9
-        best[sl][better] = t[better]
-        label[sl][better] = -2
+    triangle = np.full(len(dirs), -1)
+    if scene.objects:
+        t, index = _object_hits(scene, origins, dirs)
+        better = t < best - 1e-9
+        best[better], label[better], triangle[better] = t[better], -2, index[better]
+    return best, label, triangle
+
+
+def _first_hit(scene: Scene3D, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hit of each ray: parameter (N,) and label (N,) = plane index, -2 object, -1 none."""
+    best, label, _ = _nearest_hits(scene, origins, dirs)
     return best, label
+
+
+def _view_hits(scene: Scene3D, view: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every pixel's ray of a view: parameters, labels and object triangles (H*W,), and directions (H*W, 3)."""
+    cam = scene.cameras[view]
+    dirs = cam.rays().reshape(-1, 3)
+    t, label, triangle = _nearest_hits(scene, np.broadcast_to(cam.centre, dirs.shape), dirs)
+    return t, label, triangle, dirs
 
 
 def ray_cast(scene: Scene3D, view: int) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel visible surface of a view: (H, W) labels and (H, W, 3) world points."""
     cam = scene.cameras[view]
     w, h = cam.size
-    dirs = cam.rays().reshape(-1, 3)
-    t, label = _first_hit(scene, np.broadcast_to(cam.centre, dirs.shape), dirs)
+    t, label, _, dirs = _view_hits(scene, view)
     pts = cam.centre + np.where(np.isfinite(t), t, 0.0)[:, None] * dirs
     return label.reshape(h, w), pts.reshape(h, w, 3)
 
@@ -475,6 +621,33 @@ def _union(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return total
 
 
+def surface_gamma(scene: Scene3D, view: int, geom: ViewGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Each pixel's visible surface and its relative affine structure in ``geom``'s frame.
+
+    The ray-cast point of every pixel (:func:`ray_cast`) is projected into the other
+    camera, and its ``gamma`` solved from ``x_other ~ H x_own + gamma e_other``
+    (:func:`shadow.epipolar.relative_affine_structure`) with the frame's oriented ``H``
+    and ``e_other``: 0 on plane 0, positive above it on the cameras' side.
+
+    Args:
+        geom: the view's geometry (``view_inputs(scene, view)[0]``).
+
+    Returns:
+        ``(labels, gamma)``: (H, W) labels as :func:`ray_cast` gives them, and (H, W)
+        gamma, NaN where the ray hits nothing.
+    """
+    from shadow.epipolar import relative_affine_structure
+
+    labels, pts = ray_cast(scene, view)
+    h, w = labels.shape
+    hit = labels != -1
+    ys, xs = np.nonzero(hit)
+    other = scene.cameras[1 - view].project(pts[hit])
+    gamma = np.full((h, w), np.nan)
+    gamma[hit] = relative_affine_structure(geom.frame.H, geom.frame.e_other, np.stack([xs, ys], 1).astype(float), other)
+    return labels, gamma
+
+
 def render_flat(scene: Scene3D, view: int) -> np.ndarray:
     """A simple 8-bit BGR picture of a view: checkered planes, grey-shaded objects.
 
@@ -491,6 +664,157 @@ def render_flat(scene: Scene3D, view: int) -> np.ndarray:
         img[m] = np.clip(shade[m], 0, 255)[:, None]
     img[labels == -2] = (90, 110, 200)
     return img
+
+
+# Textured rendering: colour is a function of the world point, so the views agree.
+_BACKGROUND_GREY = 40
+# BGR base colours, planes first then objects (cycled when there are more surfaces).
+_PLANE_COLOURS = ((130, 150, 170), (165, 140, 120), (120, 160, 140))
+_OBJECT_COLOURS = ((70, 95, 200), (85, 175, 95), (195, 115, 70), (60, 175, 200), (175, 85, 165), (160, 160, 60))
+_LIGHT = np.array([0.4, 0.3, 1.0]) / np.linalg.norm([0.4, 0.3, 1.0])
+_AMBIENT = 0.3
+# Wave periods in pixels at the objects' distance, their amplitudes, waves per scale, and contrast.
+_TEXTURE_PERIODS_PX = (12.0, 28.0, 64.0)
+_TEXTURE_AMPLITUDES = (0.6, 0.8, 1.0)
+_WAVES_PER_SCALE = 8
+_TEXTURE_CONTRAST = 0.3
+# Waves fade out between these image periods (pixels) instead of aliasing.
+_ALIAS_FADE_PX = (3.0, 5.0)
+
+
+@dataclass(frozen=True)
+class _Texture:
+    """Sinusoids ``sum_m amplitude_m cos(waves_m . X + phases[surface, m])``: (M, 3) rad/m, (M,), (S, M)."""
+
+    waves: np.ndarray
+    amplitudes: np.ndarray
+    phases: np.ndarray
+
+
+def _metres_per_pixel(scene: Scene3D) -> float:
+    """Footprint of a pixel at the objects (or the world origin), averaged over the two cameras."""
+    target = np.mean([o.vertices.mean(axis=0) for o in scene.objects], axis=0) if scene.objects else np.zeros(3)
+    return float(np.mean([c.depth(target[None])[0] / c.K[0, 0] for c in scene.cameras]))
+
+
+def _random_texture(scene: Scene3D, rng) -> _Texture:
+    """Random 3D sinusoids at the scales of :data:`_TEXTURE_PERIODS_PX`, with independent phases per surface."""
+    scale = _metres_per_pixel(scene)
+    waves, amplitudes = [], []
+    for period, amplitude in zip(_TEXTURE_PERIODS_PX, _TEXTURE_AMPLITUDES):
+        direction = rng.normal(size=(_WAVES_PER_SCALE, 3))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        length = period * scale * rng.uniform(0.85, 1.15, _WAVES_PER_SCALE)
+        waves.append(2 * np.pi * direction / length[:, None])
+        amplitudes.append(np.full(_WAVES_PER_SCALE, amplitude))
+    surfaces = len(scene.planes) + len(scene.objects)
+    phases = rng.uniform(0, 2 * np.pi, (surfaces, _WAVES_PER_SCALE * len(_TEXTURE_PERIODS_PX)))
+    return _Texture(np.concatenate(waves), np.concatenate(amplitudes), phases)
+
+
+def _image_frequencies(cam: Camera, t: np.ndarray, dirs: np.ndarray, normals: np.ndarray, waves: np.ndarray) -> np.ndarray:
+    """(N, M) radians per pixel of each wave on each pixel's surface, seen in ``cam``.
+
+    The world point of a pixel on a surface with normal n is ``C + t d`` with
+    ``t = (n . (P - C)) / (n . d)``, so ``dX/du = t (I - d n^T / (n . d)) dd/du``.
+    """
+    ray_step = cam.R.T @ np.linalg.inv(cam.K)[:, :2]  # dd/d(u, v), (3, 2)
+    along = (dirs @ waves.T) / np.einsum("nk,nk->n", dirs, normals)[:, None]
+    grad = t[:, None, None] * ((waves @ ray_step)[None] - along[:, :, None] * (normals @ ray_step)[:, None, :])
+    return np.linalg.norm(grad, axis=2)
+
+
+def _alias_fade(frequency: np.ndarray) -> np.ndarray:
+    """Weight in [0, 1] of a wave of the given radians per pixel: 0 below the fade's shorter period, 1 above its longer."""
+    lo, hi = _ALIAS_FADE_PX
+    with np.errstate(divide="ignore"):
+        period = 2 * np.pi / frequency
+    x = np.clip((period - lo) / (hi - lo), 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def _texture_values(texture: _Texture, pts: np.ndarray, surface: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(N,) texture of unit variance (before fading) at world points of the given surfaces."""
+    waves = np.cos(pts @ texture.waves.T + texture.phases[surface])
+    norm = np.sqrt(np.sum(texture.amplitudes**2) / 2)
+    return (waves * weights) @ texture.amplitudes / norm
+
+
+def _surface_normals(scene: Scene3D, label: np.ndarray, triangle: np.ndarray) -> np.ndarray:
+    """(N, 3) unit normals of the hit surfaces: the plane's, or the hit triangle's (outward); zero for no hit."""
+    normals = np.zeros((len(label), 3))
+    for k, plane in enumerate(scene.planes):
+        normals[label == k] = plane.normal
+    tris, _ = _triangles(scene)
+    if len(tris):
+        face = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        face /= np.linalg.norm(face, axis=1, keepdims=True)
+        on_object = label == -2
+        normals[on_object] = face[triangle[on_object]]
+    return normals
+
+
+def _surface_index(scene: Scene3D, label: np.ndarray, triangle: np.ndarray) -> np.ndarray:
+    """(N,) surface of each hit: plane k is k, object n is ``len(planes) + n``; -1 for no hit."""
+    surface = np.where(label >= 0, label, -1)
+    if scene.objects:
+        _, owner = _triangles(scene)
+        on_object = label == -2
+        surface[on_object] = len(scene.planes) + owner[triangle[on_object]]
+    return surface
+
+
+def _base_colours(scene: Scene3D) -> np.ndarray:
+    """(S, 3) BGR base colour of every surface, planes first."""
+    planes = [_PLANE_COLOURS[k % len(_PLANE_COLOURS)] for k in range(len(scene.planes))]
+    objects = [_OBJECT_COLOURS[n % len(_OBJECT_COLOURS)] for n in range(len(scene.objects))]
+    return np.array(planes + objects, dtype=np.float64).reshape(-1, 3)
+
+
+def _lambert(normals: np.ndarray) -> np.ndarray:
+    """(N,) ambient plus diffuse shading under the fixed directional light :data:`_LIGHT`."""
+    return _AMBIENT + (1 - _AMBIENT) * np.clip(normals @ _LIGHT, 0.0, None)
+
+
+def render_textured(scene: Scene3D, view: int, seed: int = 0, noise: float = 0.0) -> np.ndarray:
+    """An 8-bit BGR picture of a view with band-limited texture fixed to the surfaces.
+
+    Each pixel's colour is a function of its ray-cast world point (:func:`ray_cast`) and
+    surface only, so a point has the same colour in both views: a base colour per
+    surface (each plane, each object) times ``1 + 0.3 texture``, where the texture is a
+    sum of random 3D sinusoids (8 directions at each of 3 scales, periods of about 12,
+    28 and 64 pixels at the objects' distance), shaded by ``0.3 + 0.7 max(0, n . l)``
+    with the surface's normal (an object's from its hit face) and a fixed light
+    direction. A wave whose period on the image falls below 5 pixels (a far or grazing
+    surface) fades out, gone at 3, instead of aliasing; only there do the views'
+    colours differ by more than resampling. Pixels that hit nothing are dark grey.
+
+    Args:
+        scene: the 3D scene.
+        view: 0 for camera A, 1 for camera B.
+        seed: the texture (the same for both views of a seed) and the noise.
+        noise: standard deviation (grey levels) of Gaussian noise added to every
+            pixel and channel independently, different in each view.
+
+    Returns:
+        (H, W, 3) uint8.
+    """
+    cam = scene.cameras[view]
+    w, h = cam.size
+    texture_seed, *noise_seeds = np.random.SeedSequence(seed).spawn(3)
+    t, label, triangle, dirs = _view_hits(scene, view)
+    hit = label != -1
+    pts = cam.centre + t[hit, None] * dirs[hit]
+    normals = _surface_normals(scene, label, triangle)[hit]
+    surface = _surface_index(scene, label, triangle)[hit]
+    texture = _random_texture(scene, np.random.default_rng(texture_seed))
+    fade = _alias_fade(_image_frequencies(cam, t[hit], dirs[hit], normals, texture.waves))
+    albedo = _base_colours(scene)[surface] * (1 + _TEXTURE_CONTRAST * _texture_values(texture, pts, surface, fade))[:, None]
+    img = np.full((h * w, 3), float(_BACKGROUND_GREY))
+    img[hit] = albedo * _lambert(normals)[:, None]
+    if noise > 0:
+        img += np.random.default_rng(noise_seeds[view]).normal(0.0, noise, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8).reshape(h, w, 3)
 
 
 # --- shared by tests and benchmarks ---------------------------------------------------------

@@ -91,6 +91,9 @@ class SceneObject:
             for no such vertex. A base vertex lies in ``plane`` whatever this says.
             Such a vertex is a point of that plane, as a base vertex is of its own:
             it is lifted onto it and refined as one of its points.
+        solid: False for points of a dense sheet that are shaded elsewhere (the automatic
+            run's ``pipeline.dense``): they take part in the geometry (epipole,
+            orientation, refinement) but have no surface here, and cast nothing.
     """
 
     id: str
@@ -101,6 +104,7 @@ class SceneObject:
     base: np.ndarray
     faces: tuple[tuple[int, ...], ...] = ()
     on_plane: np.ndarray | None = None
+    solid: bool = True
 
 
 def vertex_planes(obj: SceneObject) -> np.ndarray:
@@ -422,7 +426,9 @@ def lift_objects(geom: ViewGeometry, corr: Correspondences) -> tuple[list[Lifted
     lifted = []
     for obj in corr.objects:
         points = _lift_vertices(geom, obj, warnings)
-        if obj.faces:
+        if not obj.solid:
+            tris = np.zeros((0, 3), dtype=np.int64)
+        elif obj.faces:
             tris = _faces_to_triangles(obj.faces)
             tris = tris[np.isfinite(points[tris]).all(axis=(1, 2))]
         else:

@@ -1,0 +1,327 @@
+"""Dense planar parallax: each pixel's relative affine structure gamma, from block matching.
+
+docs/geometry.md §2: with the base plane's homography ``H`` (own -> other) and the
+other view's epipole ``e_other``, a scene point seen at ``x`` in the own view is seen at
+``x_other ~ H x + gamma e_other``. Warp the other view onto the own one through ``H``
+(``W(x) = other(H x)``): the point then appears at ``w ~ x - gamma e_own`` with
+``e_own = -H^-1 e_other``. Every plane point stays put (gamma = 0), and every point off
+the plane moves along its epipolar line, the line through ``e_own``, by an amount that
+grows with its height over the plane (Irani & Anandan 1996, Sawhney 1994). So the
+residual motion is one-dimensional, and a stereo matcher measures it:
+
+1. both the own image and the warped other are resampled along the epipolar lines
+   (:func:`epipolar_rectification`: rows are lines, columns the position along a line;
+   polar about a finite epipole, parallel lines for one at infinity), with
+   ``cv2.remap``;
+2. ``cv2.StereoSGBM`` matches the rows both ways (the right-hand disparity from the
+   mirrored pair), and a left-right check keeps the pixels whose two disparities agree;
+3. each consistent disparity is a position ``w`` on the pixel's epipolar line, and
+   ``gamma`` follows in closed form from ``w ~ x - gamma e_own``.
+
+Dense flow was tried on these pairs and measured worse (a prototype on held-back scenes:
+1-36 % forward-backward consistent on objects, smooth flow over occluded ground), so
+the search is kept on the epipolar lines, where the geometry puts it.
+
+The map has no value where the two views do not both see a surface (occlusions fail
+the left-right check), where there is no texture to match, and near the epipole, where
+parallax vanishes. :class:`GammaMap` carries a confidence with every value.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from shadow.failure import Failed
+from shadow.sheet import EpipolarGrid, epipolar_grid, with_parallax_columns
+
+from .options import DenseParallaxOptions
+
+__all__ = ["DenseParallaxOptions", "GammaMap", "gamma_map",
+           "gamma_from_positions", "orient_epipole"]
+
+
+@dataclass(frozen=True)
+class GammaMap:
+    """One view's dense plane parallax.
+
+    Attributes:
+        gamma: (H, W) float32 relative affine structure in the frame of the ``H`` and
+            ``e_other`` given (positive on the side of the plane the oriented epipole
+            says), NaN where nothing was measured.
+        parallax_px: (H, W) float32 signed plane parallax along the epipolar line, pixels of
+            the input (positive for gamma > 0), NaN where nothing was measured.
+        confidence: (H, W) float32 in [0, 1]: left-right agreement times texture.
+        e_other: (3,) the epipole the map was measured with (oriented as given).
+        max_parallax_px: the largest parallax searched, input pixels.
+        grid: the epipolar grid it was matched on (pixels of the input scaled by ``scale``).
+        grid_gamma, grid_parallax_px, grid_confidence: the same per grid cell (parallax in
+            grid pixels).
+        scale: grid pixel = scale * (input pixel + 0.5) - 0.5.
+    """
+
+    gamma: np.ndarray
+    parallax_px: np.ndarray
+    confidence: np.ndarray
+    e_other: np.ndarray
+    max_parallax_px: float
+    grid: EpipolarGrid
+    grid_gamma: np.ndarray
+    grid_parallax_px: np.ndarray
+    grid_confidence: np.ndarray
+    scale: float
+
+    def off_plane(self, min_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
+        """(H, W) bool: confidently above the plane by at least ``min_parallax_px``."""
+        with np.errstate(invalid="ignore"):
+            return (self.parallax_px >= min_parallax_px) & (self.confidence >= min_confidence)
+
+    def on_plane(self, max_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
+        """(H, W) bool: confidently within ``max_parallax_px`` of the plane."""
+        with np.errstate(invalid="ignore"):
+            return (np.abs(self.parallax_px) < max_parallax_px) & (self.confidence >= min_confidence)
+
+
+def _h(xy: np.ndarray) -> np.ndarray:
+    return np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+
+
+def gamma_from_positions(xy: np.ndarray, w: np.ndarray, e_own: np.ndarray) -> np.ndarray:
+    """``gamma`` with ``w ~ x - gamma e_own`` for own pixels ``xy`` and their warped positions ``w`` (N, 2).
+
+    ``w (1 - gamma e3) = x - gamma e12`` is linear in gamma: ``w - x = gamma (w e3 - e12)``,
+    solved in least squares (exact on the epipolar line).
+    """
+    e = np.asarray(e_own, np.float64)
+    a = w * e[2] - e[:2]
+    aa = (a * a).sum(axis=1)
+    return ((w - xy) * a).sum(axis=1) / np.where(aa > 0, aa, np.inf)
+
+
+def orient_epipole(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray,
+                   min_parallax_px: float = 2.0) -> np.ndarray | None:
+    """``e_b`` or ``-e_b``: the sign that gives the off-plane matches a positive median gamma
+    (points stand on the cameras' side of the plane), or None without such matches."""
+    from shadow.epipolar import relative_affine_structure
+
+    x_a, x_b = np.asarray(x_a, float).reshape(-1, 2), np.asarray(x_b, float).reshape(-1, 2)
+    if not len(x_a):
+        return None
+    t = _h(x_a) @ np.asarray(H_ab, float).T
+    off = np.hypot(*(t[:, :2] / t[:, 2:3] - x_b).T) >= min_parallax_px
+    if not off.any():
+        return None
+    gamma = relative_affine_structure(H_ab, e_b, x_a[off], x_b[off])
+    return np.asarray(e_b, float) * (1.0 if np.median(gamma) >= 0 else -1.0)
+
+
+def _search_range(H: np.ndarray, e_own: np.ndarray, rect: EpipolarGrid, x_own: np.ndarray, x_other: np.ndarray,
+                  shape: tuple[int, int], options: DenseParallaxOptions) -> float:
+    """The largest parallax to search, pixels of the matched images."""
+    if options.max_parallax_px > 0:
+        return float(options.max_parallax_px)
+    if len(x_own):
+        wh = _h(x_other) @ np.linalg.inv(H).T
+        ok = np.abs(wh[:, 2]) > 1e-12
+        if ok.sum() >= 3:
+            _, c_x = rect.coordinates(x_own[ok])
+            _, c_w = rect.coordinates(wh[ok, :2] / wh[ok, 2:3])
+            d = c_x - c_w
+            if (d > 1).sum() >= 3:
+                return float(np.percentile(d[d > 1], 99) * 1.25 + 8)
+    return 0.25 * max(shape)
+
+
+def _sgbm(n_disp: int, min_disp: int, options: DenseParallaxOptions, channels: int):
+    bs = options.block_size
+    return cv2.StereoSGBM.create(minDisparity=min_disp, numDisparities=n_disp, blockSize=bs,
+                                 P1=8 * channels * bs * bs, P2=32 * channels * bs * bs, disp12MaxDiff=-1,
+                                 uniquenessRatio=options.uniqueness, speckleWindowSize=100, speckleRange=2,
+                                 mode=cv2.StereoSGBM_MODE_SGBM_3WAY)
+
+
+def _consistent_disparity(left: np.ndarray, right: np.ndarray, n_disp: int, min_disp: int,
+                          options: DenseParallaxOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Left disparity (float32, NaN where unmatched) and its left-right disagreement (pixels)."""
+    matcher = _sgbm(n_disp, min_disp, options, 1 if left.ndim == 2 else left.shape[2])
+    d_left = matcher.compute(left, right).astype(np.float32) / 16.0
+    # the right view's disparity from the mirrored pair: for the mirrored right image as
+    # the left, a match at column c' - d' is the original right pixel's match at c + d'
+    d_right = matcher.compute(np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1]))
+    d_right = d_right[:, ::-1].astype(np.float32) / 16.0
+    invalid = min_disp - 1
+    d_left[d_left < invalid + 0.5] = np.nan
+    d_right[d_right < invalid + 0.5] = np.nan
+    rows, cols = d_left.shape
+    c = np.arange(cols, dtype=np.float32)[None, :] - np.nan_to_num(d_left, nan=0.0)
+    ci = np.clip(np.rint(c), 0, cols - 1).astype(np.int64)
+    back = np.take_along_axis(d_right, ci, axis=1)
+    disagreement = np.abs(d_left - back)
+    disagreement[(c < 0) | (c > cols - 1)] = np.nan
+    return d_left, disagreement
+
+
+def _match_inside(inside: np.ndarray, disp: np.ndarray) -> np.ndarray:
+    """Whether each cell's match (``disparity`` columns to the left in the other view) is inside it."""
+    rows, cols = disp.shape
+    c = np.rint(np.arange(cols)[None, :] - np.nan_to_num(disp, nan=0.0)).astype(np.int64)
+    ok = (c >= 0) & (c < cols)
+    return ok & np.take_along_axis(inside, np.clip(c, 0, cols - 1), axis=1)
+
+
+def _texture(rect_gray: np.ndarray, block: int) -> np.ndarray:
+    gx = np.abs(cv2.Sobel(rect_gray, cv2.CV_32F, 1, 0, ksize=3))
+    k = max(block, 3)
+    return cv2.blur(gx, (k, k))
+
+
+def gamma_map(own: np.ndarray, other: np.ndarray, H: np.ndarray, e_other: np.ndarray,
+              options: DenseParallaxOptions = DenseParallaxOptions(),
+              matches: tuple[np.ndarray, np.ndarray] | None = None) -> GammaMap | Failed:
+    """The own view's dense plane parallax (see the module docstring).
+
+    Args:
+        own, other: 8-bit images (grey or BGR) of the two views.
+        H: (3, 3) the plane's homography own -> other.
+        e_other: (3,) the other view's epipole (image of the own camera), oriented so
+            that objects standing on the plane have gamma > 0 (:func:`orient_epipole`).
+        matches: optional ``(x_own, x_other)`` matches (N, 2) that set the search range.
+
+    Returns:
+        The :class:`GammaMap` at ``own``'s size, or Failed with the reason.
+    """
+    H = np.asarray(H, np.float64)
+    e_other = np.asarray(e_other, np.float64)
+    h0, w0 = own.shape[:2]
+    s = min(1.0, options.max_side / max(h0, w0))
+    S = np.diag([s, s, 1.0])
+    S[:2, 2] = 0.5 * s - 0.5  # pixel centres at integers: x' = s (x + 0.5) - 0.5
+    So = S.copy()
+    Hs = S @ H @ np.linalg.inv(So)
+    es = S @ e_other  # no renormalisation: gamma keeps its value at the matching scale
+    if s < 1.0:
+        own_s = cv2.resize(own, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        hs, ws = own_s.shape[:2]
+        other_s = cv2.resize(other, (int(round(other.shape[1] * s)), int(round(other.shape[0] * s))),
+                             interpolation=cv2.INTER_AREA)
+    else:
+        own_s, other_s, (hs, ws) = own, other, (h0, w0)
+    e_own = -np.linalg.solve(Hs, es)
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    warped = cv2.warpPerspective(other_s, Hs, (ws, hs), flags=flags, borderMode=cv2.BORDER_CONSTANT)
+    x_own, x_other = (np.empty((0, 2)), np.empty((0, 2))) if matches is None else matches
+    x_own = (np.asarray(x_own, float).reshape(-1, 2) + 0.5) * s - 0.5
+    x_other = (np.asarray(x_other, float).reshape(-1, 2) + 0.5) * s - 0.5
+    probe = epipolar_grid((hs, ws), e_own, 0.0)
+    if isinstance(probe, Failed):
+        return probe
+    probe = with_parallax_columns(probe, (hs, ws), e_own)
+    reach = min(_search_range(Hs, e_own, probe, x_own, x_other, (hs, ws), options), 0.5 * max(hs, ws))
+    n_disp = int(math.ceil((reach + options.below_px) / 16.0)) * 16
+    min_disp = -int(math.ceil(options.below_px))
+    rect = epipolar_grid((hs, ws), e_own, float(n_disp))
+    if isinstance(rect, Failed):
+        return rect
+    rect = with_parallax_columns(rect, (hs, ws), e_own)
+    r_own = cv2.remap(own_s, rect.map_x, rect.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    r_other = cv2.remap(warped, rect.map_x, rect.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    seen = cv2.warpPerspective(np.full(other_s.shape[:2], 255, np.uint8), Hs, (ws, hs),
+                               flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) == 255
+    inside = cv2.remap(np.where(seen, 255, 0).astype(np.uint8), rect.map_x, rect.map_y, cv2.INTER_NEAREST,
+                       borderMode=cv2.BORDER_CONSTANT) == 255
+    disp, disagreement = _consistent_disparity(r_own, r_other, n_disp, min_disp, options)
+    gray = r_own if r_own.ndim == 2 else cv2.cvtColor(r_own, cv2.COLOR_BGR2GRAY)
+    texture = _texture(gray, options.block_size)
+    with np.errstate(invalid="ignore"):
+        conf = np.exp(-np.square(disagreement / options.lr_tolerance_px))
+        conf = np.where(disagreement <= options.lr_tolerance_px, conf, 0.0)
+        conf *= np.clip(texture / max(options.min_texture, 1e-6) - 0.5, 0.0, 1.0)
+    conf = np.nan_to_num(conf, nan=0.0).astype(np.float32)
+    conf[~inside | ~_match_inside(inside, disp)] = 0.0  # off either image: the matcher saw padding
+    grid_gamma = _grid_gamma(rect, disp, e_own)
+    gamma_s, par_s, conf_s = _back_to_image(rect, disp, conf, (hs, ws), e_own)
+    if s < 1.0:
+        size = (w0, h0)
+        gamma = cv2.resize(gamma_s, size, interpolation=cv2.INTER_NEAREST)
+        par = cv2.resize(par_s, size, interpolation=cv2.INTER_NEAREST) / s
+        conf_full = cv2.resize(conf_s, size, interpolation=cv2.INTER_NEAREST)
+    else:
+        gamma, par, conf_full = gamma_s, par_s, conf_s
+    return GammaMap(gamma, par, conf_full, e_other, reach / s, rect, grid_gamma, disp, conf, s)
+
+
+def _grid_gamma(grid: EpipolarGrid, disp: np.ndarray, e_own: np.ndarray) -> np.ndarray:
+    """Gamma of each grid cell from its disparity (NaN where none)."""
+    rows, cols = disp.shape
+    xy = np.stack([grid.map_x.ravel(), grid.map_y.ravel()], axis=1).astype(np.float64)
+    col = np.broadcast_to(np.arange(cols, dtype=np.float64), (rows, cols)).ravel()
+    d = disp.ravel().astype(np.float64)
+    ok = np.isfinite(d)
+    out = np.full(rows * cols, np.nan)
+    out[ok] = gamma_from_positions(xy[ok], grid.positions(xy[ok], col[ok] - d[ok]), e_own)
+    return out.reshape(rows, cols).astype(np.float32)
+
+
+def _back_to_image(rect: EpipolarGrid, disp: np.ndarray, conf: np.ndarray, shape: tuple[int, int],
+                   e_own: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gamma, parallax and confidence per image pixel from the rectified disparity (nearest sample)."""
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    xy = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
+    row, col = rect.coordinates(xy)
+    ri, ci = np.rint(row).astype(np.int64), np.rint(col).astype(np.int64)
+    inside = (ri >= 0) & (ri < disp.shape[0]) & (ci >= 0) & (ci < disp.shape[1])
+    d = np.full(len(xy), np.nan)
+    c = np.zeros(len(xy))
+    d[inside] = disp[ri[inside], ci[inside]]
+    c[inside] = conf[ri[inside], ci[inside]]
+    ok = np.isfinite(d)
+    gamma = np.full(len(xy), np.nan)
+    wpos = rect.positions(xy[ok], col[ok] - d[ok])
+    gamma[ok] = gamma_from_positions(xy[ok], wpos, e_own)
+    c[~ok] = 0.0
+    return (gamma.reshape(h, w).astype(np.float32), d.reshape(h, w).astype(np.float32),
+            c.reshape(h, w).astype(np.float32))
+
+
+def occluder_sheet(gmap: GammaMap, min_parallax_px: float, max_gap_px: float, min_area_px: int = 40,
+                   min_confidence: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """The grid cells that stand off the plane, with gamma: ``(occluder, gamma)`` (grid-shaped).
+
+    A cell is an occluder when its match is confident and its parallax is at least
+    ``min_parallax_px`` (grid pixels). Between two occluder cells of a row at most
+    ``max_gap_px`` apart, cells without a confident match (a textureless face, a
+    specularity) are filled by linear interpolation of gamma along the row, unless their
+    own disparity puts them on the plane: a gap of the plane seen between two parts of
+    an object stays a gap. Specks (an opening by 3 x 3, then components of fewer than
+    ``min_area_px`` cells) are matching noise, not objects: each would cast a shadow.
+    """
+    par, conf, gamma = gmap.grid_parallax_px, gmap.grid_confidence, gmap.grid_gamma
+    with np.errstate(invalid="ignore"):
+        occ = (conf >= min_confidence) & (par >= min_parallax_px) & np.isfinite(gamma)
+        plane_like = np.abs(par) < min_parallax_px
+    rows, cols = occ.shape
+    idx = np.broadcast_to(np.arange(cols), (rows, cols))
+    last = np.maximum.accumulate(np.where(occ, idx, -1), axis=1)        # previous occluder column
+    nxt = np.minimum.accumulate(np.where(occ, idx, cols)[:, ::-1], axis=1)[:, ::-1]  # next one
+    gap = (~occ) & (last >= 0) & (nxt < cols) & (nxt - last <= max_gap_px) & ~plane_like
+    out = np.where(occ, gamma, np.nan).astype(np.float32)
+    r, c = np.nonzero(gap)
+    if len(r):
+        a, b = last[r, c], nxt[r, c]
+        t = (c - a) / np.maximum(b - a, 1)
+        out[r, c] = (1 - t) * gamma[r, a] + t * gamma[r, b]
+    keep = _without_specks(occ | gap, min_area_px)
+    out[~keep] = np.nan
+    return keep, out
+
+
+def _without_specks(mask: np.ndarray, min_area_px: int) -> np.ndarray:
+    opened = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    big = np.zeros(n, bool)
+    big[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area_px
+    return big[labels] & mask

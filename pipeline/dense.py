@@ -1,0 +1,206 @@
+"""The dense step of the automatic run: plane parallax per pixel, and the shadow of what it finds.
+
+After the geometry is solved, each view's plane parallax is measured densely
+(:func:`detectors.parallax.gamma_map`, along the epipolar lines of the solved frame).
+It serves the shadow twice (:func:`with_dense_sheet`):
+
+* **what is not the plane does not receive the base plane's shadow.** A pixel that stands
+  confidently off the base plane (a wall, a shelf, clutter the run did not model) is
+  lit: the core would shade it as floor. Pixels another receiving plane explains keep
+  the core's shading;
+* **what stands off the plane and is not modelled casts a shadow** on the base plane:
+  every such pixel with its gamma is an occluder point, and the sheet they form is
+  shaded one epipolar line at a time (:func:`shadow.sheet.sheet_visibility`). Where a
+  modelled object's exact shadow and the sheet's overlap, the darker wins (a lower
+  bound on the shadow; exact wherever one of them alone covers a pixel).
+
+The modelled objects (polyhedra from corners, layers) are left out of the sheet: their
+exact shadows are the better model where they exist ("model no more than a scene
+needs"); the report's ``detection.dense`` says what the sheet held.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
+from shadow.failure import Failed
+from shadow.frame import ViewFrame
+from shadow.scene import SceneObject
+from shadow.sheet import light_taus, sheet_visibility
+
+__all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "scaling", "sheet_object"]
+
+
+# detection pixels around a modelled object that the sheet leaves to the core's exact shadow
+MODEL_MARGIN_PX = 3
+
+
+def scaling(scale: float) -> np.ndarray:
+    """The homogeneous map from original to detection pixels, ``x' = scale (x + 0.5) - 0.5``."""
+    return np.array([[scale, 0.0, 0.5 * scale - 0.5], [0.0, scale, 0.5 * scale - 0.5], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class DenseSheet:
+    """One view's dense parallax and the occluder sheet taken from it.
+
+    Attributes:
+        gmap: the view's :class:`detectors.parallax.GammaMap` (detection pixels).
+        occluder: (rows, cols) grid cells that stand off the base plane and are not a modelled object.
+        gamma: (rows, cols) their gamma (NaN elsewhere), in the solved frame's scale.
+        off_plane: (H, W) detection pixels that do not receive the base plane's shadow: the
+            occluders, and what neither the parallax nor the photometric evidence puts on the
+            base plane (modelled objects and other receiving planes are the core's).
+        receiving: (rows, cols) grid cells of the base plane.
+    """
+
+    gmap: GammaMap
+    occluder: np.ndarray
+    gamma: np.ndarray
+    off_plane: np.ndarray
+    receiving: np.ndarray
+
+    def report(self) -> dict:
+        conf = self.gmap.confidence >= 0.5
+        return {"matched_fraction": round(float(conf.mean()), 3),
+                "receiving_cells": int(self.receiving.sum()),
+                "max_parallax_px": round(float(self.gmap.max_parallax_px), 1),
+                "occluder_cells": int(self.occluder.sum()),
+                "off_plane_fraction": round(float(self.off_plane.mean()), 3)}
+
+
+def _to_grid(gmap: GammaMap, mask: np.ndarray) -> np.ndarray:
+    """A detection-pixel mask sampled at the grid's cells (nearest)."""
+    s = gmap.scale
+    mx = (gmap.grid.map_x + 0.5) / s - 0.5
+    my = (gmap.grid.map_y + 0.5) / s - 0.5
+    return cv2.remap(mask.astype(np.uint8), mx.astype(np.float32), my.astype(np.float32), cv2.INTER_NEAREST,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
+
+
+def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], fill: float) -> np.ndarray:
+    """Grid values at each detection pixel of ``shape`` (bilinear), ``fill`` off the grid."""
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    xy = (np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64) + 0.5) * gmap.scale - 0.5
+    row, col = gmap.grid.coordinates(xy)
+    return cv2.remap(grid_values.astype(np.float32), col.reshape(h, w).astype(np.float32),
+                     row.reshape(h, w).astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=fill)
+
+
+def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFrame, ViewFrame], det_scale: float,
+                   modelled: tuple[np.ndarray, np.ndarray], other_planes: tuple[np.ndarray, np.ndarray],
+                   confirmed: tuple[np.ndarray, np.ndarray],
+                   options: DenseParallaxOptions) -> tuple[DenseSheet | Failed, DenseSheet | Failed]:
+    """Both views' :class:`DenseSheet`, each measured along its solved frame's epipolar lines.
+
+    Args:
+        images: the detection images (A, B).
+        frames: the solved frames of views A and B (original pixels).
+        det_scale: detection pixel = det_scale * (original pixel + 0.5) - 0.5.
+        modelled: (H, W) bool per view: the pixels of the objects the core models exactly
+            (polyhedra from their corners).
+        other_planes: (H, W) bool per view: the pixels another receiving plane explains.
+        confirmed: (H, W) bool per view: the pixels the base plane's photometric evidence confirms.
+    """
+    D = scaling(det_scale)
+    out = []
+    for view in (0, 1):
+        frame = frames[view]
+        H = D @ frame.H @ np.linalg.inv(D)
+        e_other = D @ frame.e_other
+        gmap = gamma_map(images[view], images[1 - view], H, e_other, options)
+        if isinstance(gmap, Failed):
+            out.append(gmap)
+            continue
+        occ, gamma = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
+        # a modelled object, with a margin for the matcher's blur of its outline, is the core's
+        ring = cv2.dilate(modelled[view].astype(np.uint8), np.ones((MODEL_MARGIN_PX * 2 + 1,) * 2, np.uint8)) > 0
+        occ &= ~_to_grid(gmap, ring | other_planes[view])
+        gamma = np.where(occ, gamma, np.nan).astype(np.float32)
+        off = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
+        receiving = ~occ & ~_to_grid(gmap, other_planes[view])
+        out.append(DenseSheet(gmap, occ, gamma, off, receiving))
+    return out[0], out[1]
+
+
+def _base_plane_pixels(gmap: GammaMap, confirmed: np.ndarray, options: DenseParallaxOptions) -> np.ndarray:
+    """Detection pixels on the base plane: a confident match with no parallax, or the plane's
+    photometric evidence; holes of a few pixels closed."""
+    plane = gmap.on_plane(options.min_parallax_px / gmap.scale) | confirmed
+    return cv2.morphologyEx(plane.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) > 0
+
+
+def with_dense_sheet(visibility: np.ndarray, sheet: DenseSheet, frame: ViewFrame, mu_range: tuple[float, float],
+                     lights: int, options: DenseParallaxOptions) -> np.ndarray:
+    """``visibility`` (original pixels, the core's) with the sheet's shadow and its off-plane pixels lit."""
+    gmap = sheet.gmap
+    det_shape = gmap.gamma.shape
+    receiving = sheet.receiving
+    out = visibility.copy()
+    if sheet.occluder.any():
+        scale = float(np.nanmax(sheet.gamma))
+        vis_grid = sheet_visibility(gmap.grid, sheet.gamma, sheet.occluder, receiving,
+                                    light_taus(mu_range, lights, frame.rho), options.link_fraction * scale)
+        vis_det = _to_image(gmap, vis_grid, det_shape, 1.0)
+        vis = cv2.resize(vis_det, (visibility.shape[1], visibility.shape[0]), interpolation=cv2.INTER_LINEAR)
+        out = np.minimum(out, vis)
+    lit = cv2.resize(sheet.off_plane.astype(np.uint8), (visibility.shape[1], visibility.shape[0]),
+                     interpolation=cv2.INTER_NEAREST) > 0
+    out[lit] = 1.0
+    return out.astype(visibility.dtype)
+
+
+# A sheet object gives the geometry this many of its points, spread over the sheet.
+SHEET_POINTS = 200
+
+
+# The sheet must cover at least this part of the pixels of the objects the run found (by
+# colour) in A: a plain-coloured object gives the matcher nothing, and a sheet of its
+# outline alone would cast a wrong shadow.
+MIN_OBJECT_COVERAGE = 0.4
+
+
+def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np.ndarray,
+                 matches: tuple[np.ndarray, np.ndarray], objects_a: np.ndarray,
+                 options: DenseParallaxOptions) -> SceneObject | Failed:
+    """The pixels of A that stand off the base plane as a :class:`SceneObject` of sheet points.
+
+    For a scene none of whose objects could be modelled from corners: the points (at most
+    :data:`SHEET_POINTS`, spread over the sheet, each with its match in B from the dense
+    parallax) give the shadow core its epipole and orientation; ``solid=False`` leaves
+    their shadow to :func:`with_dense_sheet`. The epipole is oriented by the matches
+    (:func:`detectors.parallax.orient_epipole`). ``objects_a``: (H, W) bool, the pixels of
+    the objects found in A, of which the sheet must cover :data:`MIN_OBJECT_COVERAGE`.
+    Detection pixels.
+    """
+    e = orient_epipole(H_ab, e_b, *matches)
+    if e is None:
+        return Failed("no match off the plane to orient the epipole by")
+    gmap = gamma_map(img_a, img_b, H_ab, e, options, matches)
+    if isinstance(gmap, Failed):
+        return gmap
+    occ, _ = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
+    r, c = np.nonzero(occ)
+    if len(r) < options.min_area_px:
+        return Failed(f"the dense parallax finds {len(r)} cells off the plane, fewer than {options.min_area_px}")
+    if objects_a.any():
+        covered = float((_to_image(gmap, occ.astype(np.float32), objects_a.shape, 0.0) >= 0.5)[objects_a].mean())
+        if covered < MIN_OBJECT_COVERAGE:
+            return Failed(f"it stands {covered:.0%} of the objects' pixels off the plane, needs "
+                          f"{MIN_OBJECT_COVERAGE:.0%} (plain colours give the matcher nothing)")
+    pick = np.linspace(0, len(r) - 1, min(SHEET_POINTS, len(r))).round().astype(np.int64)
+    r, c = r[pick], c[pick]
+    grid, s = gmap.grid, gmap.scale
+    xy = np.stack([grid.map_x[r, c], grid.map_y[r, c]], axis=1).astype(np.float64)
+    w = grid.positions(xy, c - gmap.grid_parallax_px[r, c].astype(np.float64))
+    x_a, w = (xy + 0.5) / s - 0.5, (w + 0.5) / s - 0.5
+    t = np.concatenate([w, np.ones((len(w), 1))], axis=1) @ np.asarray(H_ab, np.float64).T
+    x_b = t[:, :2] / t[:, 2:3]
+    ids = tuple(f"p{i}" for i in range(len(x_a)))
+    return SceneObject("sheet", 0, ids, x_a, x_b, np.zeros(len(ids), bool), solid=False)

@@ -1,0 +1,271 @@
+"""Shadows of a dense sheet of scene points, one epipolar line at a time.
+
+docs/geometry.md §2: the shadow of a point X = (x, gamma) on the base plane under the light
+L(mu), seen in the own view, is ``s ~ x - tau gamma e_own`` (``c = -gamma``), with
+``tau = mu rho / (1 - mu (1 - rho))``: it moves along the epipolar line through x
+(the paper's property i). So a dense sheet of points (a gamma map: every pixel that
+stands off the plane) shadows each epipolar line only from points of that same line,
+and the shadow is a one-dimensional problem per line:
+
+* :class:`EpipolarGrid` samples the own view along its epipolar lines: rows are lines
+  (angles about a finite epipole, or parallel lines for one at infinity), columns the
+  position along a line, one pixel apart. On a row, a point at radius ``r`` from a
+  finite epipole ``eps = e12 / e3`` has its shadow at radius ``r / (1 - tau gamma e3)``;
+  with the epipole at infinity it moves by ``tau gamma |e12|``.
+* :func:`sheet_visibility`: for each of N lights, the shadows of neighbouring sheet
+  points of a row bound an interval of the row (the surface between them is
+  continuous unless their parallax jumps), and a receiving cell is lit by that light
+  unless some interval covers it. The visibility is the lit fraction of the lights.
+
+The shadow is real only when X lies between the light and the plane: the third
+coordinate of ``(N.L) X - (N.X) L`` in the view frame, ``1 - tau gamma e3`` up to a
+positive factor, must be positive (a point above the light casts nothing down).
+
+The sheet is what one view sees: an occluder's far side, hidden from the view, casts
+nothing (the Middlebury truth of ``bench/middlebury.py`` makes the same assumption).
+Pure numpy; the images are resampled onto the grid with OpenCV by the caller
+(``detectors.parallax``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .failure import Failed
+from .trajectory import tau_from_mu
+
+__all__ = ["EpipolarGrid", "epipolar_grid", "with_parallax_columns", "shadow_columns", "sheet_visibility",
+           "light_taus"]
+
+
+@dataclass(frozen=True)
+class EpipolarGrid:
+    """Sampling of the own view along its epipolar lines.
+
+    Attributes:
+        map_x, map_y: (rows, cols) float32 source pixel of each rectified sample (``cv2.remap``).
+        epipole: (3,) the own view's epipole, homogeneous.
+        polar: rows are angles about a finite epipole (else parallel lines).
+        origin: (2,) the epipole (polar) or the first line's first point (parallel), pixels.
+        theta0, dtheta: first row's angle and the step (polar), radians.
+        u, v: (2,) unit direction along the lines and across them (parallel).
+        start, sign: column c samples the line at ``start + sign * c`` (radius or
+            position along ``u``); ``sign`` makes points above the plane move to
+            smaller columns in the warped image, a positive disparity.
+    """
+
+    map_x: np.ndarray
+    map_y: np.ndarray
+    epipole: np.ndarray
+    polar: bool
+    origin: np.ndarray
+    theta0: float
+    dtheta: float
+    u: np.ndarray
+    v: np.ndarray
+    start: float
+    sign: float
+
+    def coordinates(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rectified (row, column) of own-view pixels (N, 2)."""
+        d = xy - self.origin
+        if self.polar:
+            theta = np.arctan2(d[:, 1], d[:, 0])
+            dtheta = np.angle(np.exp(1j * (theta - self.theta0)))  # wrapped to (-pi, pi]
+            return dtheta / self.dtheta, self.sign * (np.hypot(d[:, 0], d[:, 1]) - self.start)
+        return d @ self.v, self.sign * (d @ self.u - self.start)
+
+    def positions(self, xy: np.ndarray, column: np.ndarray) -> np.ndarray:
+        """The point at ``column`` on the epipolar line of each own-view pixel (N, 2)."""
+        along = self.start + self.sign * column
+        d = xy - self.origin
+        if self.polar:
+            r = np.hypot(d[:, 0], d[:, 1])
+            unit = d / np.where(r > 0, r, 1.0)[:, None]
+            return self.origin + unit * along[:, None]
+        return xy + (along - d @ self.u)[:, None] * self.u
+
+
+
+
+# An epipole this many image diagonals away is treated as at infinity: its lines are
+# parallel to within a pixel over the image, and polar sampling would lose precision.
+FAR_EPIPOLE_DIAGONALS = 1e4
+# Polar rows are at most this many times the image's longer side (an epipole inside the
+# image spans the full circle; its rows then thin out towards the image's far corners).
+MAX_ROWS_FACTOR = 3
+
+
+def epipolar_grid(shape: tuple[int, int], e_own: np.ndarray, margin_px: float) -> EpipolarGrid | Failed:
+    """Rows along the epipolar lines of an image of ``shape`` whose epipole is ``e_own``.
+
+    Columns sample each line at one pixel's spacing over the image, with ``margin_px``
+    more at both ends (the matcher's search runs off the image there). Rows are one
+    pixel apart at the image's far side. The direction of the columns is chosen in
+    :func:`with_parallax_columns`; here ``sign`` is +1.
+    """
+    h, w = shape
+    e = np.asarray(e_own, np.float64)
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+    diag = math.hypot(w, h)
+    finite = abs(e[2]) > 1e-12 and np.hypot(*(e[:2] / e[2] - corners.mean(0))) < FAR_EPIPOLE_DIAGONALS * diag
+    if finite:
+        eps = e[:2] / e[2]
+        d = corners - eps
+        inside = 0 <= eps[0] <= w - 1 and 0 <= eps[1] <= h - 1
+        r = np.hypot(d[:, 0], d[:, 1])
+        r_max = float(r.max())
+        if inside:
+            theta0, span, r_min = -math.pi, 2 * math.pi, 0.0
+        else:
+            mid = math.atan2(*(corners.mean(0) - eps)[::-1])
+            rel = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - mid)))
+            theta0, span = mid + float(rel.min()), float(rel.max() - rel.min())
+            r_min = _distance_to_rectangle(eps, w, h)
+        rows = int(min(math.ceil(span * r_max) + 1, MAX_ROWS_FACTOR * max(h, w)))
+        if rows < 2 or r_max - r_min < 2:
+            return Failed("the epipole leaves no epipolar lines to match along")
+        dtheta = span / (rows - 1)
+        start = r_min - margin_px
+        cols = int(math.ceil(r_max - r_min + 2 * margin_px)) + 1
+        theta = theta0 + dtheta * np.arange(rows)
+        radius = start + np.arange(cols)
+        mx = eps[0] + np.cos(theta)[:, None] * radius[None, :]
+        my = eps[1] + np.sin(theta)[:, None] * radius[None, :]
+        return EpipolarGrid(mx.astype(np.float32), my.astype(np.float32), e, True, eps, theta0, dtheta,
+                             np.zeros(2), np.zeros(2), start, 1.0)
+    u = e[:2] / max(np.hypot(*e[:2]), 1e-300)
+    v = np.array([-u[1], u[0]])
+    along, across = corners @ u, corners @ v
+    start = float(along.min()) - margin_px
+    cols = int(math.ceil(along.max() - along.min() + 2 * margin_px)) + 1
+    rows = int(math.ceil(across.max() - across.min() - 1e-6)) + 1
+    origin = float(across.min()) * v
+    a = start + np.arange(cols)
+    b = np.arange(rows)
+    pts = origin + b[:, None, None] * v + a[None, :, None] * u
+    return EpipolarGrid(pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32), e, False, origin, 0.0, 0.0,
+                         u, v, start, 1.0)
+
+
+def _distance_to_rectangle(p: np.ndarray, w: int, h: int) -> float:
+    dx = max(0.0 - p[0], 0.0, p[0] - (w - 1))
+    dy = max(0.0 - p[1], 0.0, p[1] - (h - 1))
+    return float(math.hypot(dx, dy))
+
+
+def with_parallax_columns(grid: EpipolarGrid, shape: tuple[int, int], e_own: np.ndarray) -> EpipolarGrid:
+    """``grid`` with the columns running so that a point above the plane (gamma > 0) lands
+    at a smaller column in the warped view: a positive SGBM disparity."""
+    h, w = shape
+    x = np.array([[(w - 1) / 2, (h - 1) / 2]])
+    e = np.asarray(e_own, np.float64)
+    # a small gamma > 0 moves the centre by about a thousandth of the diagonal
+    gamma = 1e-3 * math.hypot(w, h) / max(float(np.hypot(*(e[:2] - x[0] * e[2]))), 1e-300)
+    wh = np.array([x[0, 0], x[0, 1], 1.0]) - gamma * e
+    _, c_x = grid.coordinates(x)
+    _, c_w = grid.coordinates((wh[:2] / wh[2])[None])
+    if c_x[0] - c_w[0] >= 0:
+        return grid
+    cols = grid.map_x.shape[1]
+    # flip the columns: column c now samples what column cols - 1 - c did
+    return EpipolarGrid(np.ascontiguousarray(grid.map_x[:, ::-1]), np.ascontiguousarray(grid.map_y[:, ::-1]),
+                         grid.epipole, grid.polar, grid.origin, grid.theta0, grid.dtheta, grid.u, grid.v,
+                         grid.start + (cols - 1), -1.0)
+
+
+
+
+def light_taus(mu_range: tuple[float, float], lights: int, rho: float) -> np.ndarray:
+    """``tau`` of the midpoints of ``lights`` equal steps of the light's ``mu`` range."""
+    mu0, mu1 = sorted(float(m) for m in mu_range)
+    mus = mu0 + (np.arange(lights) + 0.5) * (mu1 - mu0) / lights
+    return tau_from_mu(mus, rho)
+
+
+def shadow_columns(grid: EpipolarGrid, col: np.ndarray, gamma: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Columns of the shadows of sheet points at ``col`` (their row's) with ``gamma``, under the
+    light ``tau``, and whether each shadow is real (the point is below the light)."""
+    e = grid.epipole
+    if grid.polar:
+        den = 1.0 - tau * gamma * e[2]
+        real = den > 0
+        r = grid.start + grid.sign * col
+        return grid.sign * (r / np.where(real, den, 1.0) - grid.start), real
+    shift = tau * gamma * math.hypot(e[0], e[1])
+    return col - grid.sign * shift, np.ones(col.shape, bool)
+
+
+def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray, receiving: np.ndarray,
+                     taus: np.ndarray, link_gamma: float) -> np.ndarray:
+    """Visibility of the light at each receiving cell of ``grid`` from a sheet of occluders.
+
+    Args:
+        grid: the own view's epipolar grid (rows, cols).
+        gamma: (rows, cols) each cell's gamma in the own view's frame (oriented: > 0 above
+            the base plane); read where ``occluder``.
+        occluder: (rows, cols) bool: cells that show a point above the plane.
+        receiving: (rows, cols) bool: cells that show the base plane.
+        taus: the lights (:func:`light_taus`).
+        link_gamma: two neighbouring occluder cells of a row whose gammas differ by less
+            than this are one surface: their shadows' interval is covered. Others cover
+            their own cell's width only.
+
+    Returns:
+        (rows, cols) float32: the lit fraction of the lights at receiving cells, 1 elsewhere.
+    """
+    rows, cols = occluder.shape
+    if gamma.shape != occluder.shape or receiving.shape != occluder.shape:
+        raise ValueError(f"gamma, occluder and receiving must have one shape, got {gamma.shape}, {occluder.shape} "
+                         f"and {receiving.shape}")
+    occ = occluder & np.isfinite(gamma) & (np.nan_to_num(gamma) > 0)
+    r, c = np.nonzero(occ)
+    g = gamma[r, c].astype(np.float64)
+    # each occluder cell spans half a cell either side; a linked pair spans the gap between them
+    right = occ[:, 1:] & occ[:, :-1]
+    with np.errstate(invalid="ignore"):
+        right &= np.abs(gamma[:, 1:] - gamma[:, :-1]) < link_gamma
+    lr, lc = np.nonzero(right)
+    lg0, lg1 = gamma[lr, lc].astype(np.float64), gamma[lr, lc + 1].astype(np.float64)
+    lit = np.zeros((rows, cols), np.int32)
+    if not len(r):
+        return np.ones((rows, cols), np.float32)
+    for tau in np.asarray(taus, np.float64):
+        lo_parts, hi_parts, row_parts = [], [], []
+        s0, ok0 = shadow_columns(grid, c - 0.5, g, tau)
+        s1, ok1 = shadow_columns(grid, c + 0.5, g, tau)
+        ok = ok0 & ok1
+        lo_parts.append(np.minimum(s0, s1)[ok])
+        hi_parts.append(np.maximum(s0, s1)[ok])
+        row_parts.append(r[ok])
+        if len(lr):
+            t0, k0 = shadow_columns(grid, lc.astype(np.float64), lg0, tau)
+            t1, k1 = shadow_columns(grid, lc + 1.0, lg1, tau)
+            k = k0 & k1
+            lo_parts.append(np.minimum(t0, t1)[k])
+            hi_parts.append(np.maximum(t0, t1)[k])
+            row_parts.append(lr[k])
+        covered = _covered(np.concatenate(row_parts), np.concatenate(lo_parts), np.concatenate(hi_parts), rows, cols)
+        lit += ~covered
+    vis = lit.astype(np.float32) / len(taus)
+    vis[~receiving] = 1.0
+    return vis
+
+
+def _covered(row: np.ndarray, lo: np.ndarray, hi: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(rows, cols) bool: cells whose centre lies in one of the intervals ``[lo, hi]`` of its row.
+
+    A difference array: +1 at each interval's first cell, -1 after its last, summed along
+    the row (one ``np.bincount`` for all intervals).
+    """
+    first = np.ceil(lo).astype(np.int64)
+    last = np.floor(hi).astype(np.int64)
+    keep = (last >= first) & (last >= 0) & (first < cols)
+    first, last, row = np.clip(first[keep], 0, cols), np.clip(last[keep], -1, cols - 1), row[keep]
+    width = cols + 1
+    diff = np.bincount(row * width + first, minlength=rows * width) - np.bincount(row * width + last + 1,
+                                                                                  minlength=rows * width)
+    return np.cumsum(diff.reshape(rows, width), axis=1)[:, :cols] > 0

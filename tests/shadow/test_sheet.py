@@ -1,0 +1,109 @@
+"""The shadow of a dense sheet, one epipolar line at a time (shadow.sheet), against ray-cast truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.evaluate import score_visibility
+from pipeline.synthetic import make_scene, surface_gamma, truth_visibility, view_inputs
+from shadow.sheet import (
+    _covered,
+    epipolar_grid,
+    light_taus,
+    shadow_columns,
+    sheet_visibility,
+    with_parallax_columns,
+)
+from shadow.trajectory import tau_from_mu
+
+SIZE = (320, 240)
+
+
+def _on_grid(grid, image: np.ndarray, fill):
+    xi, yi = np.rint(grid.map_x).astype(int), np.rint(grid.map_y).astype(int)
+    h, w = image.shape
+    ok = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    out = np.full(grid.map_x.shape, fill, dtype=image.dtype)
+    out[ok] = image[yi[ok], xi[ok]]
+    return out
+
+
+def _on_image(grid, values: np.ndarray, shape) -> np.ndarray:
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    row, col = grid.coordinates(np.stack([xs.ravel(), ys.ravel()], 1).astype(float))
+    ri, ci = np.rint(row).astype(int), np.rint(col).astype(int)
+    ok = (ri >= 0) & (ri < values.shape[0]) & (ci >= 0) & (ci < values.shape[1])
+    out = np.ones(h * w, np.float32)
+    out[ok] = values[ri[ok], ci[ok]]
+    return out.reshape(h, w)
+
+
+def _sheet_of_truth(kind: str, view: int, lights: int = 32):
+    scene = make_scene(kind, 1, size=SIZE)
+    geom, _, _ = view_inputs(scene, view)
+    labels, gamma = surface_gamma(scene, view, geom)
+    f = geom.frame
+    grid = with_parallax_columns(epipolar_grid(labels.shape, f.e_own, 0.0), labels.shape, f.e_own)
+    g, lab = _on_grid(grid, gamma, np.nan), _on_grid(grid, labels, -1)
+    vis = sheet_visibility(grid, g, lab == -2, lab == 0, light_taus((0.0, 1.0), lights, f.rho),
+                           0.05 * np.nanmax(gamma))
+    return scene, labels, _on_image(grid, vis, labels.shape)
+
+
+@pytest.mark.parametrize("kind", ["box", "rectified", "two_boxes"])
+def test_the_true_sheet_casts_the_true_shadow(kind):
+    """Only the far sides that the view does not see are missing: IoU >= 0.9, MAE <= 0.05
+    (measured 0.93-0.98 and 0.021-0.038 on these scenes, 32 lights)."""
+    scene, labels, vis = _sheet_of_truth(kind, 0)
+    truth = truth_visibility(scene, 0)
+    score = score_visibility(np.where(labels == 0, vis, 1.0), truth)
+    assert score["iou_shadow"] >= 0.9 and score["mae_shadow"] <= 0.05
+
+
+def test_shadow_columns_follow_the_closed_form():
+    """On a row, the shadow of (x, gamma) is x - tau gamma e_own, at every tau."""
+    scene = make_scene("box", 1, size=SIZE)
+    geom, _, _ = view_inputs(scene, 0)
+    f = geom.frame
+    grid = with_parallax_columns(epipolar_grid((240, 320), f.e_own, 0.0), (240, 320), f.e_own)
+    xy = np.array([[100.0, 120.0], [200.0, 60.0]])
+    gamma = np.array([0.1, 0.25])
+    _, col = grid.coordinates(xy)
+    for tau in (0.0, 0.3, 1.0):
+        cols, real = shadow_columns(grid, col, gamma, tau)
+        s = np.c_[xy, np.ones(2)] - tau * gamma[:, None] * f.e_own
+        s = s[:, :2] / s[:, 2:3]
+        np.testing.assert_allclose(grid.coordinates(s)[1], cols, atol=1e-6)
+        np.testing.assert_allclose(grid.positions(xy, cols), s, atol=1e-6)
+        assert real.all()
+
+
+def test_a_point_above_the_light_casts_nothing():
+    grid = epipolar_grid((10, 50), np.array([500.0, 5.0, 1.0]), 0.0)
+    _, real = shadow_columns(grid, np.array([10.0]), np.array([2.0]), 1.0)  # 1 - tau gamma e3 < 0
+    assert not real.any()
+
+
+def test_no_occluder_means_full_light():
+    grid = epipolar_grid((20, 30), np.array([1.0, 0.0, 0.0]), 0.0)
+    shape = grid.map_x.shape
+    vis = sheet_visibility(grid, np.zeros(shape), np.zeros(shape, bool), np.ones(shape, bool), light_taus((0, 1), 8, 1),
+                           0.1)
+    assert (vis == 1).all()
+
+
+def test_covered_marks_cell_centres_inside_intervals():
+    cov = _covered(np.array([0, 0, 1]), np.array([0.5, 3.0, -2.0]), np.array([2.0, 3.2, 0.4]), 2, 5)
+    np.testing.assert_array_equal(cov, [[False, True, True, True, False], [True, False, False, False, False]])
+
+
+def test_light_taus_are_midpoints_in_mu():
+    np.testing.assert_allclose(light_taus((0.0, 1.0), 4, 2.0), tau_from_mu([0.125, 0.375, 0.625, 0.875], 2.0))
+
+
+def test_shapes_must_agree():
+    grid = epipolar_grid((20, 30), np.array([1.0, 0.0, 0.0]), 0.0)
+    with pytest.raises(ValueError, match="one shape"):
+        sheet_visibility(grid, np.zeros((3, 3)), np.zeros((4, 4), bool), np.zeros((4, 4), bool), [0.5], 0.1)
