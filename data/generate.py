@@ -245,15 +245,23 @@ def photo_texture(kind: str, shape, rng) -> np.ndarray:
     return np.clip(tex, 0.01, 0.95).astype(np.float32)
 
 
-def far_texture(near: np.ndarray, lu: float, lv: float, rng, tpm: float = 25.0) -> np.ndarray:
+def far_texture(near: np.ndarray, lu: float, lv: float, rng, tpm: float = 25.0, lo_base: float = 0.85,
+                lo_amp: float = 0.3, fine_amp: float = 0.06) -> np.ndarray:
     """Coarse texture for a plane's far extension: the detailed texture's mean
     colour with low-frequency and per-texel variation (what gravel / grass averages
     to over a distant pixel's footprint)."""
     nu, nv = int(round(lu * tpm)), int(round(lv * tpm))
     mean = near.reshape(-1, 3).mean(0)
     lo = _smooth_noise(rng, (nv, nu), 40)
-    fine = 1.0 + 0.06 * rng.standard_normal((nv, nu)).astype(np.float32)
-    return np.clip(mean[None, None, :] * ((0.85 + 0.3 * lo) * fine)[..., None], 0.01, 0.95).astype(np.float32)
+    fine = 1.0 + fine_amp * rng.standard_normal((nv, nu)).astype(np.float32)
+    return np.clip(mean[None, None, :] * ((lo_base + lo_amp * lo) * fine)[..., None], 0.01,
+                   0.95).astype(np.float32)
+
+
+# far-extension variation per procedural floor (the photo floors use the defaults)
+# (lo_base, lo_amp, fine_amp)
+FAR_AMPLITUDES = {"plain": (0.98, 0.04, 0.01), "tiles": (0.925, 0.15, 0.05), "concrete": (0.9, 0.2, 0.05),
+                  "planks": (0.9, 0.2, 0.06)}
 
 
 def sky_envmap(rng, w=512, h=256) -> np.ndarray:
@@ -276,6 +284,334 @@ def sky_envmap(rng, w=512, h=256) -> np.ndarray:
     below = EL < 0
     rgb[below] = np.array([0.20, 0.18, 0.15])
     return (1.35 * rgb).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------
+# Procedural textures for the textured scenes (floors and objects)
+# ----------------------------------------------------------------------------
+# All values are linear-RGB reflectances.  Object textures are images seen upright
+# from outside the face (row 0 = the face's top edge, column 0 = its left edge).
+
+OBJ_TPM = 400.0  # texels per metre on textured objects
+_PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "hubble_deep_field", "immunohistochemistry")
+_PHOTO_CACHE: dict = {}
+
+
+def _srgb_to_linear(x):
+    x = np.asarray(x, np.float32)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _hsv(h, s, v):
+    import colorsys
+    return _srgb_to_linear(np.array(colorsys.hsv_to_rgb(h % 1.0, s, v), np.float32))
+
+
+def _noise(rng, shape, cell_y, cell_x=None):
+    """Value noise in [0,1]; anisotropic when cell_x != cell_y (streaks along the larger cell)."""
+    import cv2
+    cell_x = cell_y if cell_x is None else cell_x
+    cy, cx = max(1, int(round(cell_y))), max(1, int(round(cell_x)))
+    gh, gw = shape[0] // cy + 3, shape[1] // cx + 3
+    g = rng.random((gh, gw)).astype(np.float32)
+    up = cv2.resize(g, (gw * cx, gh * cy), interpolation=cv2.INTER_CUBIC)
+    return np.clip(up[: shape[0], : shape[1]], 0, 1)
+
+
+def _fbm(rng, shape, cells, amps, aniso=1.0):
+    """Sum of value-noise octaves a_k (noise_k - 0.5); aniso > 1 stretches along x."""
+    out = np.zeros(shape, np.float32)
+    for c, a in zip(cells, amps):
+        out += a * (_noise(rng, shape, c, c * aniso) - 0.5)
+    return out
+
+
+def _grain(rng, shape, amp):
+    """Per-texel noise of standard deviation `amp`, slightly correlated (print / paper grain)."""
+    import cv2
+    g = cv2.GaussianBlur(rng.standard_normal(shape).astype(np.float32), (0, 0), 0.7)
+    return amp * g / (g.std() + 1e-6)
+
+
+def floor_texture(kind: str, shape, rng, tpm: float) -> np.ndarray:
+    """Procedural floors: 'plain' (nearly uniform), 'tiles', 'concrete', 'planks'."""
+    H, W = shape
+    if kind == "plain":
+        base = np.array([0.50, 0.48, 0.45], np.float32)
+        shade = (1.0 + 0.05 * (_noise(rng, shape, 2.5 * tpm) - 0.5) + 0.02 * (_noise(rng, shape, 0.15 * tpm) - 0.5)
+                 + _grain(rng, shape, 0.012))
+        return np.clip(base * shade[..., None], 0.01, 0.95).astype(np.float32)
+    if kind == "tiles":
+        t, g = int(round(0.30 * tpm)), max(2, int(round(0.008 * tpm)))
+        ty, tx = (np.arange(H) + t // 3) // t, (np.arange(W) + t // 5) // t
+        ny, nx = ty.max() + 1, tx.max() + 1
+        base = np.array([0.58, 0.50, 0.40], np.float32)
+        per = base * (1.0 + 0.10 * rng.standard_normal((ny, nx, 1))) * (1.0 + 0.05 * rng.standard_normal((ny, nx, 3)))
+        img = per.astype(np.float32)[ty[:, None], tx[None, :]]
+        warp = _fbm(rng, shape, [0.25 * tpm, 0.08 * tpm, 0.02 * tpm], [6.0, 2.5, 0.8])
+        xs = np.arange(W, dtype=np.float32)[None, :] * (2 * np.pi / (0.35 * tpm))
+        ys = np.arange(H, dtype=np.float32)[:, None] * (2 * np.pi / (0.9 * tpm))
+        veins = np.exp(-(np.sin(xs + 0.6 * ys + warp) / 0.12) ** 2)
+        shade = (1.0 + 0.18 * _fbm(rng, shape, [0.1 * tpm, 0.03 * tpm, 0.008 * tpm], [1.0, 0.8, 0.6])
+                 - 0.35 * veins + _grain(rng, shape, 0.03))
+        img *= shade[..., None]
+        grout = ((np.arange(H) + t // 3) % t < g)[:, None] | ((np.arange(W) + t // 5) % t < g)[None, :]
+        gcol = np.array([0.22, 0.21, 0.20], np.float32)
+        jitter = (1.0 + 0.08 * rng.standard_normal(int(grout.sum()))).astype(np.float32)
+        img[grout] = gcol * jitter[:, None]
+        return np.clip(img, 0.01, 0.95).astype(np.float32)
+    if kind == "concrete":
+        import cv2
+        base = np.array([0.36, 0.35, 0.33], np.float32)
+        shade = 1.0 + _fbm(rng, shape, [1.5 * tpm, 0.4 * tpm, 0.1 * tpm, 0.03 * tpm, 0.01 * tpm],
+                           [0.45, 0.33, 0.27, 0.24, 0.2]) + _grain(rng, shape, 0.06)
+        pores = (rng.random(shape) < 0.004).astype(np.uint8)
+        pores = cv2.dilate(pores, np.ones((2, 2), np.uint8)) > 0
+        shade[pores] *= 0.45
+        light = rng.random(shape) < 0.002
+        shade[light] *= 1.5
+        tint = np.stack([1.0 + 0.04 * (_noise(rng, shape, 0.8 * tpm) - 0.5)] * 2
+                        + [1.0 - 0.04 * (_noise(rng, shape, 0.8 * tpm) - 0.5)], -1)
+        return np.clip(base * tint * shade[..., None], 0.01, 0.95).astype(np.float32)
+    if kind == "planks":
+        wpl, lpl = int(round(0.15 * tpm)), int(round(1.2 * tpm))
+        row = np.arange(H) // wpl
+        nrow = row.max() + 1
+        offs = rng.integers(0, lpl, nrow)
+        col = (np.arange(W)[None, :] + offs[row][:, None]) // lpl          # (H, W) plank index along the row
+        pid = (row[:, None] * 1000 + col) % 9973
+        phase = rng.random(9973).astype(np.float32) * 50.0
+        tone = (1.0 + 0.15 * rng.standard_normal(9973)).astype(np.float32)
+        yl = (np.arange(H) % wpl).astype(np.float32)[:, None]
+        warp = _fbm(rng, shape, [0.3 * tpm, 0.08 * tpm], [8.0, 2.0], aniso=6.0)
+        rings = 0.5 + 0.5 * np.sin(yl * (2 * np.pi / (0.012 * tpm)) * (1.0 + 0.3 * np.sin(phase[pid])) + phase[pid] + warp)
+        streak = _fbm(rng, shape, [0.01 * tpm, 0.003 * tpm], [1.0, 0.8], aniso=12.0)
+        light, dark = np.array([0.46, 0.29, 0.15], np.float32), np.array([0.26, 0.14, 0.06], np.float32)
+        m = np.clip(0.55 * rings ** 3 + 0.8 * streak + 0.2, 0, 1)[..., None]
+        img = (light + m * (dark - light)) * tone[pid][..., None]
+        gap = ((np.arange(H) % wpl) == 0)[:, None] | ((np.arange(W)[None, :] + offs[row][:, None]) % lpl == 0)
+        img[gap] *= 0.3
+        img *= (1.0 + _grain(rng, shape, 0.03))[..., None]
+        return np.clip(img, 0.01, 0.95).astype(np.float32)
+    raise ValueError(kind)
+
+
+def _photo(name: str) -> np.ndarray:
+    if name not in _PHOTO_CACHE:
+        import skimage.data as sd
+        im = getattr(sd, name)()
+        if im.ndim == 2:
+            im = np.repeat(im[..., None], 3, -1)
+        _PHOTO_CACHE[name] = _srgb_to_linear(im[..., :3].astype(np.float32) / 255.0)
+    return _PHOTO_CACHE[name]
+
+
+def _photo_crop(rng, w, h):
+    import cv2
+    src = _photo(_PHOTOS[rng.integers(len(_PHOTOS))])
+    sh, sw = src.shape[:2]
+    scale = min(sw / w, sh / h) * rng.uniform(0.55, 1.0)
+    cw, ch = max(2, int(w * scale)), max(2, int(h * scale))
+    x0, y0 = int(rng.integers(0, sw - cw + 1)), int(rng.integers(0, sh - ch + 1))
+    crop = src[y0:y0 + ch, x0:x0 + cw]
+    return cv2.resize(crop, (w, h), interpolation=cv2.INTER_AREA if scale > 1 else cv2.INTER_CUBIC)
+
+
+def _text(img, rng, x, y, height_px, colour, n_chars=None, bold=False):
+    """Random capital words at (x, y) (baseline-left), letter height ~height_px texels."""
+    import cv2
+    letters = "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789"
+    n = int(n_chars or rng.integers(4, 14))
+    words, k = [], 0
+    while k < n:
+        L = int(rng.integers(2, 8))
+        words.append("".join(letters[i] for i in rng.integers(0, len(letters), L)))
+        k += L + 1
+    scale = max(0.2, height_px / 22.0)
+    th = max(1, int(round(scale * (2.2 if bold else 1.2))))
+    font = cv2.FONT_HERSHEY_DUPLEX if bold else cv2.FONT_HERSHEY_SIMPLEX
+    _blend_mask(img, lambda m: cv2.putText(m, " ".join(words), (int(x), int(y)), font, scale, 255, th, cv2.LINE_AA),
+                colour)
+
+
+def _blend_mask(img, draw, colour):
+    """Draw with `draw` (an OpenCV call on a uint8 mask: putText needs 8-bit images) and
+    blend `colour` into the float image through that anti-aliased mask."""
+    m = np.zeros(img.shape[:2], np.uint8)
+    draw(m)
+    a = (m.astype(np.float32) / 255.0)[..., None]
+    img *= 1.0 - a
+    img += a * np.asarray(colour, np.float32)
+
+
+def _stripes(h, w, period, angle_deg, colours, phase=0.0):
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    a = math.radians(angle_deg)
+    coord = (xs * math.cos(a) + ys * math.sin(a) + phase) / period
+    k = np.floor(coord).astype(np.int64) % len(colours)
+    return np.asarray(colours, np.float32)[k]
+
+
+def _bricks(rng, h, w, tpm):
+    bw, bh, mo = int(round(0.12 * tpm)), int(round(0.045 * tpm)), max(2, int(round(0.008 * tpm)))
+    ys, xs = np.mgrid[0:h, 0:w]
+    r = ys // (bh + mo)
+    c = (xs + (r % 2) * (bw + mo) // 2) // (bw + mo)
+    pid = (r * 131 + c) % 4093
+    tone = (np.array([0.42, 0.16, 0.09], np.float32) * (1.0 + 0.14 * rng.standard_normal((4093, 1)))
+            * (1.0 + 0.06 * rng.standard_normal((4093, 3)))).astype(np.float32)
+    img = tone[pid] * (1.0 + 0.18 * _fbm(rng, (h, w), [0.02 * tpm, 0.006 * tpm], [1.0, 1.0])
+                       + _grain(rng, (h, w), 0.05))[..., None]
+    mortar = (ys % (bh + mo) < mo) | ((xs + (r % 2) * (bw + mo) // 2) % (bw + mo) < mo)
+    jitter = (1.0 + 0.08 * rng.standard_normal(int(mortar.sum()))).astype(np.float32)
+    img[mortar] = np.array([0.40, 0.38, 0.34], np.float32) * jitter[:, None]
+    return img
+
+
+def _wood(rng, h, w, tpm, tone=1.0):
+    warp = _fbm(rng, (h, w), [0.2 * tpm, 0.05 * tpm], [6.0, 1.5], aniso=5.0)
+    ys = np.arange(h, dtype=np.float32)[:, None]
+    rings = 0.5 + 0.5 * np.sin(ys * (2 * np.pi / (0.014 * tpm)) + rng.uniform(0, 50) + warp)
+    streak = _fbm(rng, (h, w), [0.01 * tpm, 0.003 * tpm], [1.0, 0.8], aniso=10.0)
+    light, dark = np.array([0.52, 0.33, 0.17], np.float32), np.array([0.27, 0.15, 0.065], np.float32)
+    m = np.clip(0.6 * rings ** 3 + 0.9 * streak + 0.2, 0, 1)[..., None]
+    return (light + m * (dark - light)) * tone * (1.0 + _grain(rng, (h, w), 0.03))[..., None]
+
+
+def object_texture(style: str, w: int, h: int, rng, face: str = "side", tpm: float = OBJ_TPM) -> np.ndarray:
+    """One face's texture (h, w, 3), upright.  Styles: printed, wood, cardboard, bricks,
+    stripes, label (a can's wrap-around label), ball (an equirectangular sphere map)."""
+    w, h = max(4, int(w)), max(4, int(h))
+    m = min(w, h)
+    if style == "printed":
+        hue = rng.random()
+        img = np.ones((h, w, 3), np.float32) * _hsv(hue, rng.uniform(0.55, 0.9), rng.uniform(0.6, 0.9))
+        # a band of a second colour with a pattern
+        bh = max(2, int(h * rng.uniform(0.12, 0.2)))
+        y0 = int(rng.integers(0, max(1, h - bh)))
+        img[y0:y0 + bh] = _stripes(bh, w, max(3, m / 10), rng.choice([30, 45, 60, 120]),
+                                   [_hsv(hue + 0.5, 0.8, 0.9), _hsv(hue + 0.15, 0.3, 0.95)])
+        # a photo panel
+        pw, ph = max(2, int(w * rng.uniform(0.45, 0.7))), max(2, int(h * rng.uniform(0.35, 0.55)))
+        px, py = int(rng.integers(0, max(1, w - pw))), int(rng.integers(0, max(1, h - ph)))
+        img[py:py + ph, px:px + pw] = 0.03 + 0.85 * _photo_crop(rng, pw, ph)
+        # a title and lines of small print
+        dark = rng.random() < 0.5
+        ink = (0.02, 0.02, 0.025) if dark else (0.85, 0.85, 0.82)
+        _text(img, rng, 0.05 * w, 0.05 * h + 0.12 * m, 0.12 * m, ink, n_chars=int(rng.integers(4, 9)), bold=True)
+        n_lines = int(rng.integers(3, 7))
+        for i in range(n_lines):
+            _text(img, rng, 0.05 * w, h * (0.6 + 0.35 * i / n_lines) + 0.04 * m, max(5, 0.04 * m), ink)
+        img *= (1.0 + _grain(rng, (h, w), 0.02))[..., None]
+    elif style == "wood":
+        img = _wood(rng, h, w, tpm)
+    elif style == "cardboard":
+        kraft = np.array([0.48, 0.31, 0.16], np.float32)
+        shade = 1.0 + 0.25 * _fbm(rng, (h, w), [0.1 * tpm, 0.02 * tpm], [1.0, 0.6]) + _grain(rng, (h, w), 0.05) \
+            + 0.15 * _fbm(rng, (h, w), [0.004 * tpm], [1.0], aniso=6.0)
+        img = kraft * shade[..., None]
+        if face == "top":  # packing tape across the top
+            tw = max(2, int(0.05 * tpm))
+            y0 = h // 2 - tw // 2
+            img[y0:y0 + tw] = img[y0:y0 + tw] * 0.6 + np.array([0.55, 0.45, 0.30], np.float32) * 0.5
+        ink = (0.03, 0.025, 0.02)
+        _text(img, rng, 0.08 * w, 0.1 * h + 0.15 * m, 0.15 * m, ink, n_chars=int(rng.integers(5, 10)), bold=True)
+        for i in range(int(rng.integers(1, 4))):
+            _text(img, rng, 0.08 * w, 0.55 * h + i * 0.1 * m + 0.06 * m, max(5, 0.06 * m), ink)
+    elif style == "bricks":
+        img = _bricks(rng, h, w, tpm)
+    elif style == "stripes":
+        cols = [_hsv(rng.random(), 0.75, 0.85), _hsv(rng.random(), 0.2, 0.95), _hsv(rng.random(), 0.8, 0.5)]
+        img = _stripes(h, w, 0.02 * tpm, 45.0, cols[: int(rng.integers(2, 4))], phase=rng.uniform(0, 100))
+        img = img * (1.0 + _grain(rng, (h, w), 0.03) + 0.1 * _fbm(rng, (h, w), [0.05 * tpm], [1.0]))[..., None]
+    elif style == "label":
+        hue = rng.random()
+        img = np.ones((h, w, 3), np.float32) * _hsv(hue, 0.7, 0.8)
+        bh = max(2, int(0.12 * h))
+        img[:bh] = _hsv(hue + 0.5, 0.6, 0.9)
+        img[h - bh:] = _stripes(bh, w, max(3, 0.02 * tpm), 60.0, [_hsv(hue + 0.3, 0.8, 0.7), _hsv(hue, 0.1, 0.95)])
+        # photo panels around the can
+        ph = max(2, int(0.45 * h))
+        x = 0
+        while x < w - 8:
+            pw = min(w - x, max(8, int(rng.uniform(0.6, 1.2) * ph)))
+            if pw < 8:
+                break
+            img[int(0.3 * h):int(0.3 * h) + ph, x:x + pw - 4] = 0.03 + 0.85 * _photo_crop(rng, pw - 4, ph)
+            x += pw + 6
+        ink = (0.9, 0.9, 0.88)
+        _text(img, rng, 0.02 * w, 0.12 * h + 0.12 * h, 0.1 * h, ink, n_chars=int(w / (0.08 * h)), bold=True)
+        _text(img, rng, 0.02 * w, 0.82 * h, max(5, 0.04 * h), (0.02, 0.02, 0.02), n_chars=int(w / (0.03 * h)))
+        img *= (1.0 + _grain(rng, (h, w), 0.02))[..., None]
+    elif style == "ball":
+        n_gores = 8
+        cols = [_hsv(k / n_gores + rng.uniform(-0.03, 0.03), 0.8, 0.85) if k % 2 == 0 else _hsv(0, 0, 0.9)
+                for k in range(n_gores)]
+        xs = np.arange(w)
+        img = np.asarray(cols, np.float32)[(xs * n_gores // w) % n_gores][None, :, :].repeat(h, 0)
+        # polka dots and marbling for texture at every scale
+        import cv2
+        for _ in range(int(w * h / 400)):
+            cx_, cy_ = int(rng.integers(0, w)), int(rng.integers(int(0.08 * h), int(0.92 * h)))
+            r_ = int(rng.integers(2, max(3, int(0.03 * h))))
+            col = _hsv(rng.random(), 0.9, rng.uniform(0.2, 0.9))
+            _blend_mask(img, lambda m, c=(cx_, cy_), r=r_: cv2.circle(m, c, r, 255, -1, cv2.LINE_AA), col)
+        for i in range(3):
+            _text(img, rng, rng.uniform(0, 0.4) * w, (0.35 + 0.15 * i) * h, 0.07 * h, (0.03, 0.03, 0.03), bold=i == 0)
+        img = img * (1.0 + 0.25 * _fbm(rng, (h, w), [0.05 * tpm, 0.015 * tpm], [1.0, 0.7])
+                     + _grain(rng, (h, w), 0.03))[..., None]
+    elif style == "cap":
+        img = np.ones((h, w, 3), np.float32) * np.array([0.55, 0.55, 0.58], np.float32)
+        img = img * (1.0 + 0.2 * _fbm(rng, (h, w), [4, 2], [1.0, 0.6]) + _grain(rng, (h, w), 0.04))[..., None]
+    else:
+        raise ValueError(style)
+    return np.clip(img, 0.01, 0.95).astype(np.float32)
+
+
+def box_faces_uv(o: Obj, tpm: float = OBJ_TPM):
+    """Face sizes in texels of a box's six faces, in object_model's face order
+    (bottom, top, 4 sides): list of (name, w, h)."""
+    sx, sy, sz = o.size
+    dims = [("bottom", sy, sx), ("top", sx, sy), ("side0", sx, sz), ("side1", sy, sz), ("side2", sx, sz),
+            ("side3", sy, sz)]
+    return [(nm, max(4, int(round(a * tpm))), max(4, int(round(b * tpm)))) for nm, a, b in dims]
+
+
+def object_textures(o: Obj, j: int, seed: int) -> dict:
+    """Textures of a textured object (own generator, so the scene's other random
+    streams are unchanged): {'obj:j': ...} (+ 'objcap:j' for a cylinder).  A box
+    gets an atlas (faces stacked vertically, 2-texel replicated borders) and the
+    per-face texel rectangles (c0, r0, w, h)."""
+    import cv2
+    rng = np.random.default_rng([int(seed), 9001, int(j)])
+    out = {}
+    if o.kind == "box":
+        faces = box_faces_uv(o)
+        pad = 2
+        AW = max(w for _, w, _ in faces) + 2 * pad
+        AH = sum(h + 2 * pad for _, _, h in faces)
+        atlas = np.zeros((AH, AW, 3), np.float32)
+        rects, r0 = [], 0
+        for nm, w, h in faces:
+            img = object_texture(o.texture, w, h, rng, face=nm)
+            img = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+            atlas[r0:r0 + h + 2 * pad, : w + 2 * pad] = img
+            rects.append((pad, r0 + pad, w, h))
+            r0 += h + 2 * pad
+        out[f"obj:{j}"] = (atlas, rects)
+    elif o.kind == "cylinder":
+        r, hgt = o.size
+        w, h = int(round(2 * np.pi * r * OBJ_TPM)), int(round(hgt * OBJ_TPM))
+        # Mitsuba's cylinder has v = 0 at p0 (the bottom): store the label flipped
+        out[f"obj:{j}"] = np.ascontiguousarray(object_texture(o.texture, w, h, rng)[::-1])
+        out[f"objcap:{j}"] = object_texture("cap", 64, 64, rng)
+    elif o.kind == "sphere":
+        (r,) = o.size
+        w, h = int(round(2 * np.pi * r * OBJ_TPM)), int(round(np.pi * r * OBJ_TPM))
+        out[f"obj:{j}"] = object_texture(o.texture, w, h, rng)  # v = theta / pi: row 0 at the top pole
+    else:
+        raise ValueError(f"textures are implemented for box, cylinder and sphere, not {o.kind}")
+    return out
 
 
 # ----------------------------------------------------------------------------
@@ -328,6 +664,7 @@ class Obj:
     yaw: float = 0.0
     colour: tuple = (0.5, 0.5, 0.5)
     material: str = "plastic"
+    texture: str | None = None  # None: plain `colour`; else a style of object_texture()
 
 
 @dataclass
@@ -493,6 +830,64 @@ _reg(Spec(
     degrade={"blur_sigma": 1.2, "noise_sigma": 4.0, "jpeg_quality": 35},
 ))
 
+# ---- textured scenes (printed / photo-like textures on the objects, procedural floors;
+# for dense planar parallax).  Object textures come from object_texture(), with a
+# generator of their own per object, so the other random streams are as before.
+
+_reg(Spec(
+    "textured_objects", 909, cam_a=(-0.45, -1.95, 1.5), cam_b=(0.45, -2.0, 1.55), target=(0.0, 0.25, 0.2),
+    planes=[_ground("tiles")],
+    objects=[Obj("printed_box", "box", "ground", (-0.33, 0.15, 0.0), (0.5, 0.38, 0.42), 20.0, (0.5, 0.3, 0.3),
+                 texture="printed"),
+             Obj("wood_box", "box", "ground", (0.42, 0.4, 0.0), (0.32, 0.32, 0.62), -15.0, (0.4, 0.25, 0.12),
+                 "diffuse", texture="wood")],
+    spp=64,
+))
+
+_reg(Spec(
+    "curved_textured", 1010, cam_a=(-0.7, -2.0, 2.2), cam_b=(0.6, -2.1, 2.15), target=(0.0, 0.05, 0.15),
+    planes=[_ground("concrete", [_m(43, -0.9, -0.7, 0.2), _m(44, 0.9, -0.75, 0.2), _m(45, -1.0, 0.7, 0.2),
+                                 _m(46, 1.0, 0.7, 0.2)])],
+    objects=[Obj("ball", "sphere", "ground", (-0.35, 0.1, 0.0), (0.26,), 0.0, (0.6, 0.4, 0.3), "glossy",
+                 texture="ball"),
+             Obj("can", "cylinder", "ground", (0.42, 0.38, 0.0), (0.17, 0.62), 0.0, (0.4, 0.3, 0.5), texture="label"),
+             Obj("small_box", "box", "ground", (0.1, -0.38, 0.0), (0.22, 0.16, 0.14), 30.0, (0.48, 0.31, 0.16),
+                 "diffuse", texture="cardboard")],
+    spp=64,
+))
+
+_reg(Spec(
+    "clutter", 1111, cam_a=(-0.85, -2.15, 1.9), cam_b=(0.8, -2.05, 1.75), target=(0.0, 0.2, 0.2),
+    planes=[_ground("planks")],
+    objects=[Obj("printed_box", "box", "ground", (-0.45, 0.0, 0.0), (0.5, 0.4, 0.45), 10.0, (0.5, 0.3, 0.3),
+                 texture="printed"),
+             Obj("brick_box", "box", "ground", (0.38, 0.58, 0.0), (0.3, 0.3, 0.8), -20.0, (0.42, 0.16, 0.09),
+                 "diffuse", texture="bricks"),
+             Obj("striped_can", "cylinder", "ground", (0.48, -0.18, 0.0), (0.13, 0.45), 0.0, (0.5, 0.5, 0.5),
+                 texture="stripes"),
+             Obj("crate", "box", "ground", (-0.22, 0.68, 0.0), (0.35, 0.3, 0.3), 35.0, (0.4, 0.25, 0.12), "diffuse",
+                 texture="wood"),
+             Obj("carton", "box", "ground", (0.02, 0.2, 0.0), (0.25, 0.2, 0.2), -40.0, (0.48, 0.31, 0.16),
+                 "diffuse", texture="cardboard"),
+             Obj("small_cube", "box", "ground", (0.12, -0.42, 0.0), (0.07, 0.07, 0.07), 40.0, (0.5, 0.3, 0.3),
+                 texture="printed"),
+             Obj("puck", "cylinder", "ground", (-0.08, -0.12, 0.0), (0.05, 0.045), 0.0, (0.5, 0.3, 0.3),
+                 texture="label")],
+    spp=64,
+))
+
+_reg(Spec(
+    "low_texture_floor", 1212, cam_a=(-0.4, -2.2, 2.7), cam_b=(0.4, -2.3, 2.6), target=(0.0, 0.15, 0.1),
+    # DICT_4X4_50 has ids 0-49: 47-49 are new, 0 and 1 are also box_markers' (another scene)
+    planes=[_ground("plain", [_m(47, -0.95, -0.8, 0.2), _m(48, 0.9, -0.85, 0.2), _m(49, -1.0, 0.75, 0.2),
+                              _m(0, 1.0, 0.75, 0.2), _m(1, 0.0, -1.0, 0.2)])],
+    objects=[Obj("carton", "box", "ground", (-0.28, 0.2, 0.0), (0.45, 0.35, 0.5), -10.0, (0.48, 0.31, 0.16),
+                 "diffuse", texture="cardboard"),
+             Obj("striped_box", "box", "ground", (0.4, -0.1, 0.0), (0.3, 0.25, 0.35), 25.0, (0.5, 0.5, 0.5),
+                 texture="stripes")],
+    spp=64,
+))
+
 
 # ----------------------------------------------------------------------------
 # Building the Mitsuba scene
@@ -504,7 +899,10 @@ def plane_texture(p: Plane, rng):
     Returns (texture, markers) where markers = list of (aruco id, corners_3d)."""
     import cv2
     nu, nv = int(round(p.lu * p.tpm)), int(round(p.lv * p.tpm))
-    tex = photo_texture(p.texture, (nv, nu), rng)
+    if p.texture in ("gravel", "grass", "brick"):
+        tex = photo_texture(p.texture, (nv, nu), rng)
+    else:
+        tex = floor_texture(p.texture, (nv, nu), rng, p.tpm)
     dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, ARUCO_DICT))
     out = []
     for aid, sc, tc, size in p.markers:
@@ -530,15 +928,18 @@ def plane_texture(p: Plane, rng):
     return tex, out
 
 
-def _material(o: Obj):
-    col = [float(c) for c in o.colour]
+def _material(o: Obj, tex: np.ndarray | None = None, wrap: str = "clamp"):
+    """The object's BSDF: its plain colour, or a bitmap (linear reflectances) when `tex` is given."""
+    if tex is None:
+        refl = {"type": "rgb", "value": [float(c) for c in o.colour]}
+    else:
+        refl = {"type": "bitmap", "bitmap": _MI.Bitmap(np.ascontiguousarray(tex, np.float32)),
+                "filter_type": "bilinear", "raw": True, "wrap_mode": wrap}
     if o.material == "diffuse":
-        return {"type": "diffuse", "reflectance": {"type": "rgb", "value": col}}
+        return {"type": "diffuse", "reflectance": refl}
     if o.material == "glossy":
-        return {"type": "roughplastic", "distribution": "ggx", "alpha": 0.08,
-                "diffuse_reflectance": {"type": "rgb", "value": col}}
-    return {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3,
-            "diffuse_reflectance": {"type": "rgb", "value": col}}
+        return {"type": "roughplastic", "distribution": "ggx", "alpha": 0.08, "diffuse_reflectance": refl}
+    return {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "diffuse_reflectance": refl}
 
 
 def _rect_transform(centre, a, b, n):
@@ -576,8 +977,11 @@ def build_scene(spec: Spec, textures: dict, env: np.ndarray):
                                                                  "wrap_mode": "clamp"}}}
             keys[key] = ("plane", i)
     for j, o in enumerate(spec.objects):
-        bsdf = _material(o)
         c = np.asarray(o.centre, float)
+        if o.texture is not None:
+            _textured_object(d, keys, o, j, textures)
+            continue
+        bsdf = _material(o)
         if o.kind == "box":
             sx, sy, sz = o.size
             M = np.eye(4)
@@ -627,14 +1031,58 @@ def build_scene(spec: Spec, textures: dict, env: np.ndarray):
     return d, keys
 
 
-def _mesh_dict(name, V, T, bsdf):
+def _textured_object(d, keys, o: Obj, j: int, textures: dict):
+    """A textured box (a mesh with a UV atlas), cylinder or sphere (Mitsuba's exact
+    shapes and their own UVs) into the scene dict `d`."""
+    mi = _MI
+    c = np.asarray(o.centre, float)
+    if o.kind == "box":
+        atlas, rects = textures[f"obj:{j}"]
+        AH, AW = atlas.shape[:2]
+        V, faces, _ = object_model(o)
+        P, UV = [], []
+        for f, (c0, r0, w, h) in zip(faces, rects):
+            # face = (bottom-left, bottom-right, top-right, top-left) seen from outside;
+            # texel row r <-> v = r / AH (row 0 = v 0), so the image's top row is r0
+            uv = [(c0, r0 + h), (c0 + w, r0 + h), (c0 + w, r0), (c0, r0)]
+            for tri in ((0, 1, 2), (0, 2, 3)):
+                for k in tri:
+                    P.append(V[f[k]])
+                    UV.append((uv[k][0] / AW, uv[k][1] / AH))
+        P = np.asarray(P)
+        d[f"obj_{j}"] = _mesh_dict(f"obj_{j}", P, np.arange(len(P)).reshape(-1, 3), _material(o, atlas),
+                                   uv=np.asarray(UV))
+        keys[f"obj_{j}"] = ("object", j)
+    elif o.kind == "cylinder":
+        r, h = o.size
+        d[f"obj_{j}"] = {"type": "cylinder", "p0": c.tolist(), "p1": (c + [0, 0, h]).tolist(), "radius": r,
+                         "bsdf": _material(o, textures[f"obj:{j}"], wrap="repeat")}
+        keys[f"obj_{j}"] = ("object", j)
+        M = np.eye(4)
+        M[:3, :3] = np.diag([r, r, 1.0])
+        M[:3, 3] = c + [0, 0, h]
+        d[f"obj_{j}_cap"] = {"type": "disk", "to_world": mi.ScalarTransform4f(M.tolist()),
+                             "bsdf": _material(o, textures[f"objcap:{j}"], wrap="repeat")}
+        keys[f"obj_{j}_cap"] = ("object", j)
+    elif o.kind == "sphere":
+        (r,) = o.size
+        d[f"obj_{j}"] = {"type": "sphere", "center": (c + [0, 0, r]).tolist(), "radius": r,
+                         "bsdf": _material(o, textures[f"obj:{j}"], wrap="repeat")}
+        keys[f"obj_{j}"] = ("object", j)
+    else:
+        raise ValueError(o.kind)
+
+
+def _mesh_dict(name, V, T, bsdf, uv=None):
     """A triangle mesh object for load_dict (flat-shaded: no vertex normals)."""
     mi = _MI
     m = mi.Mesh(name, vertex_count=len(V), face_count=len(T), has_vertex_normals=False,
-                has_vertex_texcoords=False, props=mi.Properties())
+                has_vertex_texcoords=uv is not None, props=mi.Properties())
     params = mi.traverse(m)
     params["vertex_positions"] = np.asarray(V, np.float32).ravel()
     params["faces"] = np.asarray(T, np.uint32).ravel()
+    if uv is not None:
+        params["vertex_texcoords"] = np.asarray(uv, np.float32).ravel()
     params.update()
     m.set_bsdf(mi.load_dict(bsdf))
     return m
@@ -863,9 +1311,14 @@ def generate(name: str, out_root: Path = SCENES_DIR, scale: float = 1.0, spp: in
         tex, mk = plane_texture(p, rng)
         textures[p.id] = tex
         if p.far > 0:
-            textures["far:" + p.id] = far_texture(tex, p.lu + 2 * p.far, p.lv + 2 * p.far, rng)
+            amps = FAR_AMPLITUDES.get(p.texture)
+            kw = {} if amps is None else dict(zip(("lo_base", "lo_amp", "fine_amp"), amps))
+            textures["far:" + p.id] = far_texture(tex, p.lu + 2 * p.far, p.lv + 2 * p.far, rng, **kw)
         markers += [{"dictionary": ARUCO_DICT, "id": aid, "plane": p.id, "corners_3d": c3.tolist()} for aid, c3 in mk]
     env = sky_envmap(rng)
+    for j, o in enumerate(spec.objects):
+        if o.texture is not None:
+            textures.update(object_textures(o, j, spec.seed))
     sdict, keys = build_scene(spec, textures, env)
     scene = mi.load_dict(sdict)
     del textures
@@ -939,6 +1392,8 @@ def generate(name: str, out_root: Path = SCENES_DIR, scale: float = 1.0, spp: in
         objects_json.append({"id": o.id, "kind": o.kind, "plane": o.plane, "centre": list(map(float, o.centre)),
                              "size": list(map(float, o.size)), "yaw_deg": o.yaw, "material": o.material,
                              "colour": list(o.colour)})
+        if o.texture is not None:  # (only then: the older scenes' scene.json stay as they were)
+            objects_json[-1]["texture"] = o.texture
     sj = {
         "name": name, "seed": spec.seed, "width": W, "height": H,
         "cameras": {v: {"K": cams[v]["K"].tolist(), "R": cams[v]["R"].tolist(), "t": cams[v]["t"].tolist(),

@@ -41,7 +41,8 @@ from shadow.failure import Failed
 from .checks import check, integer, number
 
 __all__ = ["ParallaxOptions", "ParallaxEpipole", "PoseEpipole", "epipole_from_parallax", "plane_explained_ncc",
-           "ghost_matches", "epipole_from_plane_pose", "square_normal", "direction_angle_deg", "epipolar_distance_px"]
+           "ghost_matches", "region_matches",
+           "epipole_from_plane_pose", "square_normal", "direction_angle_deg", "epipolar_distance_px"]
 
 
 @dataclass(frozen=True)
@@ -566,6 +567,46 @@ def ghost_matches(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, x_a: n
     with np.errstate(invalid="ignore"):
         out[check_] = (ncc_a > options.ghost_ncc) | (ncc_b > options.ghost_ncc) | (np.isnan(ncc_a) & np.isnan(ncc_b))
     return out
+
+
+# Region matching: SIFT inside the regions (dilated by REGION_MARGIN_PX, so that corners on
+# their outline keep their support) at a low contrast threshold.
+REGION_MARGIN_PX = 4
+REGION_CONTRAST = 0.005
+
+
+def region_matches(img_a: np.ndarray, img_b: np.ndarray, mask_a: np.ndarray,
+                   mask_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """More off-plane matches where the image-wide descriptors give few: SIFT keypoints of
+    the objects' regions in A matched to those of the regions in B (mutual nearest
+    neighbours, ``cv2.BFMatcher`` with cross-check).
+
+    Matched image-wide, a small object's descriptors compete with thousands of the floor's
+    and fail the ratio test (5-10 survive on a textured box); matched region to region,
+    40-50 % of 60 are right on the same box, enough for the robust fit. Lucas-Kanade
+    tracking and template search from the plane's prediction were measured worse: a small
+    object's parallax is several times its texture's scale, and the floor around it
+    dominates both.
+
+    Returns:
+        ``(x_a, x_b)``, (N, 2) each.
+    """
+    import cv2
+
+    empty = (np.empty((0, 2)), np.empty((0, 2)))
+    if not mask_a.any() or not mask_b.any():
+        return empty
+    kernel = np.ones((2 * REGION_MARGIN_PX + 1,) * 2, np.uint8)
+    sift = cv2.SIFT.create(contrastThreshold=REGION_CONTRAST)
+    found = [sift.detectAndCompute(img, cv2.dilate(np.ascontiguousarray(m, dtype=np.uint8) * 255, kernel))
+             for img, m in ((img_a, mask_a), (img_b, mask_b))]
+    (ka, da), (kb, db) = found
+    if da is None or db is None:
+        return empty
+    pairs = cv2.BFMatcher(cv2.NORM_L2, crossCheck=True).match(da, db)
+    x_a = np.array([ka[p.queryIdx].pt for p in pairs], np.float64).reshape(-1, 2)
+    x_b = np.array([kb[p.trainIdx].pt for p in pairs], np.float64).reshape(-1, 2)
+    return x_a, x_b
 
 
 # --- the plane's pose (calibrated) ---------------------------------------------------------

@@ -1,6 +1,6 @@
 """Dense planar parallax: each pixel's relative affine structure gamma, from block matching.
 
-docs/geometry.md §2: with the base plane's homography ``H`` (own -> other) and the
+docs/geometry.md §2, §6b: with the base plane's homography ``H`` (own -> other) and the
 other view's epipole ``e_other``, a scene point seen at ``x`` in the own view is seen at
 ``x_other ~ H x + gamma e_other``. Warp the other view onto the own one through ``H``
 (``W(x) = other(H x)``): the point then appears at ``w ~ x - gamma e_own`` with
@@ -298,6 +298,7 @@ def occluder_sheet(gmap: GammaMap, min_parallax_px: float, max_gap_px: float, mi
     own disparity puts them on the plane: a gap of the plane seen between two parts of
     an object stays a gap. Specks (an opening by 3 x 3, then components of fewer than
     ``min_area_px`` cells) are matching noise, not objects: each would cast a shadow.
+    Holes of a few lines are closed (:func:`_closed_across_lines`).
     """
     par, conf, gamma = gmap.grid_parallax_px, gmap.grid_confidence, gmap.grid_gamma
     with np.errstate(invalid="ignore"):
@@ -316,7 +317,31 @@ def occluder_sheet(gmap: GammaMap, min_parallax_px: float, max_gap_px: float, mi
         out[r, c] = (1 - t) * gamma[r, a] + t * gamma[r, b]
     keep = _without_specks(occ | gap, min_area_px)
     out[~keep] = np.nan
-    return keep, out
+    return _closed_across_lines(keep, out)
+
+
+# Cells of one surface left unmatched between neighbouring lines (a row the matcher lost)
+# are closed over this many lines (rows) and cells (columns); their gamma is the mean of
+# the sheet's cells around them.
+CLOSE_ROWS, CLOSE_COLS = 5, 3
+
+
+def _closed_across_lines(occ: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sheet with holes of a few lines closed (``cv2.morphologyEx``), gamma filled by the
+    mean of the known cells in the closing's window. Each line is matched on its own, so a
+    line whose match failed leaves a streak of light through a solid surface."""
+    kernel = np.ones((CLOSE_ROWS, CLOSE_COLS), np.uint8)
+    closed = cv2.morphologyEx(occ.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+    new = closed & ~occ
+    if not new.any():
+        return occ, gamma
+    known = np.where(occ, gamma, 0.0).astype(np.float32)
+    total = cv2.blur(known, (CLOSE_COLS, CLOSE_ROWS))
+    count = cv2.blur(occ.astype(np.float32), (CLOSE_COLS, CLOSE_ROWS))
+    fill = new & (count > 0)
+    out = gamma.copy()
+    out[fill] = total[fill] / count[fill]
+    return occ | fill, out
 
 
 def _without_specks(mask: np.ndarray, min_area_px: int) -> np.ndarray:

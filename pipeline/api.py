@@ -434,7 +434,8 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
     if not config.detect.dense.enabled:
         return None
     det = found.det
-    if len(det.polyhedra[0]) >= det.counts.get("objects_paired", 0):
+    sheet = any(not o.solid for o in found.correspondences.objects)
+    if not sheet and len(det.polyhedra[0]) >= det.counts.get("objects_paired", 0):
         return None  # every object found is a polyhedron from its corners: nothing left for a sheet
     polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
     others = tuple((lab >= 0) & (lab != det.base_plane) for lab in det.plane_labels)

@@ -37,6 +37,7 @@ from .objects import (
     model_object,
     object_layer,
     object_regions,
+    parallax_epipole,
     recut_and_fit,
 )
 from .planes import find_planes, matched_exposure
@@ -61,12 +62,17 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         pairs = pair_objects(la, lb, H0)
         det.counts["objects_paired"] = len(pairs)
         if not pairs:
-            raise AutoFailure(f"no object seen in both views: {int(la.max())} in A, {int(lb.max())} in B, none overlap "
-                              "under the plane homography")
-        regions = object_regions(la, lb, pairs)
-        layer_of = [object_layer(*r, layers) for r in regions]
-        solid = [layer is not None or is_solid_silhouette((la == ia, lb == ib), r, det, k)
-                 for k, ((ia, ib), r, layer) in enumerate(zip(pairs, regions, layer_of))]
+            unpaired = (f"no object seen in both views: {int(la.max())} in A, {int(lb.max())} in B, none overlap "
+                        "under the plane homography")
+            if not config.detect.dense.enabled:
+                raise AutoFailure(unpaired)
+        else:
+            regions = object_regions(la, lb, pairs)
+            layer_of = [object_layer(*r, layers) for r in regions]
+            solid = [layer is not None or is_solid_silhouette((la == ia, lb == ib), r, det, k)
+                     for k, ((ia, ib), r, layer) in enumerate(zip(pairs, regions, layer_of))]
+    if not pairs:  # what stands off the plane may still be measured densely
+        return _sheet_only(img_a, img_b, planes, base, config, det, timer, unpaired)
     # the feet and their polygons do not depend on the faces or the epipole: made beside them
     by_corners = [layer is None and ok for layer, ok in zip(layer_of, solid)]
     with beside(_feet_and_polygons, img_a, img_b, regions, by_corners, config, timer) as feet_job:
@@ -100,6 +106,23 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     return Correspondences(plane_objs, tuple(objects))
 
 
+def _sheet_only(img_a: np.ndarray, img_b: np.ndarray, planes: list, base: int, config: Config, det: Detection,
+                timer: Timer, unpaired: str) -> Correspondences:
+    """The correspondences of a scene whose objects could not be paired across the views:
+    the epipole from the plane parallax of all matches (the objects' regions matched to
+    each other included) and the dense sheet of what stands off the plane."""
+    with timer.stage("epipole"):
+        par = parallax_epipole(img_a, img_b, planes[base], det, config.detect.parallax)
+    if isinstance(par, Failed):
+        raise AutoFailure(f"{unpaired}; plane parallax of all matches: {par.reason}")
+    det.epipole = {"source": par.source, "parallax": {"inliers": int(par.inliers.sum()),
+                                                      "uncertainty_deg": round(par.uncertainty_deg, 3)}}
+    with timer.stage("sheet"):
+        sheet = _sheet_or_fail(img_a, img_b, planes[base].H_ab, par.e_b, config, det, unpaired)
+    p = planes[base]
+    return Correspondences((Plane(p.id, p.ids, p.x_a, p.x_b),), (sheet,))
+
+
 def _sheet_or_fail(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np.ndarray, config: Config,
                    det: Detection, unmodelled: str) -> SceneObject:
     """The scene's dense sheet (:func:`pipeline.dense.sheet_object`) when no object could be
@@ -107,7 +130,10 @@ def _sheet_or_fail(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: 
     from .dense import sheet_object
 
     m = det.matches
-    matches = (m.xy_a, m.xy_b) if m is not None else (np.empty((0, 2)), np.empty((0, 2)))
+    found = [(m.xy_a, m.xy_b)] if m is not None else []
+    if det.region_matches is not None:
+        found.append(det.region_matches)
+    matches = tuple(np.concatenate([f[v] for f in found] or [np.empty((0, 2))]) for v in (0, 1))
     objects_a = det.labels[0] > 0 if det.labels is not None else np.zeros(img_a.shape[:2], bool)
     sheet = (sheet_object(img_a, img_b, H_ab, e_b, matches, objects_a, config.detect.dense)
              if config.detect.dense.enabled else Failed("detect.dense.enabled is off"))

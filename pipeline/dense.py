@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from detectors.epipole import epipolar_distance_px
 from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
 from shadow.failure import Failed
 from shadow.frame import ViewFrame
@@ -156,14 +157,18 @@ def with_dense_sheet(visibility: np.ndarray, sheet: DenseSheet, frame: ViewFrame
     return out.astype(visibility.dtype)
 
 
+# Matches that orient the epipole lie within this of their epipolar line (detection px).
+ORIENTATION_LINE_PX = 2.0
 # A sheet object gives the geometry this many of its points, spread over the sheet.
 SHEET_POINTS = 200
 
 
 # The sheet must cover at least this part of the pixels of the objects the run found (by
 # colour) in A: a plain-coloured object gives the matcher nothing, and a sheet of its
-# outline alone would cast a wrong shadow.
-MIN_OBJECT_COVERAGE = 0.4
+# outline alone would cast a wrong shadow. Measured: 0 % on box_markers blurred by 3 px
+# (IoU 0.11 as a sheet), 21 % on the quarter-size Playtable (its base plane is wrong),
+# 39-88 % on textured scenes whose colour regions took floor with them.
+MIN_OBJECT_COVERAGE = 0.3
 
 
 def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np.ndarray,
@@ -175,11 +180,12 @@ def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np
     :data:`SHEET_POINTS`, spread over the sheet, each with its match in B from the dense
     parallax) give the shadow core its epipole and orientation; ``solid=False`` leaves
     their shadow to :func:`with_dense_sheet`. The epipole is oriented by the matches
-    (:func:`detectors.parallax.orient_epipole`). ``objects_a``: (H, W) bool, the pixels of
+    (:func:`detectors.parallax.orient_epipole`) that lie on their epipolar lines. ``objects_a``: (H, W) bool, the pixels of
     the objects found in A, of which the sheet must cover :data:`MIN_OBJECT_COVERAGE`.
     Detection pixels.
     """
-    e = orient_epipole(H_ab, e_b, *matches)
+    on_lines = epipolar_distance_px(e_b, H_ab, *matches) <= ORIENTATION_LINE_PX  # mismatches have either sign
+    e = orient_epipole(H_ab, e_b, matches[0][on_lines], matches[1][on_lines])
     if e is None:
         return Failed("no match off the plane to orient the epipole by")
     gmap = gamma_map(img_a, img_b, H_ab, e, options, matches)

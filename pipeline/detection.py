@@ -34,6 +34,7 @@ class Detection:
     markers: dict = field(default_factory=dict)
     inliers: list = field(default_factory=list)       # per plane (x_a, x_b)
     matches: object = None                             # the planes' putative matches (detectors.types.Matches)
+    region_matches: tuple | None = None                # (x_a, x_b) the objects' regions matched to each other
     labels: tuple | None = None                        # object labels (A, B)
     plane_labels: tuple | None = None                  # best-explaining plane per pixel (A, B)
     base_plane: int = 0                                # the index in plane_labels of the base plane

@@ -23,6 +23,7 @@ from detectors.epipole import (
     epipole_from_plane_pose,
     ghost_matches,
     normal_from_square_homography,
+    region_matches,
     square_homography,
 )
 from detectors.faces import (
@@ -202,19 +203,34 @@ def parallax_epipole(img_a, img_b, plane: FoundPlane, det: Detection,
     """The epipole from the plane parallax of all the planes' putative matches (``det.matches``):
     those the plane explains (on it, or ghosts of repeated texture) left out
     (:func:`detectors.epipole.ghost_matches`), the rest fitted robustly
-    (:func:`detectors.epipole.epipole_from_parallax`), its uncertainty with the plane's points'."""
+    (:func:`detectors.epipole.epipole_from_parallax`), its uncertainty with the plane's points'.
+    When they are too few, the objects' regions are matched to each other
+    (:func:`detectors.epipole.region_matches`) and the fit is made again with them."""
     m = det.matches
     if m is None or not len(m):
         return Failed("no putative matches")
-    ghosts = ghost_matches(img_a, img_b, plane.H_ab, m.xy_a, m.xy_b, options)
     h, w = img_b.shape[:2]
-    fit = epipole_from_parallax(m.xy_a[~ghosts], m.xy_b[~ghosts], plane.H_ab, options,
-                                centre=np.array([(w - 1) / 2, (h - 1) / 2]), plane_points=(plane.x_a, plane.x_b))
-    det.counts["parallax_candidates"] = int((~ghosts).sum())
-    if isinstance(fit, Failed):
-        return Failed(f"{int(ghosts.sum())} of {len(m)} matches are on the plane or ghosts of its texture, "
-                      f"{int((~ghosts).sum())} left: {fit.reason}")
-    return fit
+    centre = np.array([(w - 1) / 2, (h - 1) / 2])
+
+    def fit(xy_a: np.ndarray, xy_b: np.ndarray) -> tuple[ParallaxEpipole | Failed, np.ndarray]:
+        ghosts = ghost_matches(img_a, img_b, plane.H_ab, xy_a, xy_b, options)
+        det.counts["parallax_candidates"] = int((~ghosts).sum())
+        return epipole_from_parallax(xy_a[~ghosts], xy_b[~ghosts], plane.H_ab, options, centre=centre,
+                                     plane_points=(plane.x_a, plane.x_b)), ghosts
+
+    xy_a, xy_b = m.xy_a, m.xy_b
+    found, ghosts = fit(xy_a, xy_b)
+    if isinstance(found, Failed) and det.labels is not None:
+        # the objects' own descriptors, matched region to region: more off-plane matches
+        ta, tb = region_matches(img_a, img_b, det.labels[0] > 0, det.labels[1] > 0)
+        det.counts["region_matches"] = len(ta)
+        det.region_matches = (ta, tb)
+        xy_a, xy_b = np.concatenate([xy_a, ta]), np.concatenate([xy_b, tb])
+        found, ghosts = fit(xy_a, xy_b)
+    if isinstance(found, Failed):
+        return Failed(f"{int(ghosts.sum())} of {len(xy_a)} matches are on the plane or ghosts of its texture, "
+                      f"{int((~ghosts).sum())} left: {found.reason}")
+    return found
 
 
 # a marker square is on the base plane when the plane maps its corners in A to within this of

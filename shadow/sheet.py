@@ -1,6 +1,6 @@
 """Shadows of a dense sheet of scene points, one epipolar line at a time.
 
-docs/geometry.md §2: the shadow of a point X = (x, gamma) on the base plane under the light
+docs/geometry.md §2, §6b: the shadow of a point X = (x, gamma) on the base plane under the light
 L(mu), seen in the own view, is ``s ~ x - tau gamma e_own`` (``c = -gamma``), with
 ``tau = mu rho / (1 - mu (1 - rho))``: it moves along the epipolar line through x
 (the paper's property i). So a dense sheet of points (a gamma map: every pixel that

@@ -11,8 +11,10 @@ import pytest
 from pipeline import evaluate as ev
 from pipeline.scenes import DEFAULT_SCENE, list_scenes, load_scene, marker_reprojection
 
-EXPECTED = ["box_markers", "curved", "hard", "multi_objects", "no_markers", "room_corner", "slab",
-            "unequal_heights"]
+EXPECTED = ["box_markers", "clutter", "curved", "curved_textured", "hard", "low_texture_floor", "multi_objects",
+            "no_markers", "room_corner", "slab", "textured_objects", "unequal_heights"]
+# scenes without markers (their points.json holds projected plane points)
+NO_MARKERS = ["clutter", "no_markers", "textured_objects"]
 SCENES = list_scenes()
 
 
@@ -234,7 +236,7 @@ def test_objects_json(scene):
         assert (pix & ~inside).sum() <= tol * pix.sum() + 5, o["id"]
 
 
-@pytest.mark.parametrize("name", [s for s in EXPECTED if s != "no_markers"])
+@pytest.mark.parametrize("name", [s for s in EXPECTED if s not in NO_MARKERS])
 def test_marker_reprojection(name):
     """The convention check: detected ArUco corners vs reprojected 3D corners."""
     s = load_scene(name)
@@ -252,8 +254,9 @@ def test_marker_reprojection(name):
         assert ids & set(res["a"]["detected"]) and ids & set(res["b"]["detected"]), p
 
 
-def test_no_markers_scene_has_none():
-    s = load_scene("no_markers")
+@pytest.mark.parametrize("name", NO_MARKERS)
+def test_no_markers_scene_has_none(name):
+    s = load_scene(name)
     assert s.markers == ()
     res = marker_reprojection(s)
     assert res["a"]["detected"] == [] and res["a"]["unexpected"] == []

@@ -15,8 +15,8 @@ import pytest
 
 from pipeline.scenes import load_scene
 
-EXACT_MODEL_SCENES = ["box_markers", "hard", "multi_objects", "no_markers", "room_corner", "slab",
-                      "unequal_heights"]
+EXACT_MODEL_SCENES = ["box_markers", "hard", "low_texture_floor", "multi_objects", "no_markers", "room_corner", "slab",
+                      "textured_objects", "unequal_heights"]
 
 
 def _convex(obj):
