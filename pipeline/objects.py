@@ -157,11 +157,13 @@ def find_epipole(img_a, img_b, planes: list[FoundPlane], base: int, labels: tupl
     centre = np.array([(w - 1) / 2, (h - 1) / 2])
     if not options.enabled:
         return _epipole_of_the_objects(img_a, img_b, planes, base, labels, regions, pairings, config, det)
-    par = parallax_epipole(img_a, img_b, plane, det, options)
+    par = parallax_epipole(img_a, img_b, plane, det, options, with_regions=False)  # a check: no harvest
     pose = marker_pose_epipole(img_a.shape, img_b.shape, plane, det)
     try:
         e_b = _epipole_of_the_objects(img_a, img_b, planes, base, labels, regions, pairings, config, det)
     except AutoFailure as exc:
+        if isinstance(par, Failed):  # the source of last resort: with the objects' regions matched
+            par = parallax_epipole(img_a, img_b, plane, det, options)
         if isinstance(par, Failed):
             raise AutoFailure(f"{exc}; plane parallax of all matches: {par.reason}") from None
         e_b = par.e_b
@@ -198,14 +200,14 @@ def _parallax_report(par, e_b: np.ndarray, centre: np.ndarray) -> dict:
             "angle_deg": round(direction_angle_deg(par.e_b, e_b, centre), 3)}
 
 
-def parallax_epipole(img_a, img_b, plane: FoundPlane, det: Detection,
-                     options: ParallaxOptions = ParallaxOptions()) -> ParallaxEpipole | Failed:
+def parallax_epipole(img_a, img_b, plane: FoundPlane, det: Detection, options: ParallaxOptions = ParallaxOptions(),
+                     with_regions: bool = True) -> ParallaxEpipole | Failed:
     """The epipole from the plane parallax of all the planes' putative matches (``det.matches``):
     those the plane explains (on it, or ghosts of repeated texture) left out
     (:func:`detectors.epipole.ghost_matches`), the rest fitted robustly
     (:func:`detectors.epipole.epipole_from_parallax`), its uncertainty with the plane's points'.
-    When they are too few, the objects' regions are matched to each other
-    (:func:`detectors.epipole.region_matches`) and the fit is made again with them."""
+    When they are too few and ``with_regions``, the objects' regions are matched to each
+    other (:func:`detectors.epipole.region_matches`) and the fit is made again with them."""
     m = det.matches
     if m is None or not len(m):
         return Failed("no putative matches")
@@ -220,7 +222,7 @@ def parallax_epipole(img_a, img_b, plane: FoundPlane, det: Detection,
 
     xy_a, xy_b = m.xy_a, m.xy_b
     found, ghosts = fit(xy_a, xy_b)
-    if isinstance(found, Failed) and det.labels is not None:
+    if isinstance(found, Failed) and with_regions and det.labels is not None:
         # the objects' own descriptors, matched region to region: more off-plane matches
         ta, tb = region_matches(img_a, img_b, det.labels[0] > 0, det.labels[1] > 0)
         det.counts["region_matches"] = len(ta)

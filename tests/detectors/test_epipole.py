@@ -407,3 +407,21 @@ def test_the_run_can_leave_the_parallax_fit_out():
     found = auto.detect_pair(read_image(sc.image_a_path), read_image(sc.image_b_path), config, Timer())
     assert found.det.epipole["source"] == "object face corners"
     assert "parallax" not in found.det.epipole and "plane_pose" not in found.det.epipole
+
+
+def test_region_matches_find_a_small_textured_object():
+    """Matched region to region, a small textured box gives far more correct off-plane
+    matches than the handful image-wide SIFT leaves it (25-30 of about 60 at 640x480)."""
+    from detectors.epipole import region_matches
+    from pipeline.synthetic import make_scene, ray_cast, render_textured
+
+    scene = make_scene("box", 4, size=(640, 480))
+    a, b = render_textured(scene, 0, seed=5, noise=1.5), render_textured(scene, 1, seed=5, noise=1.5)
+    (la, pts), (lb, _) = ray_cast(scene, 0), ray_cast(scene, 1)
+    x_a, x_b = region_matches(a, b, la == -2, lb == -2)
+    xi = np.clip(np.rint(x_a).astype(int), 0, [639, 479])
+    truth = scene.cameras[1].project(pts[xi[:, 1], xi[:, 0]])
+    correct = (la[xi[:, 1], xi[:, 0]] == -2) & (np.linalg.norm(truth - x_b, axis=1) < 2.0)
+    assert correct.sum() >= 15
+    empty = region_matches(a, b, np.zeros(la.shape, bool), lb == -2)
+    assert empty[0].shape == (0, 2) and empty[1].shape == (0, 2)

@@ -115,3 +115,39 @@ def test_polyhedra_alone_need_no_sheet(tmp_path):
     result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
     assert result.report["detection"]["dense"] == {"used": False,
                                                    "why": "every object found is modelled from its corners"}
+
+
+def _textured_run(kind: str):
+    from pipeline.api import synthesize
+    from pipeline.config import resolve
+
+    scene = make_scene(kind, 4, size=(640, 480))
+    a, b = render_textured(scene, 0, seed=5, noise=1.5), render_textured(scene, 1, seed=5, noise=1.5)
+    return scene, synthesize(a, b, config=resolve("balanced"))
+
+
+def test_a_textured_box_whose_faces_do_not_pair_is_shaded_by_the_sheet():
+    """A textured ray-cast box (640x480): its faces do not pair by colour, too few image-wide
+    matches land on it for an epipole; the objects' regions matched to each other give it,
+    and the sheet the shadow (measured 0.893 / 0.858 any-shadow IoU against the truth)."""
+    from pipeline.evaluate import score_visibility
+    from pipeline.synthetic import truth_visibility
+
+    scene, result = _textured_run("box")
+    assert result.report["detection"]["dense"]["used"] is True
+    assert any("dense sheet" in w for w in result.report["warnings"])
+    assert result.report["detection"]["counts"]["region_matches"] > 20
+    for view in (0, 1):
+        truth = truth_visibility(scene, view)
+        score = score_visibility(np.where(np.isfinite(truth), result.visibility[view], 1.0), truth)
+        assert score["iou_shadow"] > 0.75
+
+
+def test_objects_that_pair_in_no_view_are_shaded_by_the_sheet():
+    """A textured sphere and box whose silhouettes overlap in no view under the plane: the
+    run still finds the epipole and shades the sheet (0.802 / 0.816 IoU, BENCHMARKS.md §7b)."""
+    _, result = _textured_run("sphere")
+    det = result.report["detection"]
+    assert det["counts"]["objects_paired"] == 0 and det["counts"]["sheet_points"] == 200
+    assert det["epipole"]["source"] == "plane parallax of all matches"
+    assert all(result.report["views"][v]["shadow_pixels"] > 500 for v in "ab")
