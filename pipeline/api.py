@@ -439,10 +439,9 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
         return None  # every object found is a polyhedron from its corners: nothing left for a sheet
     polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
     others = tuple((lab >= 0) & (lab != det.base_plane) for lab in det.plane_labels)
-    confirmed = tuple(lab == det.base_plane for lab in det.confirmed_labels)
     with timer.stage("dense"):
         return measure_sheets(found.images, (solved.geometry[0].frame, solved.geometry[1].frame), det.scale,
-                              polyhedra, others, confirmed, config.detect.dense)
+                              polyhedra, others, config.detect.dense)
 
 
 def _failure(found, inputs: dict, config: Config, files: tuple[Path, ...], timer: Timer) -> DetectionFailed:

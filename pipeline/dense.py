@@ -53,9 +53,8 @@ class DenseSheet:
         gmap: the view's :class:`detectors.parallax.GammaMap` (detection pixels).
         occluder: (rows, cols) grid cells that stand off the base plane and are not a modelled object.
         gamma: (rows, cols) their gamma (NaN elsewhere), in the solved frame's scale.
-        off_plane: (H, W) detection pixels that do not receive the base plane's shadow: the
-            occluders, and what neither the parallax nor the photometric evidence puts on the
-            base plane (modelled objects and other receiving planes are the core's).
+        off_plane: (H, W) detection pixels of the occluders, lit in the output: they are not
+            the base plane (modelled objects and other receiving planes are the core's).
         receiving: (rows, cols) grid cells of the base plane.
     """
 
@@ -96,7 +95,6 @@ def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], f
 
 def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFrame, ViewFrame], det_scale: float,
                    modelled: tuple[np.ndarray, np.ndarray], other_planes: tuple[np.ndarray, np.ndarray],
-                   confirmed: tuple[np.ndarray, np.ndarray],
                    options: DenseParallaxOptions) -> tuple[DenseSheet | Failed, DenseSheet | Failed]:
     """Both views' :class:`DenseSheet`, each measured along its solved frame's epipolar lines.
 
@@ -107,7 +105,6 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         modelled: (H, W) bool per view: the pixels of the objects the core models exactly
             (polyhedra from their corners).
         other_planes: (H, W) bool per view: the pixels another receiving plane explains.
-        confirmed: (H, W) bool per view: the pixels the base plane's photometric evidence confirms.
     """
     D = scaling(det_scale)
     out = []
@@ -128,13 +125,6 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         receiving = ~occ & ~_to_grid(gmap, other_planes[view])
         out.append(DenseSheet(gmap, occ, gamma, off, receiving))
     return out[0], out[1]
-
-
-def _base_plane_pixels(gmap: GammaMap, confirmed: np.ndarray, options: DenseParallaxOptions) -> np.ndarray:
-    """Detection pixels on the base plane: a confident match with no parallax, or the plane's
-    photometric evidence; holes of a few pixels closed."""
-    plane = gmap.on_plane(options.min_parallax_px / gmap.scale) | confirmed
-    return cv2.morphologyEx(plane.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) > 0
 
 
 def with_dense_sheet(visibility: np.ndarray, sheet: DenseSheet, frame: ViewFrame, mu_range: tuple[float, float],
