@@ -241,7 +241,9 @@ class DenseParallaxOptions:
     Attributes:
         enabled: measure it at all (off: objects are modelled from their corners only).
         max_side: the images are matched at most this large (longer side, pixels);
-            the map is returned at the input's size (>= 64).
+            the map is returned at the input's size (>= 64). 640 / 900 / 1024 give the
+            motorcycle (741 px) any-shadow IoU 0.678 / 0.712 / 0.712 and the 1362 px
+            Playtable 0.452 / 0.505 / 0.535 in 15.4 / 16.9 / 18.4 s (BENCHMARKS.md §7d).
         block_size: SGBM's matching block, odd (>= 1).
         max_parallax_px: the largest plane parallax searched (at ``max_side``), pixels;
             0 takes it from the off-plane matches given (their 99th percentile, with a
@@ -263,7 +265,7 @@ class DenseParallaxOptions:
     """
 
     enabled: bool = True
-    max_side: int = 640
+    max_side: int = 1024
     block_size: int = 1
     max_parallax_px: float = 0.0
     below_px: float = 16.0

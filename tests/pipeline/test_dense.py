@@ -94,7 +94,7 @@ def test_solid_false_survives_the_points_file():
 
 def test_the_motorcycle_is_shaded_by_its_sheet(tmp_path):
     """Middlebury's motorcycle: the layers are sheets the dense parallax measures better; with
-    the sheet the any-shadow IoU against the disparity truth is 0.686 (BENCHMARKS.md §7d)."""
+    the sheet the any-shadow IoU against the disparity truth is 0.712 (BENCHMARKS.md §7d)."""
     from tests.conftest import script_module
 
     middlebury = script_module("bench/middlebury.py")
