@@ -377,7 +377,22 @@ def _hull_triangles(points: np.ndarray) -> np.ndarray:
     return idx[hull.simplices]
 
 
+def _is_closed(triangles: np.ndarray) -> bool:
+    """Every edge is shared by exactly two triangles: the surface bounds a solid."""
+    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return bool(np.all(counts == 2))
+
+
 def _is_convex(points: np.ndarray, triangles: np.ndarray) -> bool:
+    """A closed surface with every vertex on the inner side of every triangle's plane.
+
+    The convex shadow test keeps only the triangles that face the receiving pixel, through
+    which a segment leaves the solid; a flat or open set of faces (one face given alone)
+    has no inside, so it takes the per-triangle test, where both windings block light.
+    """
+    if not _is_closed(triangles):
+        return False
     placed = points[np.isfinite(points).all(axis=1)]
     normals = cofactor4(points[triangles[:, 0]], points[triangles[:, 1]], points[triangles[:, 2]], 3)
     sides = normals @ placed.T

@@ -145,3 +145,24 @@ def test_union_length_of_overlapping_and_disjoint_intervals():
     pixel = np.repeat(np.arange(3), 3)
     covered = 1.0 - sparse_visibility(pixel, lo.ravel(), hi.ravel(), 3, 0.0, 1.0)
     assert np.allclose(covered, [0.5, 0.0, 0.2])
+
+
+def test_a_lone_face_casts_its_shadow():
+    """One face given alone (a box's top as the only face) is open: it must block light like
+    the same face inside a closed box, not cast nothing through the convex test."""
+    from dataclasses import replace
+
+    from pipeline.synthetic import correspondences, make_scene
+    from shadow.render import view_visibility
+    from shadow.scene import Correspondences, lift_objects, solve_view
+
+    scene = make_scene("box", 0)
+    corr = correspondences(scene)
+    box = corr.objects[0]
+    top = replace(box, faces=((4, 5, 6, 7),))
+    lone = Correspondences(corr.planes, (top,))
+    geom = solve_view(lone, scene.height_ratio())
+    lifted, _ = lift_objects(geom, lone)
+    assert not lifted[0].convex
+    vis = view_visibility(geom, lone, lifted, (180, 240), (0.0, 1.0)).visibility
+    assert (vis < 0.98).sum() > 50
