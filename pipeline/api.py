@@ -438,7 +438,11 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
     if not sheet and len(det.polyhedra[0]) >= det.counts.get("objects_paired", 0):
         return None  # every object found is a polyhedron from its corners: nothing left for a sheet
     polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
-    others = tuple((lab >= 0) & (lab != det.base_plane) for lab in det.plane_labels)
+    # the correspondences' plane order: the base plane first, then the others as found
+    order = [det.base_plane] + [k for k in range(len(det.planes)) if k != det.base_plane]
+    index = np.full(len(order) + 1, -1, np.int16)
+    index[np.array(order)] = np.arange(len(order))
+    others = tuple(np.where(lab >= 0, index[np.clip(lab, 0, len(order))], -1) for lab in det.plane_labels)
     with timer.stage("dense"):
         return measure_sheets(found.images, (solved.geometry[0].frame, solved.geometry[1].frame), det.scale,
                               polyhedra, others, config.detect.dense)

@@ -8,7 +8,7 @@ It serves the shadow twice (:func:`with_dense_sheet`):
   confidently off the base plane (a wall, a shelf, clutter the run did not model) is
   lit: the core would shade it as floor. Pixels another receiving plane explains keep
   the core's shading;
-* **what stands off the plane and is not modelled casts a shadow** on the base plane:
+* **what stands off the plane and is not modelled casts a shadow** on the receiving planes:
   every such pixel with its gamma is an occluder point, and the sheet they form is
   shaded one epipolar line at a time (:func:`shadow.sheet.sheet_visibility`). Where a
   modelled object's exact shadow and the sheet's overlap, the darker wins (a lower
@@ -56,6 +56,8 @@ class DenseSheet:
         off_plane: (H, W) detection pixels of the occluders, lit in the output: they are not
             the base plane (modelled objects and other receiving planes are the core's).
         receiving: (rows, cols) grid cells of the base plane.
+        planes: the other receiving planes the view shows, ``(cells, v)`` each (grid pixels,
+            :func:`shadow.sheet.sheet_visibility`).
     """
 
     gmap: GammaMap
@@ -63,6 +65,7 @@ class DenseSheet:
     gamma: np.ndarray
     off_plane: np.ndarray
     receiving: np.ndarray
+    planes: tuple = ()
 
     def report(self) -> dict:
         conf = self.gmap.confidence >= 0.5
@@ -94,7 +97,7 @@ def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], f
 
 
 def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFrame, ViewFrame], det_scale: float,
-                   modelled: tuple[np.ndarray, np.ndarray], other_planes: tuple[np.ndarray, np.ndarray],
+                   modelled: tuple[np.ndarray, np.ndarray], plane_of: tuple[np.ndarray, np.ndarray],
                    options: DenseParallaxOptions) -> tuple[DenseSheet | Failed, DenseSheet | Failed]:
     """Both views' :class:`DenseSheet`, each measured along its solved frame's epipolar lines.
 
@@ -104,7 +107,8 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         det_scale: detection pixel = det_scale * (original pixel + 0.5) - 0.5.
         modelled: (H, W) bool per view: the pixels of the objects the core models exactly
             (polyhedra from their corners).
-        other_planes: (H, W) bool per view: the pixels another receiving plane explains.
+        plane_of: (H, W) int per view: the receiving plane (the correspondences' index; 0 the
+            base plane) the photometric evidence says each pixel shows, -1 for none.
     """
     D = scaling(det_scale)
     out = []
@@ -119,11 +123,16 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         occ, gamma = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
         # a modelled object, with a margin for the matcher's blur of its outline, is the core's
         ring = cv2.dilate(modelled[view].astype(np.uint8), np.ones((MODEL_MARGIN_PX * 2 + 1,) * 2, np.uint8)) > 0
-        occ &= ~_to_grid(gmap, ring | other_planes[view])
+        other = plane_of[view] > 0
+        occ &= ~_to_grid(gmap, ring | other)
         gamma = np.where(occ, gamma, np.nan).astype(np.float32)
         off = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
-        receiving = ~occ & ~_to_grid(gmap, other_planes[view])
-        out.append(DenseSheet(gmap, occ, gamma, off, receiving))
+        receiving = ~occ & ~_to_grid(gmap, other)
+        # plane j's v in grid pixels: gamma = v . x_orig = v . T^-1 x_grid
+        T = scaling(gmap.scale) @ D
+        planes = tuple((_to_grid(gmap, plane_of[view] == j) & ~occ, np.linalg.inv(T).T @ frame.plane_v[j])
+                       for j in range(1, len(frame.plane_v)) if (plane_of[view] == j).any())
+        out.append(DenseSheet(gmap, occ, gamma, off, receiving, planes))
     return out[0], out[1]
 
 
@@ -137,7 +146,8 @@ def with_dense_sheet(visibility: np.ndarray, sheet: DenseSheet, frame: ViewFrame
     if sheet.occluder.any():
         scale = float(np.nanmax(sheet.gamma))
         vis_grid = sheet_visibility(gmap.grid, sheet.gamma, sheet.occluder, receiving,
-                                    light_taus(mu_range, lights, frame.rho), options.link_fraction * scale)
+                                    light_taus(mu_range, lights, frame.rho), options.link_fraction * scale,
+                                    sheet.planes, frame.rho)
         vis_det = _to_image(gmap, vis_grid, det_shape, 1.0)
         vis = cv2.resize(vis_det, (visibility.shape[1], visibility.shape[0]), interpolation=cv2.INTER_LINEAR)
         out = np.minimum(out, vis)

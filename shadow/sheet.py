@@ -35,10 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .failure import Failed
-from .trajectory import tau_from_mu
+from .trajectory import mu_from_tau, tau_from_mu
 
-__all__ = ["EpipolarGrid", "epipolar_grid", "with_parallax_columns", "shadow_columns", "sheet_visibility",
-           "light_taus"]
+__all__ = ["EpipolarGrid", "epipolar_grid", "with_parallax_columns", "shadow_columns", "columns_on_plane",
+           "sheet_visibility", "light_taus"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,15 @@ class EpipolarGrid:
             dtheta = np.angle(np.exp(1j * (theta - self.theta0)))  # wrapped to (-pi, pi]
             return dtheta / self.dtheta, self.sign * (np.hypot(d[:, 0], d[:, 1]) - self.start)
         return d @ self.v, self.sign * (d @ self.u - self.start)
+
+    def point(self, row: np.ndarray, column: np.ndarray) -> np.ndarray:
+        """The own-view pixel (N, 2) at fractional grid coordinates."""
+        along = self.start + self.sign * np.asarray(column, np.float64)
+        row = np.asarray(row, np.float64)
+        if self.polar:
+            theta = self.theta0 + self.dtheta * row
+            return self.origin + np.stack([np.cos(theta), np.sin(theta)], axis=1) * along[:, None]
+        return self.origin + row[:, None] * self.v + along[:, None] * self.u
 
     def positions(self, xy: np.ndarray, column: np.ndarray) -> np.ndarray:
         """The point at ``column`` on the epipolar line of each own-view pixel (N, 2)."""
@@ -199,8 +208,30 @@ def shadow_columns(grid: EpipolarGrid, col: np.ndarray, gamma: np.ndarray, tau: 
     return col - grid.sign * shift, np.ones(col.shape, bool)
 
 
+def columns_on_plane(grid: EpipolarGrid, row: np.ndarray, col: np.ndarray, gamma: np.ndarray, v: np.ndarray,
+                     mu: float, rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """Columns of the shadows on plane ``gamma = v . x`` (v in grid pixels) of sheet points at
+    grid ``(row, col)`` with ``gamma``, under the light ``L(mu)``, and whether each is real.
+
+    The frame's central projection ``(N.L) X - (N.X) L`` with ``N = (-v, 1)`` and
+    ``L = (mu rho e_own, 1 - mu + mu rho)`` (docs/geometry.md §2); it stays on the point's
+    epipolar line, since the light is on the baseline. Real: the point is above the plane
+    (``N.X > 0``), the light too (``N.L > 0``), and the shadow is in front of the camera.
+    With ``v = 0`` it is :func:`shadow_columns`.
+    """
+    e = grid.epipole
+    xy = grid.point(row, col)
+    xh = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    nl = (1.0 - mu + mu * rho) - mu * rho * float(v @ e)
+    nx = gamma - xh @ v
+    s = nl * xh - (nx * mu * rho)[:, None] * e[None, :]
+    real = (nx > 0) & (nl > 0) & (s[:, 2] > 0)
+    pts = s[:, :2] / np.where(real, s[:, 2], 1.0)[:, None]
+    return grid.coordinates(pts)[1], real
+
+
 def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray, receiving: np.ndarray,
-                     taus: np.ndarray, link_gamma: float) -> np.ndarray:
+                     taus: np.ndarray, link_gamma: float, planes: tuple = (), rho: float = 1.0) -> np.ndarray:
     """Visibility of the light at each receiving cell of ``grid`` from a sheet of occluders.
 
     Args:
@@ -213,6 +244,10 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
         link_gamma: two neighbouring occluder cells of a row whose gammas differ by less
             than this are one surface: their shadows' interval is covered. Others cover
             their own cell's width only.
+        planes: other receiving planes, ``(mask, v)`` each: (rows, cols) bool cells that show
+            it, and its ``v`` (``gamma = v . x`` in grid pixels); shaded through
+            :func:`columns_on_plane`.
+        rho: the height ratio the taus were made with (for ``planes``).
 
     Returns:
         (rows, cols) float32: the lit fraction of the lights at receiving cells, 1 elsewhere.
@@ -249,10 +284,39 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
             hi_parts.append(np.maximum(t0, t1)[k])
             row_parts.append(lr[k])
         covered = _covered(np.concatenate(row_parts), np.concatenate(lo_parts), np.concatenate(hi_parts), rows, cols)
-        lit += ~covered
+        lit += ~covered & receiving
+        if planes:
+            mu = float(mu_from_tau(tau, rho))
+            for mask, v in planes:
+                lit += ~_covered_on_plane(grid, (r, c, g), (lr, lc, lg0, lg1), np.asarray(v, np.float64), mu, rho,
+                                          (rows, cols)) & mask
     vis = lit.astype(np.float32) / len(taus)
-    vis[~receiving] = 1.0
+    shaded = receiving.copy()
+    for mask, _ in planes:
+        shaded |= mask
+    vis[~shaded] = 1.0
     return vis
+
+
+def _covered_on_plane(grid: EpipolarGrid, cells: tuple, links: tuple, v: np.ndarray, mu: float, rho: float,
+                      shape: tuple[int, int]) -> np.ndarray:
+    """The cells a plane's shadow of the sheet covers under one light (see :func:`sheet_visibility`)."""
+    r, c, g = cells
+    lr, lc, lg0, lg1 = links
+    rows_f = r.astype(np.float64)
+    s0, ok0 = columns_on_plane(grid, rows_f, c - 0.5, g, v, mu, rho)
+    s1, ok1 = columns_on_plane(grid, rows_f, c + 0.5, g, v, mu, rho)
+    ok = ok0 & ok1
+    lo, hi, row = [np.minimum(s0, s1)[ok]], [np.maximum(s0, s1)[ok]], [r[ok]]
+    if len(lr):
+        lrow = lr.astype(np.float64)
+        t0, k0 = columns_on_plane(grid, lrow, lc.astype(np.float64), lg0, v, mu, rho)
+        t1, k1 = columns_on_plane(grid, lrow, lc + 1.0, lg1, v, mu, rho)
+        k = k0 & k1
+        lo.append(np.minimum(t0, t1)[k])
+        hi.append(np.maximum(t0, t1)[k])
+        row.append(lr[k])
+    return _covered(np.concatenate(row), np.concatenate(lo), np.concatenate(hi), *shape)
 
 
 def _covered(row: np.ndarray, lo: np.ndarray, hi: np.ndarray, rows: int, cols: int) -> np.ndarray:

@@ -107,3 +107,36 @@ def test_shapes_must_agree():
     grid = epipolar_grid((20, 30), np.array([1.0, 0.0, 0.0]), 0.0)
     with pytest.raises(ValueError, match="one shape"):
         sheet_visibility(grid, np.zeros((3, 3)), np.zeros((4, 4), bool), np.zeros((4, 4), bool), [0.5], 0.1)
+
+
+@pytest.mark.parametrize("view", [0, 1])
+def test_the_sheet_shades_a_second_receiving_plane(view):
+    """A box before a wall: the wall receives the shadow through the frame's central projection
+    onto its plane (IoU 0.12 / 0.11 with the floor alone shaded; measured 0.956 / 0.931)."""
+    scene = make_scene("wall", 1, size=SIZE)
+    geom, _, _ = view_inputs(scene, view)
+    labels, gamma = surface_gamma(scene, view, geom)
+    f = geom.frame
+    grid = with_parallax_columns(epipolar_grid(labels.shape, f.e_own, 0.0), labels.shape, f.e_own)
+    g, lab = _on_grid(grid, gamma, np.nan), _on_grid(grid, labels, -1)
+    vis = sheet_visibility(grid, g, lab == -2, lab == 0, light_taus((0.0, 1.0), 32, f.rho), 0.05 * np.nanmax(gamma),
+                           ((lab == 1, f.plane_v[1]),), f.rho)
+    score = score_visibility(np.where(np.isin(labels, [0, 1]), _on_image(grid, vis, labels.shape), 1.0),
+                             truth_visibility(scene, view))
+    assert score["iou_shadow"] >= 0.9 and score["mae_shadow"] <= 0.07
+
+
+def test_columns_on_the_base_plane_are_the_closed_form():
+    scene = make_scene("box", 1, size=SIZE)
+    geom, _, _ = view_inputs(scene, 0)
+    f = geom.frame
+    grid = with_parallax_columns(epipolar_grid((240, 320), f.e_own, 0.0), (240, 320), f.e_own)
+    row, col = np.array([10.0, 120.0]), np.array([40.0, 200.0])
+    gamma = np.array([0.1, 0.2])
+    mu, rho = 0.4, 1.3
+    from shadow.sheet import columns_on_plane
+
+    on_plane, real = columns_on_plane(grid, row, col, gamma, np.zeros(3), mu, rho)
+    closed, _ = shadow_columns(grid, col, gamma, float(tau_from_mu(mu, rho)))
+    np.testing.assert_allclose(on_plane, closed, atol=1e-6)
+    assert real.all()
