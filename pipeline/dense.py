@@ -6,17 +6,20 @@ It serves the shadow twice (:func:`with_dense_sheet`):
 
 * **what is not the plane does not receive the base plane's shadow.** A pixel that stands
   confidently off the base plane (a wall, a shelf, clutter the run did not model) is
-  lit: the core would shade it as floor. Pixels another receiving plane explains keep
-  the core's shading;
-* **what stands off the plane and is not modelled casts a shadow** on the receiving planes:
-  every such pixel with its gamma is an occluder point, and the sheet they form is
-  shaded one epipolar line at a time (:func:`shadow.sheet.sheet_visibility`). Where a
-  modelled object's exact shadow and the sheet's overlap, the darker wins (a lower
-  bound on the shadow; exact wherever one of them alone covers a pixel).
+  lit: the core would shade it as floor. Pixels another receiving plane explains are
+  that plane's;
+* **what stands off the plane and is not a polyhedron casts a shadow** on the base plane
+  and on the other receiving planes: every such pixel with its gamma is an occluder
+  point, and the sheet they form is shaded one epipolar line at a time
+  (:func:`shadow.sheet.sheet_visibility`). Where the core's shadow and the sheet's
+  overlap, the darker wins (a lower bound on the shadow; exact wherever one of them
+  alone covers a pixel).
 
-The modelled objects (polyhedra from corners, layers) are left out of the sheet: their
+The polyhedra modelled from corners are left out of the sheet, with a margin: their
 exact shadows are the better model where they exist ("model no more than a scene
-needs"); the report's ``detection.dense`` says what the sheet held.
+needs"). Layers (the core's outline sheets) are measured by it as well. The step runs
+only when some object is not such a polyhedron; the report's ``detection.dense`` says
+whether it ran and what the sheet held.
 """
 
 from __future__ import annotations
