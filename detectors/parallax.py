@@ -35,7 +35,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from shadow.epipolar import parallax_px, relative_affine_structure
 from shadow.failure import Failed
+from shadow.projective import homogeneous, resampling
 from shadow.sheet import EpipolarGrid, epipolar_grid, with_parallax_columns
 
 from .options import DenseParallaxOptions
@@ -79,14 +81,6 @@ class GammaMap:
         with np.errstate(invalid="ignore"):
             return (self.parallax_px >= min_parallax_px) & (self.confidence >= min_confidence)
 
-    def on_plane(self, max_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
-        """(H, W) bool: confidently within ``max_parallax_px`` of the plane."""
-        with np.errstate(invalid="ignore"):
-            return (np.abs(self.parallax_px) < max_parallax_px) & (self.confidence >= min_confidence)
-
-
-def _h(xy: np.ndarray) -> np.ndarray:
-    return np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
 
 
 def gamma_from_positions(xy: np.ndarray, w: np.ndarray, e_own: np.ndarray) -> np.ndarray:
@@ -105,13 +99,10 @@ def orient_epipole(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.n
                    min_parallax_px: float = 2.0) -> np.ndarray | None:
     """``e_b`` or ``-e_b``: the sign that gives the off-plane matches a positive median gamma
     (points stand on the cameras' side of the plane), or None without such matches."""
-    from shadow.epipolar import relative_affine_structure
-
     x_a, x_b = np.asarray(x_a, float).reshape(-1, 2), np.asarray(x_b, float).reshape(-1, 2)
     if not len(x_a):
         return None
-    t = _h(x_a) @ np.asarray(H_ab, float).T
-    off = np.hypot(*(t[:, :2] / t[:, 2:3] - x_b).T) >= min_parallax_px
+    off = parallax_px(H_ab, x_a, x_b) >= min_parallax_px
     if not off.any():
         return None
     gamma = relative_affine_structure(H_ab, e_b, x_a[off], x_b[off])
@@ -124,7 +115,7 @@ def _search_range(H: np.ndarray, e_own: np.ndarray, rect: EpipolarGrid, x_own: n
     if options.max_parallax_px > 0:
         return float(options.max_parallax_px)
     if len(x_own):
-        wh = _h(x_other) @ np.linalg.inv(H).T
+        wh = homogeneous(x_other) @ np.linalg.inv(H).T
         ok = np.abs(wh[:, 2]) > 1e-12
         if ok.sum() >= 3:
             _, c_x = rect.coordinates(x_own[ok])
@@ -197,10 +188,8 @@ def gamma_map(own: np.ndarray, other: np.ndarray, H: np.ndarray, e_other: np.nda
     e_other = np.asarray(e_other, np.float64)
     h0, w0 = own.shape[:2]
     s = min(1.0, options.max_side / max(h0, w0))
-    S = np.diag([s, s, 1.0])
-    S[:2, 2] = 0.5 * s - 0.5  # pixel centres at integers: x' = s (x + 0.5) - 0.5
-    So = S.copy()
-    Hs = S @ H @ np.linalg.inv(So)
+    S = resampling(s)
+    Hs = S @ H @ np.linalg.inv(S)
     es = S @ e_other  # no renormalisation: gamma keeps its value at the matching scale
     if s < 1.0:
         own_s = cv2.resize(own, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)

@@ -39,7 +39,7 @@ from shadow.failure import Failed
 from shadow.scene import Correspondences
 
 from .config import Config, preset, to_dict, to_toml
-from .detection import AutoFailure
+from .detection import AutoFailure, plane_order
 from .imageio import read_image, write_image
 from .outputs import POINTS_RUN_OUTPUTS, RUN_OUTPUTS, check_output_folder, staged_output
 from .points_io import InputError, PointsFile, parse_points, points_document, read_points
@@ -52,6 +52,7 @@ from .run import (
     report_dict,
     solve_geometry,
     stability_beside,
+    view_light_range,
     with_spread,
 )
 
@@ -401,7 +402,7 @@ def _detected_run(orig_a: np.ndarray, orig_b: np.ndarray, config: Config, intrin
         visibility = lit_off_the_model(visibility, found.det.labels[view], found.det.modelled[view])
         if sheets is None or isinstance(sheets[view], Failed):
             return visibility
-        mus = config.shadow.light_range if view == 0 else tuple(1.0 - m for m in config.shadow.light_range[::-1])
+        mus = view_light_range(config.shadow.light_range, view)
         with timer.stage(f"sheet_{'ab'[view]}"):
             return with_dense_sheet(visibility, sheets[view], solved.geometry[view].frame, mus, config.shadow.lights,
                                     config.detect.dense)
@@ -438,11 +439,8 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
     if not sheet and len(det.polyhedra[0]) >= det.counts.get("objects_paired", 0):
         return None  # every object found is a polyhedron from its corners: nothing left for a sheet
     polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
-    # the correspondences' plane order: the base plane first, then the others as found
-    order = [det.base_plane] + [k for k in range(len(det.planes)) if k != det.base_plane]
-    index = np.full(len(order) + 1, -1, np.int16)
-    index[np.array(order)] = np.arange(len(order))
-    others = tuple(np.where(lab >= 0, index[np.clip(lab, 0, len(order))], -1) for lab in det.plane_labels)
+    index = np.argsort(plane_order(det.base_plane, len(det.planes)))  # found plane -> correspondences' index
+    others = tuple(np.where(lab >= 0, index[np.maximum(lab, 0)], -1) for lab in det.plane_labels)
     with timer.stage("dense"):
         return measure_sheets(found.images, (solved.geometry[0].frame, solved.geometry[1].frame), det.scale,
                               polyhedra, others, config.detect.dense)

@@ -24,10 +24,11 @@ import numpy as np
 from detectors.parallel import beside, per_view
 from detectors.silhouettes import pair_objects
 from shadow.failure import Failed
+from shadow.projective import resampling
 from shadow.scene import Correspondences, Plane, SceneObject
 
 from .config import Config
-from .detection import AutoFailure, Detection, check_pair, detection_image, square_focal, to_original
+from .detection import AutoFailure, Detection, check_pair, detection_image, plane_order, square_focal, to_original
 from .objects import (
     base_plane,
     face_pairs,
@@ -89,7 +90,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             objects = [o for _, o in modelled]
             det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
             det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None) for v in range(2))
-    order = [base] + [k for k in range(len(planes)) if k != base]
+    order = plane_order(base, len(planes))
     with timer.stage("platforms"):
         tops = find_platforms(img_a, img_b, planes, e_b, objects, base, det)
         platforms = [o for k, j in tops if (o := platform_object(k, j, tops[(k, j)], planes, order, config, det))]
@@ -293,5 +294,4 @@ def lit_off_the_model(visibility: np.ndarray, labels: np.ndarray, modelled: tupl
 
 def _to_detection(e: np.ndarray, scale: float) -> np.ndarray:
     """A homogeneous point from original to detection pixels."""
-    S = np.array([[scale, 0, 0.5 * scale - 0.5], [0, scale, 0.5 * scale - 0.5], [0, 0, 1.0]])
-    return S @ e
+    return resampling(scale) @ e

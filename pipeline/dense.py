@@ -33,19 +33,15 @@ from detectors.epipole import epipolar_distance_px
 from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
 from shadow.failure import Failed
 from shadow.frame import ViewFrame
+from shadow.projective import apply_homography, resampling
 from shadow.scene import SceneObject
 from shadow.sheet import light_taus, sheet_visibility
 
-__all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "scaling", "sheet_object"]
+__all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "sheet_object"]
 
 
 # detection pixels around a modelled object that the sheet leaves to the core's exact shadow
 MODEL_MARGIN_PX = 3
-
-
-def scaling(scale: float) -> np.ndarray:
-    """The homogeneous map from original to detection pixels, ``x' = scale (x + 0.5) - 0.5``."""
-    return np.array([[scale, 0.0, 0.5 * scale - 0.5], [0.0, scale, 0.5 * scale - 0.5], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -113,7 +109,7 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         plane_of: (H, W) int per view: the receiving plane (the correspondences' index; 0 the
             base plane) the photometric evidence says each pixel shows, -1 for none.
     """
-    D = scaling(det_scale)
+    D = resampling(det_scale)
     out = []
     for view in (0, 1):
         frame = frames[view]
@@ -126,13 +122,13 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         occ, gamma = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
         # a modelled object, with a margin for the matcher's blur of its outline, is the core's
         ring = cv2.dilate(modelled[view].astype(np.uint8), np.ones((MODEL_MARGIN_PX * 2 + 1,) * 2, np.uint8)) > 0
-        other = plane_of[view] > 0
-        occ &= ~_to_grid(gmap, ring | other)
+        other = _to_grid(gmap, plane_of[view] > 0)
+        occ &= ~_to_grid(gmap, ring) & ~other
         gamma = np.where(occ, gamma, np.nan).astype(np.float32)
         off = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
-        receiving = ~occ & ~_to_grid(gmap, other)
+        receiving = ~occ & ~other
         # plane j's v in grid pixels: gamma = v . x_orig = v . T^-1 x_grid
-        T = scaling(gmap.scale) @ D
+        T = resampling(gmap.scale) @ D
         planes = tuple((_to_grid(gmap, plane_of[view] == j) & ~occ, np.linalg.inv(T).T @ frame.plane_v[j])
                        for j in range(1, len(frame.plane_v)) if (plane_of[view] == j).any())
         out.append(DenseSheet(gmap, occ, gamma, off, receiving, planes))
@@ -209,7 +205,6 @@ def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np
     xy = np.stack([grid.map_x[r, c], grid.map_y[r, c]], axis=1).astype(np.float64)
     w = grid.positions(xy, c - gmap.grid_parallax_px[r, c].astype(np.float64))
     x_a, w = (xy + 0.5) / s - 0.5, (w + 0.5) / s - 0.5
-    t = np.concatenate([w, np.ones((len(w), 1))], axis=1) @ np.asarray(H_ab, np.float64).T
-    x_b = t[:, :2] / t[:, 2:3]
+    x_b = apply_homography(H_ab, w)
     ids = tuple(f"p{i}" for i in range(len(x_a)))
     return SceneObject("sheet", 0, ids, x_a, x_b, np.zeros(len(ids), bool), solid=False)

@@ -17,7 +17,7 @@ from shadow.homography import focal_from_squares
 from .imageio import to_dtype
 from .points_io import InputError
 
-__all__ = ["AutoFailure", "Detection", "detection_image", "to_original", "check_pair", "square_focal"]
+__all__ = ["AutoFailure", "Detection", "detection_image", "to_original", "check_pair", "square_focal", "plane_order"]
 
 
 class AutoFailure(RuntimeError):
@@ -55,6 +55,11 @@ class Detection:
                 "markers": self.markers, "focal_px": self.focal, "exposure": self.exposure,
                 "epipole": self.epipole, "objects": [{k: v for k, v in o.items() if not k.startswith("_")}
                                                      for o in self.objects]}
+
+
+def plane_order(base: int, n: int) -> list[int]:
+    """The found planes in the correspondences' order: the base plane first, the others as found."""
+    return [base] + [k for k in range(n) if k != base]
 
 
 def detection_image(image: np.ndarray, max_side: int) -> tuple[np.ndarray, float]:

@@ -214,21 +214,23 @@ def parallax_epipole(img_a, img_b, plane: FoundPlane, det: Detection, options: P
     h, w = img_b.shape[:2]
     centre = np.array([(w - 1) / 2, (h - 1) / 2])
 
-    def fit(xy_a: np.ndarray, xy_b: np.ndarray) -> tuple[ParallaxEpipole | Failed, np.ndarray]:
-        ghosts = ghost_matches(img_a, img_b, plane.H_ab, xy_a, xy_b, options)
+    def fit(xy_a: np.ndarray, xy_b: np.ndarray, ghosts: np.ndarray) -> ParallaxEpipole | Failed:
         det.counts["parallax_candidates"] = int((~ghosts).sum())
         return epipole_from_parallax(xy_a[~ghosts], xy_b[~ghosts], plane.H_ab, options, centre=centre,
-                                     plane_points=(plane.x_a, plane.x_b)), ghosts
+                                     plane_points=(plane.x_a, plane.x_b))
 
     xy_a, xy_b = m.xy_a, m.xy_b
-    found, ghosts = fit(xy_a, xy_b)
+    ghosts = ghost_matches(img_a, img_b, plane.H_ab, xy_a, xy_b, options)
+    found = fit(xy_a, xy_b, ghosts)
     if isinstance(found, Failed) and with_regions and det.labels is not None:
         # the objects' own descriptors, matched region to region: more off-plane matches
+        # (each match's ghost test is its own, so only the new ones are tested)
         ta, tb = region_matches(img_a, img_b, det.labels[0] > 0, det.labels[1] > 0)
         det.counts["region_matches"] = len(ta)
         det.region_matches = (ta, tb)
+        ghosts = np.concatenate([ghosts, ghost_matches(img_a, img_b, plane.H_ab, ta, tb, options)])
         xy_a, xy_b = np.concatenate([xy_a, ta]), np.concatenate([xy_b, tb])
-        found, ghosts = fit(xy_a, xy_b)
+        found = fit(xy_a, xy_b, ghosts)
     if isinstance(found, Failed):
         return Failed(f"{int(ghosts.sum())} of {len(xy_a)} matches are on the plane or ghosts of its texture, "
                       f"{int((~ghosts).sum())} left: {found.reason}")

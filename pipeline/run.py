@@ -42,8 +42,9 @@ from .points_io import PointsFile
 if TYPE_CHECKING:
     from shadow.refine import RefineResult
 
-__all__ = ["PairSolution", "Timer", "solve_pair", "solve_geometry", "render_views", "with_stability", "with_spread",
-           "check_stability", "stability_beside", "import_for", "composite", "report_dict", "check_points_in_images"]
+__all__ = ["PairSolution", "Timer", "solve_pair", "solve_geometry", "render_views", "view_light_range", "with_stability",
+           "with_spread", "check_stability", "stability_beside", "import_for", "composite", "report_dict",
+           "check_points_in_images"]
 
 
 
@@ -167,14 +168,20 @@ def solve_geometry(
                         lifted=tuple(lifted))
 
 
+def view_light_range(light_range: tuple[float, float], view: int) -> tuple[float, float]:
+    """The light's ``(mu0, mu1)`` measured from view ``view``'s own camera (0 at it, 1 at the other)."""
+    mu0, mu1 = light_range
+    return (mu0, mu1) if view == 0 else (1.0 - mu1, 1.0 - mu0)
+
+
 def render_views(solved: PairSolution, shapes: tuple[tuple[int, int], tuple[int, int]], config: Config,
                  timer: Timer | None = None) -> PairSolution:
     """``solved`` (from :func:`solve_geometry`) with both views' visibility and its warnings."""
     timer = timer or Timer()
-    mu0, mu1 = config.shadow.light_range
     corr = solved.correspondences
     views, warnings = [], list(solved.warnings)
-    for view, (c, mus) in enumerate(((corr, (mu0, mu1)), (corr.swapped(), (1.0 - mu1, 1.0 - mu0)))):
+    for view, c in enumerate((corr, corr.swapped())):
+        mus = view_light_range(config.shadow.light_range, view)
         name = "ab"[view]
         with timer.stage(f"visibility_{name}"):
             result = view_visibility(solved.geometry[view], c, solved.lifted[view], shapes[view], mus, _method(config),

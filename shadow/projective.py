@@ -22,6 +22,7 @@ __all__ = [
     "hartley_normalization",
     "cross_matrix",
     "cross2",
+    "resampling",
 ]
 
 
@@ -160,3 +161,9 @@ def right_singular(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = np.asarray(a)
     _, s, vt = np.linalg.svd(a, full_matrices=a.shape[-2] < a.shape[-1])
     return s, vt
+
+
+def resampling(scale: float) -> np.ndarray:
+    """(3, 3) the map from an image's pixels to those of its copy resized by ``scale``,
+    pixel centres at integers: ``x' = scale (x + 0.5) - 0.5``."""
+    return np.array([[scale, 0.0, 0.5 * scale - 0.5], [0.0, scale, 0.5 * scale - 0.5], [0.0, 0.0, 1.0]])

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .failure import Failed
+from .projective import homogeneous
 from .trajectory import mu_from_tau, tau_from_mu
 
 __all__ = ["EpipolarGrid", "epipolar_grid", "with_parallax_columns", "shadow_columns", "columns_on_plane",
@@ -221,7 +222,7 @@ def columns_on_plane(grid: EpipolarGrid, row: np.ndarray, col: np.ndarray, gamma
     """
     e = grid.epipole
     xy = grid.point(row, col)
-    xh = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    xh = homogeneous(xy)
     nl = (1.0 - mu + mu * rho) - mu * rho * float(v @ e)
     nx = gamma - xh @ v
     s = nl * xh - (nx * mu * rho)[:, None] * e[None, :]

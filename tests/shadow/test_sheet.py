@@ -40,15 +40,17 @@ def _on_image(grid, values: np.ndarray, shape) -> np.ndarray:
     return out.reshape(h, w)
 
 
-def _sheet_of_truth(kind: str, view: int, lights: int = 32):
+def _sheet_of_truth(kind: str, view: int, lights: int = 32, wall: bool = False):
+    """The true gamma's sheet (object pixels) shaded on the floor, and on plane 1 with ``wall``."""
     scene = make_scene(kind, 1, size=SIZE)
     geom, _, _ = view_inputs(scene, view)
     labels, gamma = surface_gamma(scene, view, geom)
     f = geom.frame
     grid = with_parallax_columns(epipolar_grid(labels.shape, f.e_own, 0.0), labels.shape, f.e_own)
     g, lab = _on_grid(grid, gamma, np.nan), _on_grid(grid, labels, -1)
+    planes = ((lab == 1, f.plane_v[1]),) if wall else ()
     vis = sheet_visibility(grid, g, lab == -2, lab == 0, light_taus((0.0, 1.0), lights, f.rho),
-                           0.05 * np.nanmax(gamma))
+                           0.05 * np.nanmax(gamma), planes, f.rho)
     return scene, labels, _on_image(grid, vis, labels.shape)
 
 
@@ -113,16 +115,8 @@ def test_shapes_must_agree():
 def test_the_sheet_shades_a_second_receiving_plane(view):
     """A box before a wall: the wall receives the shadow through the frame's central projection
     onto its plane (IoU 0.12 / 0.11 with the floor alone shaded; measured 0.956 / 0.931)."""
-    scene = make_scene("wall", 1, size=SIZE)
-    geom, _, _ = view_inputs(scene, view)
-    labels, gamma = surface_gamma(scene, view, geom)
-    f = geom.frame
-    grid = with_parallax_columns(epipolar_grid(labels.shape, f.e_own, 0.0), labels.shape, f.e_own)
-    g, lab = _on_grid(grid, gamma, np.nan), _on_grid(grid, labels, -1)
-    vis = sheet_visibility(grid, g, lab == -2, lab == 0, light_taus((0.0, 1.0), 32, f.rho), 0.05 * np.nanmax(gamma),
-                           ((lab == 1, f.plane_v[1]),), f.rho)
-    score = score_visibility(np.where(np.isin(labels, [0, 1]), _on_image(grid, vis, labels.shape), 1.0),
-                             truth_visibility(scene, view))
+    scene, labels, vis = _sheet_of_truth("wall", view, wall=True)
+    score = score_visibility(np.where(np.isin(labels, [0, 1]), vis, 1.0), truth_visibility(scene, view))
     assert score["iou_shadow"] >= 0.9 and score["mae_shadow"] <= 0.07
 
 
