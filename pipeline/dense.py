@@ -37,6 +37,8 @@ from shadow.projective import apply_homography, resampling
 from shadow.scene import SceneObject
 from shadow.sheet import light_taus, sheet_visibility
 
+from .detection import to_original
+
 __all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "sheet_object"]
 
 
@@ -78,8 +80,7 @@ class DenseSheet:
 def _to_grid(gmap: GammaMap, mask: np.ndarray) -> np.ndarray:
     """A detection-pixel mask sampled at the grid's cells (nearest)."""
     s = gmap.scale
-    mx = (gmap.grid.map_x + 0.5) / s - 0.5
-    my = (gmap.grid.map_y + 0.5) / s - 0.5
+    mx, my = to_original(gmap.grid.map_x, s), to_original(gmap.grid.map_y, s)
     return cv2.remap(mask.astype(np.uint8), mx.astype(np.float32), my.astype(np.float32), cv2.INTER_NEAREST,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
 
@@ -204,7 +205,7 @@ def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np
     grid, s = gmap.grid, gmap.scale
     xy = np.stack([grid.map_x[r, c], grid.map_y[r, c]], axis=1).astype(np.float64)
     w = grid.positions(xy, c - gmap.grid_parallax_px[r, c].astype(np.float64))
-    x_a, w = (xy + 0.5) / s - 0.5, (w + 0.5) / s - 0.5
+    x_a, w = to_original(xy, s), to_original(w, s)
     x_b = apply_homography(H_ab, w)
     ids = tuple(f"p{i}" for i in range(len(x_a)))
     return SceneObject("sheet", 0, ids, x_a, x_b, np.zeros(len(ids), bool), solid=False)
