@@ -43,7 +43,7 @@ from shadow.sheet import EpipolarGrid, epipolar_grid, with_parallax_columns
 from .options import DenseParallaxOptions
 
 __all__ = ["DenseParallaxOptions", "GammaMap", "gamma_map",
-           "gamma_from_positions", "orient_epipole"]
+           "gamma_from_positions", "orient_epipole", "GammaFace", "gamma_faces", "gamma_at_points"]
 
 
 @dataclass(frozen=True)
@@ -93,6 +93,116 @@ def gamma_from_positions(xy: np.ndarray, w: np.ndarray, e_own: np.ndarray) -> np
     a = w * e[2] - e[:2]
     aa = (a * a).sum(axis=1)
     return ((w - xy) * a).sum(axis=1) / np.where(aa > 0, aa, np.inf)
+
+
+# Pixels this close to a silhouette's outline are not sampled by :func:`gamma_faces`:
+# the matcher fattens outlines by about its window and its smoothness.
+OUTLINE_MARGIN_PX = 2
+# A sample is on a face when its gamma is within this many pixels of parallax of the
+# face's plane (block matching at a block size of 1 is good to about half a pixel).
+FACE_RESIDUAL_PX = 1.0
+# A face holds at least this many samples, and this part of the object's.
+FACE_MIN_SAMPLES = 30
+FACE_MIN_FRACTION = 0.04
+MAX_FACES = 8
+# A point's face is the one whose samples come nearest it, measured to its this-many-th
+# nearest sample (a stray inlier of a plane is not its face).
+FACE_NEAREST_RANK = 5
+
+
+@dataclass(frozen=True)
+class GammaFace:
+    """A planar piece of a view's gamma map: ``gamma = coef . (x, y, 1)`` on ``xy`` (N, 2)."""
+
+    coef: np.ndarray
+    xy: np.ndarray
+
+    def at(self, points: np.ndarray) -> np.ndarray:
+        return np.c_[points, np.ones(len(points))] @ self.coef
+
+
+class _GammaPlane:
+    """``gamma = a x + b y + c`` by least squares, in the model protocol of
+    ``skimage.measure.ransac`` (data rows ``(x, y, gamma)``, centred by the caller)."""
+
+    def __init__(self, coef: np.ndarray | None = None):
+        self.coef = coef
+
+    def __bool__(self) -> bool:
+        return self.coef is not None
+
+    @classmethod
+    def from_estimate(cls, data: np.ndarray) -> _GammaPlane:
+        X = np.c_[data[:, :2], np.ones(len(data))]
+        if np.linalg.matrix_rank(X) < 3:
+            return cls(None)
+        coef = np.linalg.lstsq(X, data[:, 2], rcond=None)[0]
+        return cls(coef if np.all(np.isfinite(coef)) else None)
+
+    def residuals(self, data: np.ndarray) -> np.ndarray:
+        return np.abs(data[:, :2] @ self.coef[:2] + self.coef[2] - data[:, 2])
+
+
+def gamma_faces(gmap: GammaMap, mask: np.ndarray, min_confidence: float = 0.5, seed: int = 0) -> list[GammaFace]:
+    """The planar pieces of the gamma map over an object's silhouette ``mask``, largest first.
+
+    On any plane in space gamma is an affine function of the pixel (docs/geometry.md
+    §6b: ``gamma = v . (x, y, 1)``), so each flat face a view sees is one affine piece.
+    They are found one after the other by RANSAC (``skimage.measure.ransac``) on the
+    confident samples of the mask, eroded by :data:`OUTLINE_MARGIN_PX`; a sample is on a
+    face within :data:`FACE_RESIDUAL_PX` of parallax (converted to gamma by the samples'
+    own ratio of gamma to parallax).
+    """
+    from skimage.measure import ransac
+
+    k = 2 * OUTLINE_MARGIN_PX + 1
+    inner = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    with np.errstate(invalid="ignore"):
+        ok = inner & (gmap.confidence >= min_confidence) & np.isfinite(gmap.gamma)
+        big = ok & (np.abs(gmap.parallax_px) >= 2.0)
+    if big.sum() < FACE_MIN_SAMPLES:
+        return []
+    threshold = FACE_RESIDUAL_PX * float(np.median(np.abs(gmap.gamma[big] / gmap.parallax_px[big])))
+    ys, xs = np.nonzero(ok)
+    centre = np.array([xs.mean(), ys.mean()])
+    data = np.c_[xs - centre[0], ys - centre[1], gmap.gamma[ys, xs].astype(np.float64)]
+    need = max(FACE_MIN_SAMPLES, int(FACE_MIN_FRACTION * len(data)))
+    rng = np.random.default_rng(seed)
+    faces = []
+    while len(data) >= need and len(faces) < MAX_FACES:
+        model, inliers = ransac(data, _GammaPlane, min_samples=3, residual_threshold=threshold, max_trials=200, rng=rng)
+        if not model or inliers is None or inliers.sum() < need:
+            break
+        a, b, c = model.coef
+        faces.append(GammaFace(np.array([a, b, c - a * centre[0] - b * centre[1]]), data[inliers, :2] + centre))
+        data = data[~inliers]
+    return faces
+
+
+def gamma_at_points(faces: list[GammaFace], points: np.ndarray, radius_px: float,
+                    min_samples: int = 15) -> np.ndarray:
+    """(N,) each point's gamma on its own face: the one of ``faces`` (:func:`gamma_faces`) whose
+    samples come nearest the point (:data:`FACE_NEAREST_RANK`), with at least ``min_samples``
+    of them within ``radius_px``; NaN where none does.
+
+    A silhouette vertex is where the matcher has nothing reliable (the outline), but it
+    is a point of the faces around it, so its face's plane gives its gamma. A single
+    local fit over several faces would cut off the convex corner it is asked about.
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    out = np.full(len(points), np.nan)
+    for i, p in enumerate(points):
+        best, best_d = None, np.inf
+        for face in faces:
+            d = np.hypot(*(face.xy - p).T)
+            if (d < radius_px).sum() < min_samples:
+                continue
+            rank = np.partition(d, FACE_NEAREST_RANK - 1)[FACE_NEAREST_RANK - 1]
+            if rank < best_d:
+                best, best_d = face, rank
+        if best is not None:
+            out[i] = best.at(p[None])[0]
+    return out
 
 
 def orient_epipole(H_ab: np.ndarray, e_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray,

@@ -418,7 +418,7 @@ def _detected_run(orig_a: np.ndarray, orig_b: np.ndarray, config: Config, intrin
     detection = found.det.report()
     if sheets is None:
         detection["dense"] = {"used": False, "why": "off (detect.dense.enabled)" if not config.detect.dense.enabled
-                              else "every object found is modelled from its corners"}
+                              else "every object found is a polyhedron (from its corners or its gamma)"}
     else:
         detection["dense"] = {"used": True, **{v: ({"failed": sh.reason} if isinstance(sh, Failed) else sh.report())
                                                for v, sh in zip("ab", sheets)}}
@@ -437,7 +437,7 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
     det = found.det
     sheet = any(not o.solid for o in found.correspondences.objects)
     if not sheet and len(det.polyhedra[0]) >= det.counts.get("objects_paired", 0):
-        return None  # every object found is a polyhedron from its corners: nothing left for a sheet
+        return None  # every object found is a polyhedron: nothing left for a sheet
     polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
     index = np.argsort(plane_order(det.base_plane, len(det.planes)))  # found plane -> correspondences' index
     others = tuple(np.where(lab >= 0, index[np.maximum(lab, 0)], -1) for lab in det.plane_labels)

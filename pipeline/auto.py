@@ -36,10 +36,12 @@ from .objects import (
     find_objects,
     is_solid_silhouette,
     model_object,
+    object_from_gamma,
     object_layer,
     object_regions,
     parallax_epipole,
     recut_and_fit,
+    silhouette_polygon,
 )
 from .planes import find_planes, matched_exposure
 from .platforms import find_platforms, platform_object
@@ -87,9 +89,11 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             modelled = [(k, o) for k in range(len(regions))
                         if solid[k] and (o := model_object(k, feet[k][0], (la, lb), pairs[k], pairings, H0, e_b, config,
                                                            det, base, layer_of[k], feet[k][1]))]
-            objects = [o for _, o in modelled]
-            det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
-            det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None) for v in range(2))
+    modelled = sorted(modelled + _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, H0, e_b, base, config,
+                                                     det, timer), key=lambda ko: ko[0])
+    objects = [o for _, o in modelled]
+    det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
+    det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None) for v in range(2))
     order = plane_order(base, len(planes))
     with timer.stage("platforms"):
         tops = find_platforms(img_a, img_b, planes, e_b, objects, base, det)
@@ -105,6 +109,45 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
                              *top_regions.get(k, (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
+
+
+def _all_matches(det: Detection) -> tuple[np.ndarray, np.ndarray]:
+    """The planes' putative matches and the objects' region matches, (x_a, x_b)."""
+    m = det.matches
+    found = [(m.xy_a, m.xy_b)] if m is not None else []
+    if det.region_matches is not None:
+        found.append(det.region_matches)
+    return tuple(np.concatenate([f[v] for f in found] or [np.empty((0, 2))]) for v in (0, 1))
+
+
+def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple], layer_of: list, modelled: list,
+                        H0: np.ndarray, e_b: np.ndarray, base: int, config: Config, det: Detection,
+                        timer: Timer) -> list[tuple[int, SceneObject]]:
+    """``(k, object)`` for each object that neither its layer nor its face corners modelled but
+    its silhouettes' vertices and the dense gamma do (:func:`pipeline.objects.object_from_gamma`).
+
+    A silhouette too hollow for the corners (:func:`pipeline.objects.is_solid_silhouette`)
+    is tried too, filled to its hull: the gamma model's own checks say whether its hull
+    is the object or took floor with it."""
+    from .dense import object_gamma_maps
+
+    done = {k for k, _ in modelled}
+    missing = [k for k in range(len(feet)) if layer_of[k] is None and k not in done]
+    if not missing or not config.detect.dense.enabled:
+        return []
+    with timer.stage("gamma"):
+        maps = object_gamma_maps(img_a, img_b, H0, e_b, _all_matches(det), config.detect.dense)
+        if isinstance(maps, Failed):
+            det.warnings.append(f"objects from the dense gamma: {maps.reason}")
+            return []
+        out = []
+        for k in missing:
+            masks, polys = feet[k]
+            if polys is None:
+                polys = per_view(silhouette_polygon, (masks[0], config), (masks[1], config))
+            if (o := object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)) is not None:
+                out.append((k, o))
+        return out
 
 
 def _sheet_only(img_a: np.ndarray, img_b: np.ndarray, planes: list, base: int, config: Config, det: Detection,
@@ -130,11 +173,7 @@ def _sheet_or_fail(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: 
     modelled from its corners, with a warning; else :class:`AutoFailure` saying why neither."""
     from .dense import sheet_object
 
-    m = det.matches
-    found = [(m.xy_a, m.xy_b)] if m is not None else []
-    if det.region_matches is not None:
-        found.append(det.region_matches)
-    matches = tuple(np.concatenate([f[v] for f in found] or [np.empty((0, 2))]) for v in (0, 1))
+    matches = _all_matches(det)
     objects_a = det.labels[0] > 0 if det.labels is not None else np.zeros(img_a.shape[:2], bool)
     sheet = (sheet_object(img_a, img_b, H_ab, e_b, matches, objects_a, config.detect.dense)
              if config.detect.dense.enabled else Failed("detect.dense.enabled is off"))

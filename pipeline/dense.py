@@ -15,7 +15,7 @@ It serves the shadow twice (:func:`with_dense_sheet`):
   overlap, the darker wins (a lower bound on the shadow; exact wherever one of them
   alone covers a pixel).
 
-The polyhedra modelled from corners are left out of the sheet, with a margin: their
+The polyhedra (from corners or gamma) are left out of the sheet, with a margin: their
 exact shadows are the better model where they exist ("model no more than a scene
 needs"). Layers (the core's outline sheets) are measured by it as well. The step runs
 only when some object is not such a polyhedron; the report's ``detection.dense`` says
@@ -39,7 +39,7 @@ from shadow.sheet import light_taus, sheet_visibility
 
 from .detection import to_original
 
-__all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "sheet_object"]
+__all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "sheet_object", "ObjectGamma", "object_gamma_maps"]
 
 
 # detection pixels around a modelled object that the sheet leaves to the core's exact shadow
@@ -106,7 +106,7 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         frames: the solved frames of views A and B (original pixels).
         det_scale: detection pixel = det_scale * (original pixel + 0.5) - 0.5.
         modelled: (H, W) bool per view: the pixels of the objects the core models exactly
-            (polyhedra from their corners).
+            (polyhedra from their corners or gamma).
         plane_of: (H, W) int per view: the receiving plane (the correspondences' index; 0 the
             base plane) the photometric evidence says each pixel shows, -1 for none.
     """
@@ -169,6 +169,41 @@ SHEET_POINTS = 200
 # (IoU 0.11 as a sheet), 21 % on the quarter-size Playtable (its base plane is wrong),
 # 39-88 % on textured scenes whose colour regions took floor with them.
 MIN_OBJECT_COVERAGE = 0.3
+
+
+@dataclass(frozen=True)
+class ObjectGamma:
+    """Both views' dense parallax at detection, for modelling objects from gamma.
+
+    Attributes:
+        gmaps: (A's map in the frame of ``H_ab`` and e_b, B's in that of ``H_ab^-1`` and e_a).
+        epipoles: (e_a, e_b), each oriented so that objects standing on the plane have gamma > 0.
+    """
+
+    gmaps: tuple[GammaMap, GammaMap]
+    epipoles: tuple[np.ndarray, np.ndarray]
+
+
+def object_gamma_maps(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np.ndarray,
+                      matches: tuple[np.ndarray, np.ndarray], options: DenseParallaxOptions) -> ObjectGamma | Failed:
+    """Both views' :class:`detectors.parallax.GammaMap` about the base plane (detection pixels).
+
+    The epipoles are oriented by the ``matches`` that lie on their epipolar lines
+    (:func:`detectors.parallax.orient_epipole`); A's epipole is B's through the plane
+    (the baseline meets the plane at one point, seen at both epipoles).
+    """
+    on_lines = epipolar_distance_px(e_b, H_ab, *matches) <= ORIENTATION_LINE_PX
+    xa, xb = matches[0][on_lines], matches[1][on_lines]
+    e_b = orient_epipole(H_ab, e_b, xa, xb)
+    if e_b is None:
+        return Failed("no match off the plane to orient the epipole by")
+    H_ba = np.linalg.inv(H_ab)
+    e_a = orient_epipole(H_ba, H_ba @ e_b, xb, xa)
+    maps = (gamma_map(img_a, img_b, H_ab, e_b, options, (xa, xb)), gamma_map(img_b, img_a, H_ba, e_a, options, (xb, xa)))
+    for m in maps:
+        if isinstance(m, Failed):
+            return m
+    return ObjectGamma(maps, (e_a, e_b))
 
 
 def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np.ndarray,

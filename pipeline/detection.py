@@ -42,7 +42,7 @@ class Detection:
     epipole: dict = field(default_factory=dict)
     layers: list = field(default_factory=list)         # homographies that fit an object, not a plane
     modelled: tuple = ((), ())                         # object labels (A, B) that the shadow core models
-    polyhedra: tuple = ((), ())                        # those of them modelled from their corners (A, B)
+    polyhedra: tuple = ((), ())                        # those of them modelled as polyhedra, from corners or gamma (A, B)
     objects: list = field(default_factory=list)        # per object dicts with polygons
     undecided: tuple | None = None                     # neither confirmed, unexplained nor object (A, B)
     squares: tuple = (np.zeros((0, 4, 2)), np.zeros((0, 4, 2)))  # marker corners per view (A, B)

@@ -19,6 +19,7 @@ from detectors.epipole import (
     ParallaxEpipole,
     ParallaxOptions,
     direction_angle_deg,
+    epipolar_distance_px,
     epipole_from_parallax,
     epipole_from_plane_pose,
     ghost_matches,
@@ -35,13 +36,14 @@ from detectors.faces import (
     merge_corners,
     pairings_for_epipole,
 )
+from detectors.parallax import GammaMap, gamma_at_points, gamma_faces
 from detectors.parallel import per_view
 from detectors.regions import PlaneEvidence, object_masks, plane_around, recut_outline
 from detectors.registry import detect_and_match
 from detectors.robust import fit_epipole_robust, homology_invariant, is_second_plane
 from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer, triangulate_polygon
 from detectors.types import Polygon
-from shadow.epipolar import parallax_px
+from shadow.epipolar import parallax_px, relative_affine_structure
 from shadow.failure import Failed
 from shadow.projective import apply_homography
 from shadow.scene import SceneObject
@@ -53,7 +55,8 @@ from .planes import FoundPlane
 __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette", "face_pairs", "find_epipole",
            "parallax_epipole", "marker_pose_epipole",
            "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
-           "recut_and_fit", "silhouette_polygon"]
+           "recut_and_fit", "silhouette_polygon", "object_from_gamma", "vertices_from_gamma", "model_outline_check",
+           "on_the_plane"]
 
 
 def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: Detection,
@@ -97,7 +100,8 @@ MIN_HULL_FILL = 0.67
 
 def is_solid_silhouette(masks: tuple, hulls: tuple, det: Detection, k: int) -> bool:
     """Do an object's silhouettes (``masks``, A and B) fill at least :data:`MIN_HULL_FILL` of
-    their convex hulls (``hulls``)? If not, a warning says that the object is left out.
+    their convex hulls (``hulls``)? If not, a warning says that it is not modelled from its
+    corners (its dense gamma may still model it: :func:`object_from_gamma`).
 
     A region that fills less is floor taken with an object, or objects merged into one;
     the photos cannot say which. Its hull would make floor an object, so it is not
@@ -109,7 +113,7 @@ def is_solid_silhouette(masks: tuple, hulls: tuple, det: Detection, k: int) -> b
         return True
     det.warnings.append(f"object object{k}: its silhouette fills {fill[0]:.0%} / {fill[1]:.0%} of its convex hull "
                         f"in A / B, needs {MIN_HULL_FILL:.0%} to be one solid (floor taken with it, or objects "
-                        "merged?); left out, so it casts no shadow")
+                        "merged?); not modelled from its corners")
     return False
 
 
@@ -591,7 +595,7 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     record.update(vertices=len(xa), base=int(is_base.sum()), off_plane=int(off.sum()), _x_a=xa, _x_b=xb, _base=is_base)
     if off.sum() < 1 or len(xa) < 4:
         det.warnings.append(f"object {name}: {int(off.sum())} corners off the plane and {len(ba)} base points matched; "
-                            "a solid needs 4 vertices with at least one off the plane; left out")
+                            "a solid needs 4 vertices with at least one off the plane; not modelled from its corners")
         return None
     ids = tuple(f"v{i}" for i in range(len(xa)))
     return SceneObject(name, 0, ids, xa, xb, is_base)
@@ -667,3 +671,201 @@ def model_object(k: int, regions: tuple, labels: tuple, pair: tuple[int, int], p
         silhouettes = (labels[0] == pair[0], labels[1] == pair[1])
         return object_from_layer(k, silhouettes, layer, H_ab, e_b, config, det)
     return object_from_corners(k, regions, pairings, H_ab, e_b, config, det, base, polys)
+
+
+# A silhouette vertex's gamma comes from the face whose samples come nearest it, among
+# those with samples within this part of its silhouette's extent (at least
+# GAMMA_RADIUS_MIN_PX).
+GAMMA_RADIUS_FRACTION = 0.25
+GAMMA_RADIUS_MIN_PX = 10.0
+# A vertex's position predicted from its gamma agrees with a point of the other view
+# when within this many pixels, or this part of its parallax if more: gamma is
+# measured to a few per cent (tests/detectors/test_parallax.py).
+AGREE_PX = 4.0
+AGREE_FRACTION = 0.08
+# Two silhouette vertices are one corner only if they lie this close to each other's
+# epipolar line (the polygon fits are good to about a pixel).
+PAIR_LINE_PX = 3.0
+# The modelled solid's outline (the hull of its vertices) must cover this part of its
+# silhouette in each view ...
+MIN_MODEL_COVER = 0.9
+# ... and claim at most this part of pixels that the photos show to be the plane
+# (confirmed by photometric consistency, or by the dense parallax), once its outline is eroded by MODEL_EDGE_PX.
+MAX_MODEL_ON_PLANE = 0.05
+MODEL_EDGE_PX = 2
+
+
+def _predicted(H: np.ndarray, e_other: np.ndarray, x: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """(N, 2) the other view's pixels of ``x`` with ``gamma``: ``x_other ~ H x + gamma e_other``."""
+    q = np.c_[x, np.ones(len(x))] @ np.asarray(H, float).T + np.asarray(gamma, float)[:, None] * e_other[None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return q[:, :2] / q[:, 2:3]
+
+
+def _tolerance(H: np.ndarray, x: np.ndarray, x_other: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return np.maximum(AGREE_PX, AGREE_FRACTION * np.nan_to_num(parallax_px(H, x, x_other), nan=0.0))
+
+
+def _at(mask: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(N,) ``mask`` at the pixels nearest ``xy``; False off the image or at NaN."""
+    h, w = mask.shape
+    out = np.zeros(len(xy), bool)
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(xy), axis=1)
+        xi, yi = np.rint(np.where(ok[:, None], xy, -1.0)).astype(np.int64).T
+        ok &= (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    out[ok] = mask[yi[ok], xi[ok]]
+    return out
+
+
+def vertices_from_gamma(polys: tuple, masks: tuple, gmaps: tuple, H_ab: np.ndarray, epipoles: tuple,
+                        allowed: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An object's vertices seen by both views, from its silhouette polygons and the dense gamma.
+
+    Each view's gamma map over the silhouette is split into its flat faces
+    (:func:`detectors.parallax.gamma_faces`), and each silhouette vertex's gamma is that
+    of its face (:func:`detectors.parallax.gamma_at_points`), which puts it in the other
+    view (``x_other ~ H x + gamma e_other``). Two silhouette vertices, one per view, that
+    lie on each other's epipolar line (:data:`PAIR_LINE_PX`) and each predict the other
+    (:data:`AGREE_PX`, :data:`AGREE_FRACTION`) are one corner, kept at the polygon fits'
+    positions (B's moved onto its line). A vertex on one outline only (a top corner the
+    other view sees inside its silhouette) is kept at its predicted position if that lies
+    where the other view may show the object (``allowed``, else its silhouette) and the
+    other view's own faces predict it back: a vertex hidden from the other view has the
+    nearer surface's gamma there, and fails.
+
+    Args:
+        polys: the silhouette polygons' vertices (A, B); ``masks``: the silhouettes.
+        gmaps: the views' :class:`GammaMap` (A's in the frame of ``H_ab`` and e_b, B's of
+            ``H_ab^-1`` and e_a); ``epipoles``: (e_a, e_b), oriented as the maps were made.
+        allowed: (H, W) bool per view, where the object may be (its silhouette and what no
+            plane confirms); the silhouettes when None.
+
+    Returns:
+        ``(x_a, x_b, how)``: (N, 2) each, and (N,) 0 for a corner on both outlines, 1 for
+        one from A's outline, 2 from B's.
+    """
+    allowed = masks if allowed is None else allowed
+    Hs = (np.asarray(H_ab, float), np.linalg.inv(H_ab))
+    e_other = (epipoles[1], epipoles[0])
+    faces = [gamma_faces(gmaps[v], masks[v]) for v in (0, 1)]
+    radius = [max(GAMMA_RADIUS_MIN_PX, GAMMA_RADIUS_FRACTION * float(np.ptp(polys[v], axis=0).max()))
+              if len(polys[v]) else GAMMA_RADIUS_MIN_PX for v in (0, 1)]
+    pred = [_predicted(Hs[v], e_other[v], polys[v], gamma_at_points(faces[v], polys[v], radius[v])) for v in (0, 1)]
+    pa, pb = polys
+    used_a, used_b = np.zeros(len(pa), bool), np.zeros(len(pb), bool)
+    xa, xb, how = [], [], []
+    if len(pa) and len(pb):
+        tol_a, tol_b = _tolerance(Hs[0], pa, pred[0]), _tolerance(Hs[1], pb, pred[1])
+        with np.errstate(invalid="ignore"):
+            d_ab = np.linalg.norm(pred[0][:, None, :] - pb[None], axis=2)  # A's predictions to B's vertices
+            d_ba = np.linalg.norm(pred[1][:, None, :] - pa[None], axis=2).T  # B's predictions to A's vertices
+            line = np.array([epipolar_distance_px(epipoles[1], Hs[0], pa, np.repeat(pb[j:j + 1], len(pa), 0))
+                             for j in range(len(pb))]).T
+            agree = (d_ab < tol_a[:, None]) & (d_ba < tol_b[None, :]) & (line < PAIR_LINE_PX)
+        cost = np.where(agree, np.nan_to_num(d_ab + d_ba, nan=np.inf), np.inf)
+        for flat in np.argsort(cost, axis=None):  # nearest pairs first, each vertex in one pair at most
+            i, j = np.unravel_index(flat, cost.shape)
+            if not np.isfinite(cost[i, j]):
+                break
+            if not used_a[i] and not used_b[j]:
+                used_a[i] = used_b[j] = True
+                xa.append(pa[i])
+                xb.append(onto_epipolar_lines(Hs[0], epipoles[1], pa[i:i + 1], pb[j:j + 1])[0])
+                how.append(0)
+    for v, used in ((0, used_a), (1, used_b)):
+        own, other = polys[v], pred[v]
+        there = ~used & _at(allowed[1 - v], other)
+        if not there.any():
+            continue
+        back = _predicted(Hs[1 - v], e_other[1 - v], other[there],
+                          gamma_at_points(faces[1 - v], other[there], radius[1 - v]))
+        tol = _tolerance(Hs[v], own[there], other[there])
+        with np.errstate(invalid="ignore"):
+            ok = np.linalg.norm(back - own[there], axis=1) < tol
+        for x, y in zip(own[there][ok], other[there][ok]):
+            xa.append(x if v == 0 else y)
+            xb.append(y if v == 0 else x)
+            how.append(1 + v)
+    if not xa:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, int)
+    return np.array(xa, float), np.array(xb, float), np.array(how, int)
+
+
+def on_the_plane(gmap: GammaMap, min_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
+    """(H, W) bool: pixels the dense parallax confidently puts on the plane (less than
+    ``min_parallax_px`` of it)."""
+    with np.errstate(invalid="ignore"):
+        return (gmap.confidence >= min_confidence) & (np.abs(gmap.parallax_px) < min_parallax_px)
+
+
+def model_outline_check(points: np.ndarray, mask: np.ndarray, plane: np.ndarray) -> tuple[float, float]:
+    """``(cover, on_plane)``: the part of ``mask`` inside the convex hull of ``points``, and
+    the part of the hull (eroded by :data:`MODEL_EDGE_PX`) that ``plane`` (the pixels
+    confirmed as the plane) covers."""
+    if len(points) < 3:
+        return 0.0, 1.0
+    out = np.zeros(mask.shape, np.uint8)
+    cv2.fillPoly(out, [np.rint(cv2.convexHull(points.astype(np.float32))).astype(np.int32)], 1)
+    hull = out > 0
+    k = 2 * MODEL_EDGE_PX + 1
+    core = cv2.erode(out, np.ones((k, k), np.uint8)) > 0
+    cover = float((hull & mask).sum() / max(mask.sum(), 1))
+    return cover, float((core & plane).sum() / max(core.sum(), 1))
+
+
+def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: np.ndarray, epipoles: tuple,
+                      config: Config, det: Detection, base: int = 0) -> SceneObject | None:
+    """Object ``k`` as a polyhedron from its silhouettes' vertices and the dense gamma, when its
+    face corners could not model it (a printed, textured or plain-faced solid whose faces do
+    not pair by colour).
+
+    Its vertices off the plane are :func:`vertices_from_gamma`'s (the object may be where
+    its silhouette is or where the photos explain no plane and no object was found: a
+    face one view sees almost edge on is not matched, and its photo cannot tell it from
+    floor the other view does not see),
+    its base points :func:`silhouette_base_points`' (a vertex of the former with less
+    parallax than ``detect.base_px`` is dropped: the base points are the better estimate
+    there). The model is used only if, in both views, its hull covers
+    :data:`MIN_MODEL_COVER` of the silhouette and lies on at most
+    :data:`MAX_MODEL_ON_PLANE` confirmed plane (:func:`model_outline_check`); else the
+    object is left to the dense sheet, with the reason.
+    """
+    name = f"object{k}"
+    record = det.objects[k]
+    if polys is None or any(isinstance(p, Failed) for p in polys):
+        return None
+    confirmed = det.confirmed_labels or (np.full(regions[0].shape, -1), np.full(regions[1].shape, -1))
+    undecided = det.undecided or tuple(np.zeros(r.shape, bool) for r in regions)
+    labels = det.labels or tuple(np.zeros(r.shape, np.int32) for r in regions)
+    # the photos say "not the plane" there, but the object step gave it to no object
+    allowed = tuple(r | ((c < 0) & ~u & (lab == 0)) for r, c, u, lab in zip(regions, confirmed, undecided, labels))
+    xa, xb, how = vertices_from_gamma((polys[0].vertices, polys[1].vertices), regions, gmaps, H_ab, epipoles, allowed)
+    with np.errstate(invalid="ignore"):
+        off = ((parallax_px(H_ab, xa, xb) >= config.detect.base_px)
+               & (relative_affine_structure(H_ab, epipoles[1], xa, xb) > 0)) if len(xa) else np.zeros(0, bool)
+    ba, bb, _ = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base, polys)
+    xa, xb, how = xa[off], xb[off], how[off]
+    keep = _distinct(np.vstack([xa, ba]), 3.0)
+    x_a, x_b = np.vstack([xa, ba])[keep], np.vstack([xb, bb])[keep]
+    is_base = np.r_[np.zeros(len(xa), bool), np.ones(len(ba), bool)][keep]
+    checks = [model_outline_check(x, r, (c == base) | on_the_plane(g, config.detect.dense.min_parallax_px))
+              for x, r, c, g in zip((x_a, x_b), regions, confirmed, gmaps)]
+    record["gamma_model"] = {"on_both_outlines": int((how == 0).sum()), "from_a": int((how == 1).sum()),
+                             "from_b": int((how == 2).sum()), "base": int(is_base.sum()),
+                             "cover": [round(c, 3) for c, _ in checks], "on_plane": [round(p, 3) for _, p in checks]}
+    n_off, n_base = int((~is_base).sum()), int(is_base.sum())
+    if n_off < 1 or len(x_a) < 4:
+        det.warnings.append(f"object {name}: from the dense gamma, {n_off} vertices off the plane and {n_base} base "
+                            "points; a solid needs 4 vertices with at least one off the plane; left to the dense sheet")
+        return None
+    if not all(c >= MIN_MODEL_COVER and p <= MAX_MODEL_ON_PLANE for c, p in checks):
+        det.warnings.append(f"object {name}: from the dense gamma, {n_off} vertices off the plane and {n_base} base "
+                            f"points, whose hull covers {checks[0][0]:.0%} / {checks[1][0]:.0%} of its silhouette and "
+                            f"lies {checks[0][1]:.0%} / {checks[1][1]:.0%} on the plane in A / B (needs "
+                            f"{MIN_MODEL_COVER:.0%} and at most {MAX_MODEL_ON_PLANE:.0%}); left to the dense sheet")
+        return None
+    record.update(model="gamma", vertices=len(x_a), base=n_base, off_plane=n_off,
+                  _x_a=x_a, _x_b=x_b, _base=is_base)
+    return SceneObject(name, 0, tuple(f"v{i}" for i in range(len(x_a))), x_a, x_b, is_base)

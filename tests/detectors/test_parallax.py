@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from detectors.options import DenseParallaxOptions
-from detectors.parallax import gamma_from_positions, gamma_map, occluder_sheet, orient_epipole
+from detectors.parallax import GammaMap, gamma_from_positions, gamma_map, occluder_sheet, orient_epipole
 from pipeline.synthetic import correspondences, make_scene, render_textured, surface_gamma, view_inputs
 from shadow.failure import Failed
 
@@ -140,3 +140,74 @@ def test_matches_set_the_search_range():
     with_matches = gamma_map(own, other, geom.frame.H, geom.frame.e_other, matches=(obj.x_a[ok], obj.x_b[ok]))
     without = gamma_map(own, other, geom.frame.H, geom.frame.e_other)
     assert with_matches.max_parallax_px < without.max_parallax_px
+
+
+# --- flat faces of the gamma map ----------------------------------------------------------
+
+
+def _synthetic_map(gamma: np.ndarray, confidence: np.ndarray) -> GammaMap:
+    """A GammaMap holding ``gamma`` (parallax = gamma * 400 px), for the face fits alone."""
+    return GammaMap(gamma.astype(np.float32), (gamma * 400.0).astype(np.float32), confidence.astype(np.float32),
+                    np.array([1.0, 0.0, 0.0]), 100.0, None, None, None, None, 1.0)
+
+
+def test_gamma_faces_split_a_two_faced_field_into_its_planes():
+    """Two affine pieces meeting along a crease, with noise and 5 % wild samples: two faces,
+    each with its plane's coefficients, and each point's gamma taken from its own face."""
+    from detectors.parallax import gamma_at_points, gamma_faces
+
+    h, w = 120, 160
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    left, right = np.array([0.0008, -0.0010, 0.20]), np.array([-0.0012, -0.0010, 0.34])
+    truth = np.where(xs < 70, left[0] * xs + left[1] * ys + left[2], right[0] * xs + right[1] * ys + right[2])
+    rng = np.random.default_rng(0)
+    gamma = truth + rng.normal(0, 0.0003, truth.shape)
+    wild = rng.random(truth.shape) < 0.05
+    gamma[wild] = rng.uniform(0, 0.4, wild.sum())
+    mask = np.zeros((h, w), bool)
+    mask[10:110, 10:150] = True
+    faces = gamma_faces(_synthetic_map(gamma, np.ones((h, w))), mask)
+    assert len(faces) >= 2
+    found = sorted(faces[:2], key=lambda f: f.xy[:, 0].mean())
+    np.testing.assert_allclose(found[0].coef[:2], left[:2], atol=5e-5)
+    np.testing.assert_allclose(found[1].coef[:2], right[:2], atol=5e-5)
+    # the mask's corners: each on its own face, extrapolated past the outline margin
+    corners = np.array([[10.0, 10.0], [10.0, 109.0], [149.0, 10.0], [149.0, 109.0]])
+    got = gamma_at_points(faces, corners, radius_px=30.0)
+    want = np.where(corners[:, 0] < 70, corners @ left[:2] + left[2], corners @ right[:2] + right[2])
+    np.testing.assert_allclose(got, want, atol=0.002)
+
+
+def test_gamma_faces_need_confident_samples():
+    from detectors.parallax import gamma_at_points, gamma_faces
+
+    h, w = 60, 80
+    mask = np.zeros((h, w), bool)
+    mask[10:50, 10:70] = True
+    unsure = _synthetic_map(np.full((h, w), 0.1), np.zeros((h, w)))   # a plain face: nothing matched
+    assert gamma_faces(unsure, mask) == []
+    assert np.isnan(gamma_at_points([], np.array([[20.0, 20.0]]), 30.0)).all()
+
+
+def test_silhouette_corners_get_their_true_gamma_from_the_measured_faces():
+    """A ray-cast textured box: the faces of its measured gamma map, evaluated at the box's
+    corners that the view sees on its outline, give the corners' true gamma to a few per cent."""
+    from detectors.parallax import gamma_at_points, gamma_faces
+    from shadow.epipolar import relative_affine_structure
+
+    scene = make_scene("box", 4, size=(640, 480))
+    geom, _, _ = view_inputs(scene, 0)
+    labels, _ = surface_gamma(scene, 0, geom)
+    own, other = render_textured(scene, 0, seed=5), render_textured(scene, 1, seed=5)
+    gmap = gamma_map(own, other, geom.frame.H, geom.frame.e_other)
+    faces = gamma_faces(gmap, labels == -2)
+    assert len(faces) >= 2
+    corners = scene.objects[0].vertices
+    x_a, x_b = scene.cameras[0].project(corners), scene.cameras[1].project(corners)
+    truth = relative_affine_structure(geom.frame.H, geom.frame.e_other, x_a, x_b)
+    top = corners[:, 2] > 0
+    got = gamma_at_points(faces, x_a[top], radius_px=25.0)
+    known = np.isfinite(got)
+    assert known.sum() >= 3
+    rel = np.abs(got[known] - truth[top][known]) / truth[top].max()
+    assert np.median(rel) < 0.03 and rel.max() < 0.1

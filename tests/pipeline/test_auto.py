@@ -352,8 +352,9 @@ def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
     """Blur of 3 px, colour models at half size: the cut takes a ring of floor with the box, as a
     region of its own (39% of its hull). Left out with a warning, the box alone casts the shadow
     (BENCHMARKS.md §7c; modelled, the blob gave 0.652 / 0.529 any-shadow IoU with no warning
-    about it). At the default model size (0.35) the ring joins the box itself: the one region is
-    too hollow to be a solid, and the run stops and says so."""
+    about it); its dense gamma finds no vertex off the plane either. At the default model
+    size (0.35) the ring joins the box itself: the one region is too hollow to be a solid,
+    and the run stops and says so."""
     from pipeline.api import run_and_save
     from pipeline.auto import AutoFailure
 
@@ -361,7 +362,10 @@ def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
     paths = _blurred_pair(sc, 3.0, tmp_path)
     result = run_and_save(paths[0], paths[1], tmp_path / "out",
                           config=resolve(assignments=["detect.regions.grabcut_model_scale=0.5"]))
-    assert any("convex hull" in w and "left out" in w for w in result.report["warnings"])
+    assert any("convex hull" in w and "not modelled from its corners" in w for w in result.report["warnings"])
+    # nor from its gamma: the blurred floor has no parallax
+    blob, box = result.report["detection"]["objects"]
+    assert "model" not in blob and blob["gamma_model"]["on_both_outlines"] == 0
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.75
     with pytest.raises(AutoFailure, match="1 too hollow to be a solid"):

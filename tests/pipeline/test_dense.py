@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
+from detectors.epipole import epipolar_distance_px
 from detectors.options import DenseParallaxOptions
 from pipeline.dense import sheet_object
 from pipeline.points_io import parse_points, points_document
@@ -114,7 +116,7 @@ def test_polyhedra_alone_need_no_sheet(tmp_path):
     sc = load_scene("box_markers")
     result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
     assert result.report["detection"]["dense"] == {"used": False,
-                                                   "why": "every object found is modelled from its corners"}
+                                                   "why": "every object found is a polyhedron (from its corners or its gamma)"}
 
 
 def _textured_run(kind: str):
@@ -126,21 +128,25 @@ def _textured_run(kind: str):
     return scene, synthesize(a, b, config=resolve("balanced"))
 
 
-def test_a_textured_box_whose_faces_do_not_pair_is_shaded_by_the_sheet():
-    """A textured ray-cast box (640x480): its faces do not pair by colour, too few image-wide
-    matches land on it for an epipole; the objects' regions matched to each other give it,
-    and the sheet the shadow (measured 0.893 / 0.858 any-shadow IoU against the truth)."""
+def test_a_textured_box_whose_faces_do_not_pair_is_a_polyhedron_from_its_gamma():
+    """A textured ray-cast box (640x480): its faces do not pair by colour and too few
+    image-wide matches land on it for an epipole; the objects' regions matched to each other
+    give it, and the box's silhouette vertices with the dense gamma give its polyhedron
+    (measured 0.938 / 0.905 any-shadow IoU against the truth; 0.893 / 0.858 as a sheet)."""
     from pipeline.evaluate import score_visibility
     from pipeline.synthetic import truth_visibility
 
     scene, result = _textured_run("box")
-    assert result.report["detection"]["dense"]["used"] is True
-    assert any("dense sheet" in w for w in result.report["warnings"])
-    assert result.report["detection"]["counts"]["region_matches"] > 20
+    det = result.report["detection"]
+    assert det["counts"]["region_matches"] > 20
+    (obj,) = det["objects"]
+    assert obj["model"] == "gamma" and obj["off_plane"] >= 4
+    assert min(obj["gamma_model"]["cover"]) >= 0.9
+    assert det["dense"]["used"] is False   # every object is a polyhedron: no sheet is needed
     for view in (0, 1):
         truth = truth_visibility(scene, view)
         score = score_visibility(np.where(np.isfinite(truth), result.visibility[view], 1.0), truth)
-        assert score["iou_shadow"] > 0.75
+        assert score["iou_shadow"] > 0.85
 
 
 def test_objects_that_pair_in_no_view_are_shaded_by_the_sheet():
@@ -151,3 +157,59 @@ def test_objects_that_pair_in_no_view_are_shaded_by_the_sheet():
     assert det["counts"]["objects_paired"] == 0 and det["counts"]["sheet_points"] == 200
     assert det["epipole"]["source"] == "plane parallax of all matches"
     assert all(result.report["views"][v]["shadow_pixels"] > 500 for v in "ab")
+
+
+def _true_vertex_pairs(kind: str):
+    """A ray-cast textured scene's silhouettes, polygons and gamma maps, measured about the true plane."""
+    from detectors.corners import fit_polygon
+    from pipeline.dense import object_gamma_maps
+    from pipeline.synthetic import ray_cast
+
+    scene = make_scene(kind, 4, size=(640, 480))
+    images = tuple(render_textured(scene, v, seed=5, noise=1.5) for v in (0, 1))
+    geom, _, _ = view_inputs(scene, 0)
+    H, e_b = geom.frame.H, geom.frame.e_other
+    corners = np.vstack([o.vertices for o in scene.objects])
+    rng = np.random.default_rng(0)
+    floor = np.c_[rng.uniform(-1.5, 1.5, (200, 2)), np.zeros(200)]
+    pts = np.vstack([corners, floor])
+    matches = tuple(scene.cameras[v].project(pts) for v in (0, 1))
+    maps = object_gamma_maps(*images, H, e_b, matches, DenseParallaxOptions())
+    masks = tuple(ray_cast(scene, v)[0] == -2 for v in (0, 1))
+    polys = tuple(fit_polygon(m, 1.5, max_vertices=24).vertices for m in masks)
+    return scene, H, maps, masks, polys
+
+
+def test_silhouette_vertices_pair_along_epipolar_lines_with_their_gamma():
+    """The box's silhouette vertices: those on both outlines pair at the box's true corners,
+    every vertex found lies on its true epipolar line, and each lies on the box in both views."""
+    from pipeline.objects import vertices_from_gamma
+
+    scene, H, maps, masks, polys = _true_vertex_pairs("box")
+    x_a, x_b, how = vertices_from_gamma(polys, masks, maps.gmaps, H, maps.epipoles)
+    true_a, true_b = (scene.cameras[v].project(scene.objects[0].vertices) for v in (0, 1))
+    pairs = how == 0
+    assert pairs.sum() >= 2 and len(x_a) >= 4
+    for xa, xb in zip(x_a[pairs], x_b[pairs]):
+        k = np.linalg.norm(true_a - xa, axis=1).argmin()
+        assert np.linalg.norm(true_a[k] - xa) < 2.5 and np.linalg.norm(true_b[k] - xb) < 2.5
+    assert (epipolar_distance_px(maps.epipoles[1], H, x_a, x_b) < 1.5).all()
+    for view, pts in ((0, x_a), (1, x_b)):
+        grown = cv2.dilate(masks[view].astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+        assert grown[np.rint(pts[:, 1]).astype(int), np.rint(pts[:, 0]).astype(int)].all()
+
+
+def test_a_model_hull_that_misses_or_overreaches_the_silhouette_is_refused():
+    from pipeline.objects import model_outline_check
+
+    mask = np.zeros((100, 100), bool)
+    mask[20:80, 20:80] = True
+    plane = ~mask
+    square = np.array([[20.0, 20.0], [79.0, 20.0], [79.0, 79.0], [20.0, 79.0]])
+    cover, on_plane = model_outline_check(square, mask, plane)
+    assert cover > 0.97 and on_plane == 0.0
+    half = square * [1.0, 0.5] + [0.0, 10.0]           # misses the lower half
+    assert model_outline_check(half, mask, plane)[0] < 0.6
+    wide = (square - 50.0) * 1.4 + 50.0               # claims floor around the object
+    assert model_outline_check(wide, mask, plane)[1] > 0.3
+    assert model_outline_check(square[:2], mask, plane) == (0.0, 1.0)
