@@ -436,7 +436,8 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
         return None
     det = found.det
     sheet = any(not o.solid for o in found.correspondences.objects)
-    if not sheet and len(det.polyhedra[0]) >= det.counts.get("objects_paired", 0):
+    n_found = max(det.counts.get(k, 0) for k in ("objects_a", "objects_b", "objects_paired"))  # paired or not
+    if not sheet and len(det.polyhedra[0]) >= n_found:
         return None  # every object found is a polyhedron: nothing left for a sheet
     polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
     index = np.argsort(plane_order(det.base_plane, len(det.planes)))  # found plane -> correspondences' index

@@ -31,6 +31,7 @@ from .config import Config
 from .detection import AutoFailure, Detection, check_pair, detection_image, plane_order, square_focal, to_original
 from .objects import (
     base_plane,
+    completed_silhouette,
     face_pairs,
     find_epipole,
     find_objects,
@@ -89,8 +90,8 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             modelled = [(k, o) for k in range(len(regions))
                         if solid[k] and (o := model_object(k, feet[k][0], (la, lb), pairs[k], pairings, H0, e_b, config,
                                                            det, base, layer_of[k], feet[k][1]))]
-    modelled = sorted(modelled + _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, H0, e_b, base, config,
-                                                     det, timer), key=lambda ko: ko[0])
+    modelled = sorted(modelled + _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, pairs, H0, e_b, base,
+                                                     config, det, timer), key=lambda ko: ko[0])
     objects = [o for _, o in modelled]
     det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
     det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None) for v in range(2))
@@ -121,8 +122,8 @@ def _all_matches(det: Detection) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple], layer_of: list, modelled: list,
-                        H0: np.ndarray, e_b: np.ndarray, base: int, config: Config, det: Detection,
-                        timer: Timer) -> list[tuple[int, SceneObject]]:
+                        pairs: list[tuple[int, int]], H0: np.ndarray, e_b: np.ndarray, base: int, config: Config,
+                        det: Detection, timer: Timer) -> list[tuple[int, SceneObject]]:
     """``(k, object)`` for each object that neither its layer nor its face corners modelled but
     its silhouettes' vertices and the dense gamma do (:func:`pipeline.objects.object_from_gamma`).
 
@@ -142,12 +143,37 @@ def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple],
             return []
         out = []
         for k in missing:
-            masks, polys = feet[k]
-            if polys is None:
-                polys = per_view(silhouette_polygon, (masks[0], config), (masks[1], config))
-            if (o := object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)) is not None:
+            o = _object_from_gamma(k, feet[k], maps, pairs[k], H0, base, config, det)
+            if not isinstance(o, Failed):
                 out.append((k, o))
+            else:
+                det.warnings.append(f"object object{k}: from the dense gamma, {o.reason}; left to the dense sheet")
         return out
+
+
+def _object_from_gamma(k: int, feet: tuple, maps, labels: tuple, H0: np.ndarray, base: int, config: Config,
+                       det: Detection) -> SceneObject | Failed:
+    """Object ``k`` from its gamma (:func:`pipeline.objects.object_from_gamma`) on its silhouettes,
+    else on its silhouettes completed by the dense parallax (:func:`completed_silhouette`)."""
+    masks, polys = feet
+    if polys is None:
+        polys = per_view(silhouette_polygon, (masks[0], config), (masks[1], config))
+    first = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
+    if not isinstance(first, Failed):
+        return first
+    # not another object's, nor a plane's the photos confirm (a wall stands off the base plane too)
+    others = tuple(((det.labels[v] > 0) & (det.labels[v] != labels[v])) | (det.confirmed_labels[v] >= 0)
+                   for v in (0, 1))
+    grown = tuple(completed_silhouette(masks[v], maps.gmaps[v], config.detect.dense.min_parallax_px, others[v])
+                  for v in (0, 1))
+    if all(g.sum() < 1.05 * m.sum() for g, m in zip(grown, masks)):
+        return first
+    polys = per_view(silhouette_polygon, (grown[0], config), (grown[1], config))
+    second = object_from_gamma(k, grown, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
+    if isinstance(second, Failed):
+        return Failed(f"{first.reason}; on its silhouettes completed by the parallax, {second.reason}")
+    det.objects[k]["gamma_model"]["silhouettes"] = "completed by the parallax"
+    return second
 
 
 def _sheet_only(img_a: np.ndarray, img_b: np.ndarray, planes: list, base: int, config: Config, det: Detection,

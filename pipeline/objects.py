@@ -56,7 +56,7 @@ __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette"
            "parallax_epipole", "marker_pose_epipole",
            "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
            "recut_and_fit", "silhouette_polygon", "object_from_gamma", "vertices_from_gamma", "model_outline_check",
-           "on_the_plane"]
+           "on_the_plane", "completed_silhouette"]
 
 
 def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: Detection,
@@ -692,7 +692,7 @@ MIN_MODEL_COVER = 0.9
 # ... and claim at most this part of pixels that the photos show to be the plane
 # (confirmed by photometric consistency, or by the dense parallax), once its outline is eroded by MODEL_EDGE_PX.
 MAX_MODEL_ON_PLANE = 0.05
-MODEL_EDGE_PX = 2
+MODEL_EDGE_PX = 4
 
 
 def _predicted(H: np.ndarray, e_other: np.ndarray, x: np.ndarray, gamma: np.ndarray) -> np.ndarray:
@@ -793,6 +793,36 @@ def vertices_from_gamma(polys: tuple, masks: tuple, gmaps: tuple, H_ab: np.ndarr
     return np.array(xa, float), np.array(xb, float), np.array(how, int)
 
 
+# The off-plane pixels of the dense parallax complete a silhouette only where they touch it
+# within this many pixels.
+COMPLETION_TOUCH_PX = 3
+
+
+def completed_silhouette(mask: np.ndarray, gmap: GammaMap, min_parallax_px: float, others: np.ndarray) -> np.ndarray:
+    """``mask`` with the confidently off-plane pixels of ``gmap`` that touch it, filled to
+    its convex hull.
+
+    The photometric step cannot tell an object's face from the floor the other view
+    does not see: both disagree with the plane. The dense parallax can: a face both views
+    see is matched, and has parallax; floor one view does not see is not matched. So the
+    off-plane components (``GammaMap.off_plane``, less specks) within
+    :data:`COMPLETION_TOUCH_PX` of the mask are the object's too. ``others``: pixels
+    that are not taken (other objects', and those a plane is confirmed on: a wall stands
+    off the base plane as well).
+    """
+    off = gmap.off_plane(min_parallax_px) & ~others
+    off = cv2.morphologyEx(off.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels = cv2.connectedComponents(off, connectivity=8)
+    if n <= 1:
+        return mask
+    k = 2 * COMPLETION_TOUCH_PX + 1
+    near = cv2.dilate(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    touching = np.unique(labels[near & (labels > 0)])
+    if not len(touching):
+        return mask
+    return fill_convex(mask | np.isin(labels, touching))
+
+
 def on_the_plane(gmap: GammaMap, min_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
     """(H, W) bool: pixels the dense parallax confidently puts on the plane (less than
     ``min_parallax_px`` of it)."""
@@ -816,7 +846,7 @@ def model_outline_check(points: np.ndarray, mask: np.ndarray, plane: np.ndarray)
 
 
 def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: np.ndarray, epipoles: tuple,
-                      config: Config, det: Detection, base: int = 0) -> SceneObject | None:
+                      config: Config, det: Detection, base: int = 0) -> SceneObject | Failed:
     """Object ``k`` as a polyhedron from its silhouettes' vertices and the dense gamma, when its
     face corners could not model it (a printed, textured or plain-faced solid whose faces do
     not pair by colour).
@@ -830,12 +860,13 @@ def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: 
     there). The model is used only if, in both views, its hull covers
     :data:`MIN_MODEL_COVER` of the silhouette and lies on at most
     :data:`MAX_MODEL_ON_PLANE` confirmed plane (:func:`model_outline_check`); else the
-    object is left to the dense sheet, with the reason.
+    object is left to the dense sheet: the result is Failed, with the reason.
     """
     name = f"object{k}"
     record = det.objects[k]
-    if polys is None or any(isinstance(p, Failed) for p in polys):
-        return None
+    failed = [p for p in polys if isinstance(p, Failed)]
+    if failed:
+        return Failed(f"its silhouette polygon: {failed[0].reason}")
     confirmed = det.confirmed_labels or (np.full(regions[0].shape, -1), np.full(regions[1].shape, -1))
     undecided = det.undecided or tuple(np.zeros(r.shape, bool) for r in regions)
     labels = det.labels or tuple(np.zeros(r.shape, np.int32) for r in regions)
@@ -857,15 +888,13 @@ def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: 
                              "cover": [round(c, 3) for c, _ in checks], "on_plane": [round(p, 3) for _, p in checks]}
     n_off, n_base = int((~is_base).sum()), int(is_base.sum())
     if n_off < 1 or len(x_a) < 4:
-        det.warnings.append(f"object {name}: from the dense gamma, {n_off} vertices off the plane and {n_base} base "
-                            "points; a solid needs 4 vertices with at least one off the plane; left to the dense sheet")
-        return None
+        return Failed(f"{n_off} vertices off the plane and {n_base} base points; a solid needs 4 vertices with at "
+                      "least one off the plane")
     if not all(c >= MIN_MODEL_COVER and p <= MAX_MODEL_ON_PLANE for c, p in checks):
-        det.warnings.append(f"object {name}: from the dense gamma, {n_off} vertices off the plane and {n_base} base "
-                            f"points, whose hull covers {checks[0][0]:.0%} / {checks[1][0]:.0%} of its silhouette and "
-                            f"lies {checks[0][1]:.0%} / {checks[1][1]:.0%} on the plane in A / B (needs "
-                            f"{MIN_MODEL_COVER:.0%} and at most {MAX_MODEL_ON_PLANE:.0%}); left to the dense sheet")
-        return None
+        return Failed(f"{n_off} vertices off the plane and {n_base} base points, whose hull covers "
+                      f"{checks[0][0]:.0%} / {checks[1][0]:.0%} of its silhouette and lies {checks[0][1]:.0%} / "
+                      f"{checks[1][1]:.0%} on the plane in A / B (needs {MIN_MODEL_COVER:.0%} and at most "
+                      f"{MAX_MODEL_ON_PLANE:.0%})")
     record.update(model="gamma", vertices=len(x_a), base=n_base, off_plane=n_off,
                   _x_a=x_a, _x_b=x_b, _base=is_base)
     return SceneObject(name, 0, tuple(f"v{i}" for i in range(len(x_a))), x_a, x_b, is_base)

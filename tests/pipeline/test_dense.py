@@ -213,3 +213,30 @@ def test_a_model_hull_that_misses_or_overreaches_the_silhouette_is_refused():
     wide = (square - 50.0) * 1.4 + 50.0               # claims floor around the object
     assert model_outline_check(wide, mask, plane)[1] > 0.3
     assert model_outline_check(square[:2], mask, plane) == (0.0, 1.0)
+
+
+def test_a_silhouette_is_completed_by_the_off_plane_pixels_that_touch_it():
+    """The colour step gave half a box; the parallax stands the whole box off the plane, and
+    a second object and a wall elsewhere: only the box's own component is taken."""
+    from detectors.parallax import GammaMap
+    from pipeline.objects import completed_silhouette
+
+    h, w = 120, 160
+    parallax = np.zeros((h, w), np.float32)
+    parallax[30:90, 40:80] = 20.0       # the box
+    parallax[30:60, 120:150] = 20.0     # another object, apart
+    parallax[0:20, :] = 30.0            # a wall, confirmed as a plane
+    gmap = GammaMap(parallax / 400.0, parallax, np.ones((h, w), np.float32), np.array([1.0, 0.0, 0.0]), 100.0,
+                    None, None, None, None, 1.0)
+    half = np.zeros((h, w), bool)
+    half[30:90, 40:60] = True
+    wall = np.zeros((h, w), bool)
+    wall[0:20, :] = True
+    grown = completed_silhouette(half, gmap, 1.5, wall)
+    box = parallax == 20.0
+    box[:, 100:] = False
+    assert (grown == box).mean() > 0.99
+    assert not grown[:, 100:].any() and not grown[:20].any()
+    alone = np.zeros((h, w), bool)
+    alone[100:110, 10:20] = True        # touches nothing off the plane
+    np.testing.assert_array_equal(completed_silhouette(alone, gmap, 1.5, wall), alone)
