@@ -437,9 +437,11 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
     det = found.det
     sheet = any(not o.solid for o in found.correspondences.objects)
     n_found = max(det.counts.get(k, 0) for k in ("objects_a", "objects_b", "objects_paired"))  # paired or not
-    if not sheet and len(det.polyhedra[0]) >= n_found:
+    if not sheet and len(det.polyhedra[0]) + len(det.parallax_objects[0]) >= n_found:
         return None  # every object found is a polyhedron: nothing left for a sheet
-    polyhedra = tuple(np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0) for v in (0, 1))
+    polyhedra = tuple((np.isin(det.labels[v], det.polyhedra[v]) & (det.labels[v] > 0))
+                      | np.any(np.array(det.parallax_objects[v] or [np.zeros(det.labels[v].shape, bool)]), axis=0)
+                      for v in (0, 1))
     index = np.argsort(plane_order(det.base_plane, len(det.planes)))  # found plane -> correspondences' index
     others = tuple(np.where(lab >= 0, index[np.maximum(lab, 0)], -1) for lab in det.plane_labels)
     with timer.stage("dense"):

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from detectors.parallel import beside, per_view
-from detectors.silhouettes import pair_objects
+from detectors.silhouettes import fill_convex, pair_objects
 from shadow.failure import Failed
 from shadow.projective import resampling
 from shadow.scene import Correspondences, Plane, SceneObject
@@ -40,6 +40,7 @@ from .objects import (
     object_from_gamma,
     object_layer,
     object_regions,
+    parallax_components,
     parallax_epipole,
     recut_and_fit,
     silhouette_polygon,
@@ -90,11 +91,15 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             modelled = [(k, o) for k in range(len(regions))
                         if solid[k] and (o := model_object(k, feet[k][0], (la, lb), pairs[k], pairings, H0, e_b, config,
                                                            det, base, layer_of[k], feet[k][1]))]
-    modelled = sorted(modelled + _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, pairs, H0, e_b, base,
-                                                     config, det, timer), key=lambda ko: ko[0])
-    objects = [o for _, o in modelled]
+    from_gamma, maps = _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, pairs, H0, e_b, base, config, det,
+                                           timer)
+    modelled = sorted(modelled + from_gamma, key=lambda ko: ko[0])
     det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
     det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None) for v in range(2))
+    objects = [o for _, o in modelled]
+    if maps is not None and len(modelled) < len(pairs):
+        with timer.stage("gamma"):
+            objects += _objects_from_parallax((img_a, img_b), maps, H0, base, config, det)
     order = plane_order(base, len(planes))
     with timer.stage("platforms"):
         tops = find_platforms(img_a, img_b, planes, e_b, objects, base, det)
@@ -123,9 +128,10 @@ def _all_matches(det: Detection) -> tuple[np.ndarray, np.ndarray]:
 
 def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple], layer_of: list, modelled: list,
                         pairs: list[tuple[int, int]], H0: np.ndarray, e_b: np.ndarray, base: int, config: Config,
-                        det: Detection, timer: Timer) -> list[tuple[int, SceneObject]]:
+                        det: Detection, timer: Timer) -> tuple[list[tuple[int, SceneObject]], object]:
     """``(k, object)`` for each object that neither its layer nor its face corners modelled but
-    its silhouettes' vertices and the dense gamma do (:func:`pipeline.objects.object_from_gamma`).
+    its silhouettes' vertices and the dense gamma do (:func:`pipeline.objects.object_from_gamma`),
+    and the views' :class:`pipeline.dense.ObjectGamma` (None when not measured).
 
     A silhouette too hollow for the corners (:func:`pipeline.objects.is_solid_silhouette`)
     is tried too, filled to its hull: the gamma model's own checks say whether its hull
@@ -135,12 +141,12 @@ def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple],
     done = {k for k, _ in modelled}
     missing = [k for k in range(len(feet)) if layer_of[k] is None and k not in done]
     if not missing or not config.detect.dense.enabled:
-        return []
+        return [], None
     with timer.stage("gamma"):
         maps = object_gamma_maps(img_a, img_b, H0, e_b, _all_matches(det), config.detect.dense)
         if isinstance(maps, Failed):
             det.warnings.append(f"objects from the dense gamma: {maps.reason}")
-            return []
+            return [], None
         out = []
         for k in missing:
             o = _object_from_gamma(k, feet[k], maps, pairs[k], H0, base, config, det)
@@ -148,7 +154,43 @@ def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple],
                 out.append((k, o))
             else:
                 det.warnings.append(f"object object{k}: from the dense gamma, {o.reason}; left to the dense sheet")
-        return out
+        return out, maps
+
+
+def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, config: Config,
+                           det: Detection) -> list[SceneObject]:
+    """Objects found by the dense parallax alone, where the colour step's could not be modelled.
+
+    The off-plane regions of both views (:func:`pipeline.objects.parallax_components`, less
+    the modelled objects and the confirmed planes) are paired under the plane's homography
+    and each pair modelled from its gamma (:func:`pipeline.objects.object_from_gamma`). An
+    unmodelled colour object that such an object covers (half of the latter's pixels in
+    it, in both views) is its colour region: it is counted as modelled, so that its floor
+    receives the shadow. ``det.parallax_objects`` gets each object's silhouettes."""
+    modelled_px = tuple(np.isin(det.labels[v], det.modelled[v]) & (det.labels[v] > 0) for v in (0, 1))
+    min_area = config.detect.regions.min_object_fraction * det.labels[0].size
+    comps = tuple(parallax_components(maps.gmaps[v], modelled_px[v] | (det.confirmed_labels[v] >= 0), min_area,
+                                      config.detect.dense.min_parallax_px) for v in (0, 1))
+    found, replaced = [], ([], [])
+    for ia, ib in pair_objects(*comps, H0):
+        k = len(det.objects)
+        det.objects.append({"id": f"object{k}", "found_by": "parallax"})
+        # the feet have too little parallax to be found by it: recut by colour, as the colour objects' are
+        masks, polys = recut_and_fit(*images, (fill_convex(comps[0] == ia), fill_convex(comps[1] == ib)), config)
+        o = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
+        if isinstance(o, Failed):
+            det.warnings.append(f"object object{k} (found by the parallax): from the dense gamma, {o.reason}; left to "
+                                "the dense sheet")
+            continue
+        found.append(o)
+        det.parallax_objects = tuple(det.parallax_objects[v] + (masks[v],) for v in (0, 1))
+        for v in (0, 1):
+            lab = det.labels[v][masks[v]]
+            ids, counts = np.unique(lab[lab > 0], return_counts=True)
+            replaced[v].extend(int(i) for i, c in zip(ids, counts) if c >= 0.5 * masks[v].sum())
+    det.modelled = tuple(tuple(sorted(set(det.modelled[v]) | set(replaced[v]))) for v in (0, 1))
+    det.counts["parallax_objects"] = len(found)
+    return found
 
 
 def _object_from_gamma(k: int, feet: tuple, maps, labels: tuple, H0: np.ndarray, base: int, config: Config,

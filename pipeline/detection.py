@@ -43,6 +43,7 @@ class Detection:
     layers: list = field(default_factory=list)         # homographies that fit an object, not a plane
     modelled: tuple = ((), ())                         # object labels (A, B) that the shadow core models
     polyhedra: tuple = ((), ())                        # those of them modelled as polyhedra, from corners or gamma (A, B)
+    parallax_objects: tuple = ((), ())                 # silhouettes (A, B) of the objects found by the parallax
     objects: list = field(default_factory=list)        # per object dicts with polygons
     undecided: tuple | None = None                     # neither confirmed, unexplained nor object (A, B)
     squares: tuple = (np.zeros((0, 4, 2)), np.zeros((0, 4, 2)))  # marker corners per view (A, B)

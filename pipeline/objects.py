@@ -36,7 +36,7 @@ from detectors.faces import (
     merge_corners,
     pairings_for_epipole,
 )
-from detectors.parallax import GammaMap, gamma_at_points, gamma_faces
+from detectors.parallax import FACE_MIN_SAMPLES, OUTLINE_MARGIN_PX, GammaMap, gamma_at_points, gamma_faces
 from detectors.parallel import per_view
 from detectors.regions import PlaneEvidence, object_masks, plane_around, recut_outline
 from detectors.registry import detect_and_match
@@ -56,7 +56,7 @@ __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette"
            "parallax_epipole", "marker_pose_epipole",
            "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
            "recut_and_fit", "silhouette_polygon", "object_from_gamma", "vertices_from_gamma", "model_outline_check",
-           "on_the_plane", "completed_silhouette"]
+           "on_the_plane", "completed_silhouette", "parallax_components", "gamma_above_model"]
 
 
 def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: Detection,
@@ -823,11 +823,52 @@ def completed_silhouette(mask: np.ndarray, gmap: GammaMap, min_parallax_px: floa
     return fill_convex(mask | np.isin(labels, touching))
 
 
+def parallax_components(gmap: GammaMap, exclude: np.ndarray, min_area: float, min_parallax_px: float) -> np.ndarray:
+    """(H, W) int32 labels (0: none, 1..K) of the regions the dense parallax stands confidently
+    off the plane (``GammaMap.off_plane``), less ``exclude``, opened by 3 x 3 and closed by
+    5 x 5 (a row the matcher lost), of at least ``min_area`` pixels."""
+    off = (gmap.off_plane(min_parallax_px) & ~exclude).astype(np.uint8)
+    off = cv2.morphologyEx(off, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    off = cv2.morphologyEx(off, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) & (~exclude).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(off, connectivity=8)
+    keep = np.zeros(n, np.int32)
+    big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_area]
+    keep[big] = np.arange(1, len(big) + 1)
+    return keep[labels]
+
+
 def on_the_plane(gmap: GammaMap, min_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
     """(H, W) bool: pixels the dense parallax confidently puts on the plane (less than
     ``min_parallax_px`` of it)."""
     with np.errstate(invalid="ignore"):
         return (gmap.confidence >= min_confidence) & (np.abs(gmap.parallax_px) < min_parallax_px)
+
+
+# The measured surface of a convex model stays below its highest vertex in gamma: this much
+# above it (a robust top of the samples, GAMMA_TOP_PERCENTILE) says that the outline hides
+# something higher inside it.
+MAX_ABOVE_MODEL = 0.1
+GAMMA_TOP_PERCENTILE = 98
+
+
+def gamma_above_model(gmap: GammaMap, mask: np.ndarray, top: float, min_confidence: float = 0.5) -> float:
+    """How far the measured surface inside ``mask`` rises above ``top`` (the model's highest
+    vertex gamma, the map's frame), as a part of ``top``; 0 when it does not, or when
+    nothing is measured.
+
+    In the frame of a plane's parallax, a solid's points map to ``(x, y, gamma)`` by a
+    projective map of space that keeps convex sets convex for points in front of the
+    camera, and gamma along a segment is a weighted mean of its ends': no point of a
+    convex model stands higher in gamma than its highest vertex. A box on a slab, whose
+    outline is the slab's, does.
+    """
+    k = 2 * OUTLINE_MARGIN_PX + 1
+    inner = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    with np.errstate(invalid="ignore"):
+        sure = inner & (gmap.confidence >= min_confidence) & np.isfinite(gmap.gamma)
+    if sure.sum() < FACE_MIN_SAMPLES or not top > 0:
+        return 0.0
+    return max(0.0, float(np.percentile(gmap.gamma[sure], GAMMA_TOP_PERCENTILE)) / top - 1.0)
 
 
 def model_outline_check(points: np.ndarray, mask: np.ndarray, plane: np.ndarray) -> tuple[float, float]:
@@ -895,6 +936,13 @@ def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: 
                       f"{checks[0][0]:.0%} / {checks[1][0]:.0%} of its silhouette and lies {checks[0][1]:.0%} / "
                       f"{checks[1][1]:.0%} on the plane in A / B (needs {MIN_MODEL_COVER:.0%} and at most "
                       f"{MAX_MODEL_ON_PLANE:.0%})")
+    above = [gamma_above_model(g, r, top) for g, r, top in
+             zip(gmaps, regions, (relative_affine_structure(H_ab, epipoles[1], x_a, x_b).max(),
+                                  relative_affine_structure(np.linalg.inv(H_ab), epipoles[0], x_b, x_a).max()))]
+    record["gamma_model"]["above_model"] = [round(float(a), 3) for a in above]
+    if max(above) > MAX_ABOVE_MODEL:
+        return Failed(f"its surface stands {above[0]:.0%} / {above[1]:.0%} above its highest vertex in A / B (at most "
+                      f"{MAX_ABOVE_MODEL:.0%}): it is not one convex solid (an object on top of another?)")
     record.update(model="gamma", vertices=len(x_a), base=n_base, off_plane=n_off,
                   _x_a=x_a, _x_b=x_b, _base=is_base)
     return SceneObject(name, 0, tuple(f"v{i}" for i in range(len(x_a))), x_a, x_b, is_base)

@@ -240,3 +240,37 @@ def test_a_silhouette_is_completed_by_the_off_plane_pixels_that_touch_it():
     alone = np.zeros((h, w), bool)
     alone[100:110, 10:20] = True        # touches nothing off the plane
     np.testing.assert_array_equal(completed_silhouette(alone, gmap, 1.5, wall), alone)
+
+
+def test_a_box_on_a_slab_is_not_one_convex_solid_by_its_gamma():
+    """The slab's outline hides the box on it; the measured surface stands above the slab's
+    highest corner by far more than a convex solid's may (measured 0.74), a lone box not at all."""
+    from pipeline.objects import gamma_above_model
+
+    for kind, lo, hi in (("slab", 0.3, np.inf), ("box", -np.inf, 0.05)):
+        scene, H, maps, masks, _ = _true_vertex_pairs(kind)
+        big = scene.objects[0] if kind == "box" else max(scene.objects, key=lambda o: np.ptp(o.vertices[:, 0]))
+        x_a, x_b = (scene.cameras[v].project(big.vertices) for v in (0, 1))
+        top = relative_affine_structure(H, maps.epipoles[1], x_a, x_b).max()
+        above = gamma_above_model(maps.gmaps[0], masks[0], top)
+        assert lo < above < hi, (kind, above)
+
+
+def test_textured_objects_found_by_their_parallax_are_polyhedra(tmp_path):
+    """textured_objects: the printed box's colour regions are pieces that pair wrongly; its
+    off-plane region of the dense parallax, recut at the feet, is modelled from its gamma and
+    the scene reaches 0.969 / 0.956 any-shadow IoU, MAE 0.030 / 0.043 (0.733 / 0.762 and
+    0.226 / 0.212 as a sheet)."""
+    from pipeline.api import run_and_save
+    from pipeline.config import resolve
+    from pipeline.evaluate import evaluate_run
+    from pipeline.scenes import load_scene
+
+    sc = load_scene("textured_objects")
+    result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
+    det = result.report["detection"]
+    assert det["counts"]["parallax_objects"] >= 1
+    assert any(o.get("found_by") == "parallax" and o.get("model") == "gamma" for o in det["objects"])
+    views = evaluate_run(tmp_path / "out", sc)["views"]
+    for v in "ab":
+        assert views[v]["iou_shadow"] > 0.92 and views[v]["mae_shadow"] < 0.06
