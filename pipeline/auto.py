@@ -93,9 +93,11 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                                                            det, base, layer_of[k], feet[k][1]))]
     from_gamma, maps = _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, pairs, H0, e_b, base, config, det,
                                            timer)
-    modelled = sorted(modelled + from_gamma, key=lambda ko: ko[0])
+    by_gamma = {k for k, _ in from_gamma}
+    modelled = sorted([ko for ko in modelled if ko[0] not in by_gamma] + from_gamma, key=lambda ko: ko[0])
     det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
-    det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None) for v in range(2))
+    det.polyhedra = tuple(tuple(pairs[k][v] for k, _ in modelled if layer_of[k] is None or k in by_gamma)
+                          for v in range(2))
     objects = [o for _, o in modelled]
     if maps is not None and len(modelled) < len(pairs):
         with timer.stage("gamma"):
@@ -135,11 +137,15 @@ def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple],
 
     A silhouette too hollow for the corners (:func:`pipeline.objects.is_solid_silhouette`)
     is tried too, filled to its hull: the gamma model's own checks say whether its hull
-    is the object or took floor with it."""
+    is the object or took floor with it. So is a layer object whose outline sheet touches
+    the plane nowhere (no base point: it would float), which the gamma model replaces
+    where it succeeds."""
     from .dense import object_gamma_maps
 
-    done = {k for k, _ in modelled}
-    missing = [k for k in range(len(feet)) if layer_of[k] is None and k not in done]
+    done = dict(modelled)
+    missing = [k for k in range(len(feet))
+               if (k not in done and layer_of[k] is None)
+               or (layer_of[k] is not None and (k not in done or not done[k].base.any()))]
     if not missing or not config.detect.dense.enabled:
         return [], None
     with timer.stage("gamma"):
@@ -165,8 +171,9 @@ def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, confi
     the modelled objects and the confirmed planes) are paired under the plane's homography
     and each pair modelled from its gamma (:func:`pipeline.objects.object_from_gamma`). An
     unmodelled colour object that such an object covers (half of the latter's pixels in
-    it, in both views) is its colour region: it is counted as modelled, so that its floor
-    receives the shadow. ``det.parallax_objects`` gets each object's silhouettes."""
+    it, or it half inside the former) is its colour region: it is counted as modelled, so
+    that its floor receives the shadow. ``det.parallax_objects`` gets each object's
+    silhouettes."""
     modelled_px = tuple(np.isin(det.labels[v], det.modelled[v]) & (det.labels[v] > 0) for v in (0, 1))
     min_area = config.detect.regions.min_object_fraction * det.labels[0].size
     comps = tuple(parallax_components(maps.gmaps[v], modelled_px[v] | (det.confirmed_labels[v] >= 0), min_area,
@@ -187,7 +194,8 @@ def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, confi
         for v in (0, 1):
             lab = det.labels[v][masks[v]]
             ids, counts = np.unique(lab[lab > 0], return_counts=True)
-            replaced[v].extend(int(i) for i, c in zip(ids, counts) if c >= 0.5 * masks[v].sum())
+            area = np.bincount(det.labels[v].ravel())
+            replaced[v].extend(int(i) for i, c in zip(ids, counts) if c >= 0.5 * min(masks[v].sum(), area[i]))
     det.modelled = tuple(tuple(sorted(set(det.modelled[v]) | set(replaced[v]))) for v in (0, 1))
     det.counts["parallax_objects"] = len(found)
     return found
