@@ -102,6 +102,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     if maps is not None and len(modelled) < len(pairs):
         with timer.stage("gamma"):
             objects += _objects_from_parallax((img_a, img_b), maps, H0, base, config, det)
+    _name_models(det, dict(modelled), layer_of, by_gamma, config.detect.dense.enabled)
     order = plane_order(base, len(planes))
     with timer.stage("platforms"):
         tops = find_platforms(img_a, img_b, planes, e_b, objects, base, det)
@@ -117,6 +118,21 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
                              *top_regions.get(k, (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
+
+
+def _name_models(det: Detection, modelled: dict, layer_of: list, by_gamma: set, dense: bool) -> None:
+    """Each colour object's record says which model it got (``model``): ``corners``, ``layer``
+    or ``gamma`` (a polyhedron from its silhouettes and dense gamma), else ``sheet`` (the
+    dense step shades it) or ``none``; the warnings say why the others failed."""
+    for k, record in enumerate(det.objects[:len(layer_of)]):
+        if k in by_gamma:
+            record["model"] = "gamma"
+        elif k in modelled:
+            record["model"] = "layer" if layer_of[k] is not None else "corners"
+        else:
+            record["model"] = "sheet" if dense else "none"
+    for record in det.objects[len(layer_of):]:
+        record.setdefault("model", "sheet" if dense else "none")
 
 
 def _all_matches(det: Detection) -> tuple[np.ndarray, np.ndarray]:

@@ -117,6 +117,7 @@ def test_polyhedra_alone_need_no_sheet(tmp_path):
     result = run_and_save(sc.image_a_path, sc.image_b_path, tmp_path / "out", config=resolve())
     assert result.report["detection"]["dense"] == {"used": False,
                                                    "why": "every object found is a polyhedron (from its corners or its gamma)"}
+    assert [o["model"] for o in result.report["detection"]["objects"]] == ["corners"]
 
 
 def _textured_run(kind: str):
