@@ -846,8 +846,9 @@ def on_the_plane(gmap: GammaMap, min_parallax_px: float, min_confidence: float =
 
 # The measured surface of a convex model stays below its highest vertex in gamma: this much
 # above it (a robust top of the samples, GAMMA_TOP_PERCENTILE) says that the outline hides
-# something higher inside it.
-MAX_ABOVE_MODEL = 0.1
+# something higher inside it. Measured: 0-0.10 on boxes whose model lacks a top corner or
+# has it a little low, 0.68-0.74 for a box on a slab (textured ray-cast scenes).
+MAX_ABOVE_MODEL = 0.25
 GAMMA_TOP_PERCENTILE = 98
 
 
