@@ -104,10 +104,12 @@ FACE_RESIDUAL_PX = 1.0
 # A face holds at least this many samples, and this part of the object's.
 FACE_MIN_SAMPLES = 30
 FACE_MIN_FRACTION = 0.04
-MAX_FACES = 8
+MAX_FACES = 6
 # A point's face is the one whose samples come nearest it, measured to its this-many-th
 # nearest sample (a stray inlier of a plane is not its face).
 FACE_NEAREST_RANK = 5
+# RANSAC draws its face hypotheses from at most this many of an object's samples.
+RANSAC_SAMPLES = 4000
 
 
 @dataclass(frozen=True)
@@ -121,40 +123,40 @@ class GammaFace:
         return np.c_[points, np.ones(len(points))] @ self.coef
 
 
-class _GammaPlane:
-    """``gamma = a x + b y + c`` by least squares, in the model protocol of
-    ``skimage.measure.ransac`` (data rows ``(x, y, gamma)``, centred by the caller)."""
-
-    def __init__(self, coef: np.ndarray | None = None):
-        self.coef = coef
-
-    def __bool__(self) -> bool:
-        return self.coef is not None
-
-    @classmethod
-    def from_estimate(cls, data: np.ndarray) -> _GammaPlane:
-        X = np.c_[data[:, :2], np.ones(len(data))]
-        if np.linalg.matrix_rank(X) < 3:
-            return cls(None)
-        coef = np.linalg.lstsq(X, data[:, 2], rcond=None)[0]
-        return cls(coef if np.all(np.isfinite(coef)) else None)
-
-    def residuals(self, data: np.ndarray) -> np.ndarray:
-        return np.abs(data[:, :2] @ self.coef[:2] + self.coef[2] - data[:, 2])
+def _plane_fit(data: np.ndarray) -> np.ndarray | None:
+    """``(a, b, c)`` of ``gamma = a x + b y + c`` by least squares on rows ``(x, y, gamma)``; None
+    when the points are collinear."""
+    coef, _, rank, _ = np.linalg.lstsq(np.c_[data[:, :2], np.ones(len(data))], data[:, 2], rcond=None)
+    return coef if rank == 3 and np.all(np.isfinite(coef)) else None
 
 
-def gamma_faces(gmap: GammaMap, mask: np.ndarray, min_confidence: float = 0.5, seed: int = 0) -> list[GammaFace]:
+def _ransac_plane(data: np.ndarray, threshold: float) -> np.ndarray | None:
+    """The affine ``gamma(x, y)`` most samples agree with, within ``threshold``.
+
+    OpenCV's RANSAC for 2D affine maps (``cv2.estimateAffine2D``, minimal samples of
+    three) does it: the map ``(x, y) -> (gamma / threshold, y)`` is affine, its second row
+    is exact for every sample, so its reprojection error is the gamma residual in units
+    of the threshold. Returns the samples' inlier mask, or None.
+    """
+    src = np.ascontiguousarray(data[:, :2])
+    dst = np.ascontiguousarray(np.c_[data[:, 2] / threshold, data[:, 1]])
+    M, inliers = cv2.estimateAffine2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=1.0, maxIters=2000,
+                                      confidence=0.999, refineIters=0)
+    if M is None or inliers is None:
+        return None
+    return inliers.ravel() > 0
+
+
+def gamma_faces(gmap: GammaMap, mask: np.ndarray, min_confidence: float = 0.5) -> list[GammaFace]:
     """The planar pieces of the gamma map over an object's silhouette ``mask``, largest first.
 
     On any plane in space gamma is an affine function of the pixel (docs/geometry.md
     §6b: ``gamma = v . (x, y, 1)``), so each flat face a view sees is one affine piece.
-    They are found one after the other by RANSAC (``skimage.measure.ransac``) on the
-    confident samples of the mask, eroded by :data:`OUTLINE_MARGIN_PX`; a sample is on a
-    face within :data:`FACE_RESIDUAL_PX` of parallax (converted to gamma by the samples'
-    own ratio of gamma to parallax).
+    They are found one after the other by RANSAC (:func:`_ransac_plane`) on the confident
+    samples of the mask, eroded by :data:`OUTLINE_MARGIN_PX`; a sample is on a face within
+    :data:`FACE_RESIDUAL_PX` of parallax (converted to gamma by the samples' own ratio of
+    gamma to parallax), and each face is refitted by least squares on its samples.
     """
-    from skimage.measure import ransac
-
     k = 2 * OUTLINE_MARGIN_PX + 1
     inner = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
     with np.errstate(invalid="ignore"):
@@ -167,13 +169,22 @@ def gamma_faces(gmap: GammaMap, mask: np.ndarray, min_confidence: float = 0.5, s
     centre = np.array([xs.mean(), ys.mean()])
     data = np.c_[xs - centre[0], ys - centre[1], gmap.gamma[ys, xs].astype(np.float64)]
     need = max(FACE_MIN_SAMPLES, int(FACE_MIN_FRACTION * len(data)))
-    rng = np.random.default_rng(seed)
     faces = []
+    rng = np.random.default_rng(0)
     while len(data) >= need and len(faces) < MAX_FACES:
-        model, inliers = ransac(data, _GammaPlane, min_samples=3, residual_threshold=threshold, max_trials=200, rng=rng)
-        if not model or inliers is None or inliers.sum() < need:
+        # hypotheses from a subsample (a face needs few samples to be told from another);
+        # the face is then every sample its refitted plane explains
+        sub = data[rng.choice(len(data), RANSAC_SAMPLES, replace=False)] if len(data) > RANSAC_SAMPLES else data
+        inliers = _ransac_plane(sub, threshold)
+        if inliers is None or inliers.sum() < need * len(sub) / len(data):
             break
-        a, b, c = model.coef
+        coef = _plane_fit(sub[inliers])
+        if coef is None:
+            break
+        inliers = np.abs(data[:, :2] @ coef[:2] + coef[2] - data[:, 2]) < threshold
+        if inliers.sum() < need:
+            break
+        a, b, c = coef
         faces.append(GammaFace(np.array([a, b, c - a * centre[0] - b * centre[1]]), data[inliers, :2] + centre))
         data = data[~inliers]
     return faces

@@ -44,6 +44,7 @@ from .objects import (
     parallax_epipole,
     recut_and_fit,
     silhouette_polygon,
+    with_overlapping_regions,
 )
 from .planes import find_planes, matched_exposure
 from .platforms import find_platforms, platform_object
@@ -198,9 +199,16 @@ def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, confi
     for ia, ib in pair_objects(*comps, H0):
         k = len(det.objects)
         det.objects.append({"id": f"object{k}", "found_by": "parallax"})
-        # the feet have too little parallax to be found by it: recut by colour, as the colour objects' are
-        masks, polys = recut_and_fit(*images, (fill_convex(comps[0] == ia), fill_convex(comps[1] == ib)), config)
-        o = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
+        alone = (comps[0] == ia, comps[1] == ib)
+        first, masks = _parallax_object(k, images, alone, maps, H0, base, config, det)
+        o = first
+        if isinstance(first, Failed):
+            # a plain band of the object (its foot, a dark print) has no parallax: its colour regions fill it in
+            joined = tuple(with_overlapping_regions(alone[v], det.labels[v], modelled_px[v]) for v in (0, 1))
+            if any((j & ~a).any() for j, a in zip(joined, alone)):
+                o, masks = _parallax_object(k, images, joined, maps, H0, base, config, det)
+                if isinstance(o, Failed):
+                    o = Failed(f"{first.reason}; with its colour regions, {o.reason}")
         if isinstance(o, Failed):
             det.warnings.append(f"object object{k} (found by the parallax): from the dense gamma, {o.reason}; left to "
                                 "the dense sheet")
@@ -215,6 +223,22 @@ def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, confi
     det.modelled = tuple(tuple(sorted(set(det.modelled[v]) | set(replaced[v]))) for v in (0, 1))
     det.counts["parallax_objects"] = len(found)
     return found
+
+
+def _parallax_object(k: int, images: tuple, regions: tuple, maps, H0: np.ndarray, base: int, config: Config,
+                     det: Detection) -> tuple[SceneObject | Failed, tuple]:
+    """A polyhedron from gamma for an object the parallax found (its regions per view), its
+    outline recut at the feet by colour (they have too little parallax to be found by it).
+    It must touch the plane: an object found standing off it with no base point is a
+    part of one (its top, above a band the matcher could not see). Returns it (or why
+    not) and the recut silhouettes."""
+    masks, polys = recut_and_fit(*images, (fill_convex(regions[0]), fill_convex(regions[1])), config)
+    o = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
+    if not isinstance(o, Failed) and not o.base.any():
+        for key in ("model", "vertices", "base", "off_plane", "_x_a", "_x_b", "_base"):
+            det.objects[k].pop(key, None)
+        return Failed("no base point: it does not reach the plane"), masks
+    return o, masks
 
 
 def _object_from_gamma(k: int, feet: tuple, maps, labels: tuple, H0: np.ndarray, base: int, config: Config,

@@ -56,7 +56,8 @@ __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette"
            "parallax_epipole", "marker_pose_epipole",
            "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
            "recut_and_fit", "silhouette_polygon", "object_from_gamma", "vertices_from_gamma", "model_outline_check",
-           "on_the_plane", "completed_silhouette", "parallax_components", "gamma_above_model"]
+           "on_the_plane", "completed_silhouette", "parallax_components", "gamma_above_model",
+           "with_overlapping_regions"]
 
 
 def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: Detection,
@@ -837,6 +838,18 @@ def parallax_components(gmap: GammaMap, exclude: np.ndarray, min_area: float, mi
     return keep[labels]
 
 
+def with_overlapping_regions(mask: np.ndarray, labels: np.ndarray, exclude: np.ndarray,
+                             min_inside: float = 0.5) -> np.ndarray:
+    """``mask`` with the colour regions (``labels`` > 0, not in ``exclude``) that lie at least
+    ``min_inside`` inside its convex hull, filled to the hull of both."""
+    hull = fill_convex(mask)
+    inside = labels[hull & ~exclude]
+    ids, counts = np.unique(inside[inside > 0], return_counts=True)
+    area = np.bincount(labels.ravel(), minlength=int(labels.max()) + 1)
+    take = [int(i) for i, c in zip(ids, counts) if c >= min_inside * area[i]]
+    return fill_convex(mask | np.isin(labels, take)) if take else mask
+
+
 def on_the_plane(gmap: GammaMap, min_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
     """(H, W) bool: pixels the dense parallax confidently puts on the plane (less than
     ``min_parallax_px`` of it)."""
@@ -897,9 +910,9 @@ def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: 
     its silhouette is or where the photos explain no plane and no object was found: a
     face one view sees almost edge on is not matched, and its photo cannot tell it from
     floor the other view does not see),
-    its base points :func:`silhouette_base_points`' (a vertex of the former with less
-    parallax than ``detect.base_px`` is dropped: the base points are the better estimate
-    there). The model is used only if, in both views, its hull covers
+    its base points :func:`silhouette_base_points`' and those of the former with less
+    parallax than ``detect.base_px`` (moved onto the plane, where the silhouettes' base
+    points are not near them). The model is used only if, in both views, its hull covers
     :data:`MIN_MODEL_COVER` of the silhouette and lies on at most
     :data:`MAX_MODEL_ON_PLANE` confirmed plane (:func:`model_outline_check`); else the
     object is left to the dense sheet: the result is Failed, with the reason.
@@ -916,9 +929,12 @@ def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: 
     allowed = tuple(r | ((c < 0) & ~u & (lab == 0)) for r, c, u, lab in zip(regions, confirmed, undecided, labels))
     xa, xb, how = vertices_from_gamma((polys[0].vertices, polys[1].vertices), regions, gmaps, H_ab, epipoles, allowed)
     with np.errstate(invalid="ignore"):
-        off = ((parallax_px(H_ab, xa, xb) >= config.detect.base_px)
-               & (relative_affine_structure(H_ab, epipoles[1], xa, xb) > 0)) if len(xa) else np.zeros(0, bool)
+        par = parallax_px(H_ab, xa, xb) if len(xa) else np.zeros(0)
+        off = (par >= config.detect.base_px) & (relative_affine_structure(H_ab, epipoles[1], xa, xb) > 0)
+        low = np.abs(par) < config.detect.base_px
     ba, bb, _ = silhouette_base_points(*regions, H_ab, config, det.confirmed_labels, base, polys)
+    # a vertex on the plane by its gamma is a base point too, after the silhouettes' own
+    ba, bb = np.vstack([ba, xa[low]]), np.vstack([bb, transfer(H_ab, xa[low])])
     xa, xb, how = xa[off], xb[off], how[off]
     keep = _distinct(np.vstack([xa, ba]), 3.0)
     x_a, x_b = np.vstack([xa, ba])[keep], np.vstack([xb, bb])[keep]

@@ -365,7 +365,7 @@ def test_a_floor_blob_from_blurred_photos_is_not_modelled(tmp_path):
     assert any("convex hull" in w and "not modelled from its corners" in w for w in result.report["warnings"])
     # nor from its gamma: the blurred floor has no parallax
     blob, box = result.report["detection"]["objects"]
-    assert "model" not in blob and blob["gamma_model"]["on_both_outlines"] == 0
+    assert blob["model"] == "sheet" and blob["gamma_model"]["on_both_outlines"] == 0
     views = evaluate_run(tmp_path / "out", sc)["views"]
     assert min(views[v]["iou_shadow"] for v in "ab") > 0.75
     with pytest.raises(AutoFailure, match="1 too hollow to be a solid"):
