@@ -275,3 +275,24 @@ def test_textured_objects_found_by_their_parallax_are_polyhedra(tmp_path):
     views = evaluate_run(tmp_path / "out", sc)["views"]
     for v in "ab":
         assert views[v]["iou_shadow"] > 0.92 and views[v]["mae_shadow"] < 0.06
+
+
+def test_colour_regions_inside_a_parallax_region_fill_its_plain_band():
+    """The parallax found a box's top; the colour step found its plain foot band (inside the
+    hull of both) and a floor blob reaching far outside: only the band is taken."""
+    from pipeline.objects import with_overlapping_regions
+
+    top = np.zeros((100, 100), bool)
+    top[20:60, 30:70] = True
+    labels = np.zeros((100, 100), np.int32)
+    labels[58:70, 32:68] = 1          # the foot band, mostly below the top's hull
+    labels[0:100, 0:10] = 2           # a floor blob
+    none = np.zeros((100, 100), bool)
+    joined = with_overlapping_regions(top, labels, none)
+    np.testing.assert_array_equal(joined, top)          # the band lies mostly outside the top's hull
+    band_in = labels.copy()
+    band_in[58:70, 32:68] = 0
+    band_in[50:62, 32:68] = 1         # now mostly inside it
+    grown = with_overlapping_regions(top, band_in, none)
+    assert grown[61, 50] and not grown[:, :10].any()
+    assert not with_overlapping_regions(top, band_in, band_in == 1)[61, 50]   # excluded regions are not taken
