@@ -180,13 +180,19 @@ def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple],
         return out, maps
 
 
+# The largest off-plane regions of the parallax tried as objects (each costs a recut and
+# a gamma model, about 0.2-0.4 s at 1024 px).
+MAX_PARALLAX_OBJECTS = 6
+
+
 def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, config: Config,
                            det: Detection) -> list[SceneObject]:
     """Objects found by the dense parallax alone, where the colour step's could not be modelled.
 
     The off-plane regions of both views (:func:`pipeline.objects.parallax_components`, less
-    the modelled objects and the confirmed planes) are paired under the plane's homography
-    and each pair modelled from its gamma (:func:`pipeline.objects.object_from_gamma`). An
+    the modelled objects and the confirmed planes) are paired under the plane's homography,
+    and each pair (the :data:`MAX_PARALLAX_OBJECTS` largest) is modelled from its gamma
+    (:func:`_parallax_object`), alone or with the colour regions inside its hull. An
     unmodelled colour object that such an object covers (half of the latter's pixels in
     it, or it half inside the former) is its colour region: it is counted as modelled, so
     that its floor receives the shadow. ``det.parallax_objects`` gets each object's
@@ -196,7 +202,9 @@ def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, confi
     comps = tuple(parallax_components(maps.gmaps[v], modelled_px[v] | (det.confirmed_labels[v] >= 0), min_area,
                                       config.detect.dense.min_parallax_px) for v in (0, 1))
     found, replaced = [], ([], [])
-    for ia, ib in pair_objects(*comps, H0):
+    pairs = pair_objects(*comps, H0)
+    area = np.bincount(comps[0].ravel())
+    for ia, ib in sorted(pairs, key=lambda p: -area[p[0]])[:MAX_PARALLAX_OBJECTS]:
         k = len(det.objects)
         det.objects.append({"id": f"object{k}", "found_by": "parallax"})
         alone = (comps[0] == ia, comps[1] == ib)
