@@ -296,3 +296,12 @@ def test_colour_regions_inside_a_parallax_region_fill_its_plain_band():
     grown = with_overlapping_regions(top, band_in, none)
     assert grown[61, 50] and not grown[:, :10].any()
     assert not with_overlapping_regions(top, band_in, band_in == 1)[61, 50]   # excluded regions are not taken
+
+
+def test_the_textured_raycast_bench_scores_a_run_against_the_analytic_truth():
+    from tests.conftest import script_module
+
+    bench = script_module("bench/textured_raycast.py")
+    row = bench.score("rectified")   # an epipole at infinity: parallel epipolar lines
+    assert "failed" not in row and "gamma" in row["models"]
+    assert min(row["iou_a"], row["iou_b"]) > 0.85 and max(row["mae_a"], row["mae_b"]) < 0.2
