@@ -43,7 +43,7 @@ from shadow.sheet import EpipolarGrid, epipolar_grid, with_parallax_columns
 from .options import DenseParallaxOptions
 
 __all__ = ["DenseParallaxOptions", "GammaMap", "gamma_map",
-           "gamma_from_positions", "orient_epipole", "GammaFace", "gamma_faces", "gamma_at_points"]
+           "gamma_from_positions", "orient_epipole", "GammaFace", "gamma_faces", "gamma_at_points", "inner_samples"]
 
 
 @dataclass(frozen=True)
@@ -147,6 +147,14 @@ def _ransac_plane(data: np.ndarray, threshold: float) -> np.ndarray | None:
     return inliers.ravel() > 0
 
 
+def inner_samples(gmap: GammaMap, mask: np.ndarray, min_confidence: float = 0.5) -> np.ndarray:
+    """(H, W) bool: the confident gamma samples of ``mask`` eroded by :data:`OUTLINE_MARGIN_PX`."""
+    k = 2 * OUTLINE_MARGIN_PX + 1
+    inner = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    with np.errstate(invalid="ignore"):
+        return inner & (gmap.confidence >= min_confidence) & np.isfinite(gmap.gamma)
+
+
 def gamma_faces(gmap: GammaMap, mask: np.ndarray, min_confidence: float = 0.5) -> list[GammaFace]:
     """The planar pieces of the gamma map over an object's silhouette ``mask``, largest first.
 
@@ -157,10 +165,8 @@ def gamma_faces(gmap: GammaMap, mask: np.ndarray, min_confidence: float = 0.5) -
     :data:`FACE_RESIDUAL_PX` of parallax (converted to gamma by the samples' own ratio of
     gamma to parallax), and each face is refitted by least squares on its samples.
     """
-    k = 2 * OUTLINE_MARGIN_PX + 1
-    inner = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    ok = inner_samples(gmap, mask, min_confidence)
     with np.errstate(invalid="ignore"):
-        ok = inner & (gmap.confidence >= min_confidence) & np.isfinite(gmap.gamma)
         big = ok & (np.abs(gmap.parallax_px) >= 2.0)
     if big.sum() < FACE_MIN_SAMPLES:
         return []

@@ -202,9 +202,9 @@ def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, confi
     comps = tuple(parallax_components(maps.gmaps[v], modelled_px[v] | (det.confirmed_labels[v] >= 0), min_area,
                                       config.detect.dense.min_parallax_px) for v in (0, 1))
     found, replaced = [], ([], [])
-    pairs = pair_objects(*comps, H0)
-    area = np.bincount(comps[0].ravel())
-    for ia, ib in sorted(pairs, key=lambda p: -area[p[0]])[:MAX_PARALLAX_OBJECTS]:
+    comp_area = np.bincount(comps[0].ravel())
+    label_area = tuple(np.bincount(det.labels[v].ravel()) for v in (0, 1))
+    for ia, ib in sorted(pair_objects(*comps, H0), key=lambda p: -comp_area[p[0]])[:MAX_PARALLAX_OBJECTS]:
         k = len(det.objects)
         det.objects.append({"id": f"object{k}", "found_by": "parallax"})
         alone = (comps[0] == ia, comps[1] == ib)
@@ -226,8 +226,7 @@ def _objects_from_parallax(images: tuple, maps, H0: np.ndarray, base: int, confi
         for v in (0, 1):
             lab = det.labels[v][masks[v]]
             ids, counts = np.unique(lab[lab > 0], return_counts=True)
-            area = np.bincount(det.labels[v].ravel())
-            replaced[v].extend(int(i) for i, c in zip(ids, counts) if c >= 0.5 * min(masks[v].sum(), area[i]))
+            replaced[v].extend(int(i) for i, c in zip(ids, counts) if c >= 0.5 * min(masks[v].sum(), label_area[v][i]))
     det.modelled = tuple(tuple(sorted(set(det.modelled[v]) | set(replaced[v]))) for v in (0, 1))
     det.counts["parallax_objects"] = len(found)
     return found
@@ -241,12 +240,7 @@ def _parallax_object(k: int, images: tuple, regions: tuple, maps, H0: np.ndarray
     part of one (its top, above a band the matcher could not see). Returns it (or why
     not) and the recut silhouettes."""
     masks, polys = recut_and_fit(*images, (fill_convex(regions[0]), fill_convex(regions[1])), config)
-    o = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
-    if not isinstance(o, Failed) and not o.base.any():
-        for key in ("model", "vertices", "base", "off_plane", "_x_a", "_x_b", "_base"):
-            det.objects[k].pop(key, None)
-        return Failed("no base point: it does not reach the plane"), masks
-    return o, masks
+    return object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base, require_base=True), masks
 
 
 def _object_from_gamma(k: int, feet: tuple, maps, labels: tuple, H0: np.ndarray, base: int, config: Config,

@@ -171,6 +171,19 @@ SHEET_POINTS = 200
 MIN_OBJECT_COVERAGE = 0.3
 
 
+def _oriented_epipole(H_ab: np.ndarray, e_b: np.ndarray,
+                      matches: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | Failed:
+    """``(e_b, x_a, x_b)``: the epipole oriented (:func:`detectors.parallax.orient_epipole`) by
+    the matches that lie on their epipolar lines (mismatches have either sign), and those
+    matches; Failed when none stands off the plane."""
+    on_lines = epipolar_distance_px(e_b, H_ab, *matches) <= ORIENTATION_LINE_PX
+    xa, xb = matches[0][on_lines], matches[1][on_lines]
+    e = orient_epipole(H_ab, e_b, xa, xb)
+    if e is None:
+        return Failed("no match off the plane to orient the epipole by")
+    return e, xa, xb
+
+
 @dataclass(frozen=True)
 class ObjectGamma:
     """Both views' dense parallax at detection, for modelling objects from gamma.
@@ -192,11 +205,10 @@ def object_gamma_maps(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_
     (:func:`detectors.parallax.orient_epipole`); A's epipole is B's through the plane
     (the baseline meets the plane at one point, seen at both epipoles).
     """
-    on_lines = epipolar_distance_px(e_b, H_ab, *matches) <= ORIENTATION_LINE_PX
-    xa, xb = matches[0][on_lines], matches[1][on_lines]
-    e_b = orient_epipole(H_ab, e_b, xa, xb)
-    if e_b is None:
-        return Failed("no match off the plane to orient the epipole by")
+    oriented = _oriented_epipole(H_ab, e_b, matches)
+    if isinstance(oriented, Failed):
+        return oriented
+    e_b, xa, xb = oriented
     H_ba = np.linalg.inv(H_ab)
     e_a = orient_epipole(H_ba, H_ba @ e_b, xb, xa)
     maps = (gamma_map(img_a, img_b, H_ab, e_b, options, (xa, xb)), gamma_map(img_b, img_a, H_ba, e_a, options, (xb, xa)))
@@ -219,10 +231,10 @@ def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np
     the objects found in A, of which the sheet must cover :data:`MIN_OBJECT_COVERAGE`.
     Detection pixels.
     """
-    on_lines = epipolar_distance_px(e_b, H_ab, *matches) <= ORIENTATION_LINE_PX  # mismatches have either sign
-    e = orient_epipole(H_ab, e_b, matches[0][on_lines], matches[1][on_lines])
-    if e is None:
-        return Failed("no match off the plane to orient the epipole by")
+    oriented = _oriented_epipole(H_ab, e_b, matches)
+    if isinstance(oriented, Failed):
+        return oriented
+    e = oriented[0]
     gmap = gamma_map(img_a, img_b, H_ab, e, options, matches)
     if isinstance(gmap, Failed):
         return gmap

@@ -36,7 +36,7 @@ from detectors.faces import (
     merge_corners,
     pairings_for_epipole,
 )
-from detectors.parallax import FACE_MIN_SAMPLES, OUTLINE_MARGIN_PX, GammaMap, gamma_at_points, gamma_faces
+from detectors.parallax import FACE_MIN_SAMPLES, GammaMap, gamma_at_points, gamma_faces, inner_samples
 from detectors.parallel import per_view
 from detectors.regions import PlaneEvidence, object_masks, plane_around, recut_outline
 from detectors.registry import detect_and_match
@@ -471,10 +471,7 @@ def hidden_contacts(poly: np.ndarray, mask: np.ndarray, transferred: np.ndarray,
     """
     if labels is None or not len(poly):
         return np.zeros(len(poly), bool)
-    h, w = other_mask.shape
-    xi, yi = np.rint(transferred[:, 0]).astype(int), np.rint(transferred[:, 1]).astype(int)
-    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    inside[inside] = other_mask[yi[inside], xi[inside]]
+    inside = _at(other_mask, transferred)
     deep = np.asarray(off_outline_px) >= depth_px
     return inside & deep & touches_plane(poly, mask, labels, plane, radius=HIDDEN_TOUCH_RADIUS_PX)
 
@@ -762,8 +759,8 @@ def vertices_from_gamma(polys: tuple, masks: tuple, gmaps: tuple, H_ab: np.ndarr
         with np.errstate(invalid="ignore"):
             d_ab = np.linalg.norm(pred[0][:, None, :] - pb[None], axis=2)  # A's predictions to B's vertices
             d_ba = np.linalg.norm(pred[1][:, None, :] - pa[None], axis=2).T  # B's predictions to A's vertices
-            line = np.array([epipolar_distance_px(epipoles[1], Hs[0], pa, np.repeat(pb[j:j + 1], len(pa), 0))
-                             for j in range(len(pb))]).T
+            line = epipolar_distance_px(epipoles[1], Hs[0], np.repeat(pa, len(pb), 0),
+                                        np.tile(pb, (len(pa), 1))).reshape(len(pa), len(pb))
             agree = (d_ab < tol_a[:, None]) & (d_ba < tol_b[None, :]) & (line < PAIR_LINE_PX)
         cost = np.where(agree, np.nan_to_num(d_ab + d_ba, nan=np.inf), np.inf)
         for flat in np.argsort(cost, axis=None):  # nearest pairs first, each vertex in one pair at most
@@ -876,10 +873,7 @@ def gamma_above_model(gmap: GammaMap, mask: np.ndarray, top: float, min_confiden
     convex model stands higher in gamma than its highest vertex. A box on a slab, whose
     outline is the slab's, does.
     """
-    k = 2 * OUTLINE_MARGIN_PX + 1
-    inner = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
-    with np.errstate(invalid="ignore"):
-        sure = inner & (gmap.confidence >= min_confidence) & np.isfinite(gmap.gamma)
+    sure = inner_samples(gmap, mask, min_confidence)
     if sure.sum() < FACE_MIN_SAMPLES or not top > 0:
         return 0.0
     return max(0.0, float(np.percentile(gmap.gamma[sure], GAMMA_TOP_PERCENTILE)) / top - 1.0)
@@ -901,7 +895,7 @@ def model_outline_check(points: np.ndarray, mask: np.ndarray, plane: np.ndarray)
 
 
 def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: np.ndarray, epipoles: tuple,
-                      config: Config, det: Detection, base: int = 0) -> SceneObject | Failed:
+                      config: Config, det: Detection, base: int = 0, require_base: bool = False) -> SceneObject | Failed:
     """Object ``k`` as a polyhedron from its silhouettes' vertices and the dense gamma, when its
     face corners could not model it (a printed, textured or plain-faced solid whose faces do
     not pair by colour).
@@ -916,6 +910,7 @@ def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: 
     :data:`MIN_MODEL_COVER` of the silhouette and lies on at most
     :data:`MAX_MODEL_ON_PLANE` confirmed plane (:func:`model_outline_check`); else the
     object is left to the dense sheet: the result is Failed, with the reason.
+    ``require_base``: a model with no base point fails too (it does not reach the plane).
     """
     name = f"object{k}"
     record = det.objects[k]
@@ -960,6 +955,8 @@ def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: 
     if max(above) > MAX_ABOVE_MODEL:
         return Failed(f"its surface stands {above[0]:.0%} / {above[1]:.0%} above its highest vertex in A / B (at most "
                       f"{MAX_ABOVE_MODEL:.0%}): it is not one convex solid (an object on top of another?)")
+    if require_base and not n_base:
+        return Failed("no base point: it does not reach the plane")
     record.update(model="gamma", vertices=len(x_a), base=n_base, off_plane=n_off,
                   _x_a=x_a, _x_b=x_b, _base=is_base)
     return SceneObject(name, 0, tuple(f"v{i}" for i in range(len(x_a))), x_a, x_b, is_base)
