@@ -35,6 +35,7 @@ __all__ = [
     "light_points",
     "SCENE_KINDS",
     "CURVED_KINDS",
+    "PLANE_OCCLUDER_KINDS",
     "render_flat",
     "render_textured",
     "view_inputs",
@@ -236,6 +237,8 @@ SCENE_KINDS = ("box", "rectified", "unequal", "wall", "slab", "two_boxes")
 # Scenes with faceted curved objects or several objects; kept out of SCENE_KINDS, which
 # the exact-visibility benchmarks and tests sweep.
 CURVED_KINDS = ("cylinder", "sphere", "clutter")
+# A low free-standing wall, whose shadow falls on the floor that both views see behind it.
+PLANE_OCCLUDER_KINDS = ("partition",)
 
 
 def make_scene(kind: str, seed: int = 0, size: tuple[int, int] = (240, 180)) -> Scene3D:
@@ -262,6 +265,9 @@ def make_scene(kind: str, seed: int = 0, size: tuple[int, int] = (240, 180)) -> 
         top = Plane3D("slab", np.array([0.0, 0.0, 1.0]), slab_top, slab.vertices[4:])
         on_slab = box([0.05, -0.05], [0.2, 0.2, 0.3], yaw, z0=slab_top, ident="cube", plane=1)
         return Scene3D(_cameras(rng, size, f), (_ground(), top), (slab, on_slab))
+    if kind == "partition":
+        wall = _wall_x(-0.75 + rng.uniform(-0.05, 0.05), extent=rng.uniform(0.6, 0.9), height=rng.uniform(0.35, 0.5))
+        return Scene3D(_cameras(rng, size, f, heights=(2.2, 2.6)), (_ground(), wall), (main_box,))
     if kind == "cylinder":
         drum = cylinder(rng.normal(0, 0.05, 2), rng.uniform(0.15, 0.25), rng.uniform(0.3, 0.6))
         return Scene3D(_cameras(rng, size, f), (_ground(),), (drum, _side_box(rng, yaw)))
@@ -271,7 +277,8 @@ def make_scene(kind: str, seed: int = 0, size: tuple[int, int] = (240, 180)) -> 
     if kind == "clutter":
         cameras = _cameras(rng, size, f)
         return Scene3D(cameras, (_ground(),), _clutter(rng, cameras))
-    raise ValueError(f"unknown scene kind '{kind}': expected one of {', '.join(SCENE_KINDS + CURVED_KINDS)}")
+    raise ValueError(f"unknown scene kind '{kind}': expected one of "
+                     f"{', '.join(SCENE_KINDS + CURVED_KINDS + PLANE_OCCLUDER_KINDS)}")
 
 
 def _side_box(rng, yaw: float) -> Object3D:
@@ -409,6 +416,15 @@ def _triangles(scene: Scene3D) -> tuple[np.ndarray, np.ndarray]:
                 tris.append(obj.vertices[[f[0], f[i], f[i + 1]]])
                 owner.append(n)
     return np.array(tris), np.array(owner)
+
+
+def _occluder_triangles(scene: Scene3D) -> np.ndarray:
+    """(T, 3, 3) world triangles of everything opaque: the objects and the planes' polygons (convex, fanned)."""
+    tris = [_triangles(scene)[0].reshape(-1, 3, 3)]
+    for plane in scene.planes:
+        poly = plane.polygon
+        tris.append(np.array([poly[[0, i, i + 1]] for i in range(1, len(poly) - 1)]))
+    return np.concatenate(tris)
 
 
 def _ray_triangles(origins: np.ndarray, dirs: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -553,7 +569,7 @@ def sampled_visibility(scene: Scene3D, k: int, points: np.ndarray, mu_range, sam
     plane = scene.planes[k]
     lights = light_points(scene, mu_range, samples)
     in_front = (lights @ plane.normal - plane.d) > 0
-    tris, _ = _triangles(scene)
+    tris = _occluder_triangles(scene)
     out = np.empty(len(points))
     for start in range(0, len(points), 32):
         chunk = points[start : start + 32]
@@ -568,7 +584,7 @@ def analytic_visibility(scene: Scene3D, k: int, points: np.ndarray, mu_range) ->
     """Exact share of the light [mu0, mu1] reaching each point of plane k, in metric 3D."""
     mu0, mu1 = mu_range
     ca, cb = (c.centre for c in scene.cameras)
-    tris, _ = _triangles(scene)
+    tris = _occluder_triangles(scene)
     lo = np.full((len(points), len(tris)), mu0)
     hi = np.full((len(points), len(tris)), mu0)
     for t, tri in enumerate(tris):

@@ -20,6 +20,7 @@ import numpy as np
 
 from . import cross_ratio
 from .frame import ViewFrame
+from .plane_occluders import PlaneOccluder, plane_occluders
 from .projective import cofactor4, cross2, homogeneous, line_through, right_singular
 from .raster import bbox_pixels, polygon_mask
 from .scene import Correspondences, LiftedObject, ViewGeometry, vertex_planes
@@ -351,6 +352,50 @@ def _reaches(frame: ViewFrame, n_planes: int, objects: list[LiftedObject], mu0: 
     return out
 
 
+def _behind_plane(poly: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """The part of a convex polygon (M, 2) where ``line . (x, y, 1) < 0``: (K, 2), K < 3 for none."""
+    out = []
+    for i, p in enumerate(poly):
+        q = poly[(i + 1) % len(poly)]
+        sp, sq = -(line[:2] @ p + line[2]), -(line[:2] @ q + line[2])
+        if sp >= 0:
+            out.append(p)
+        if (sp >= 0) != (sq >= 0):
+            out.append(p + (q - p) * (sp / (sp - sq)))
+    return np.array(out).reshape(-1, 2)
+
+
+def _plane_reaches(frame: ViewFrame, n_planes: int, occluders: list[PlaneOccluder], first: int,
+                   mu0: float, mu1: float, shape) -> dict:
+    """:func:`_reaches` for the receiving planes as occluders, numbered from ``first``.
+
+    Plane j hides a point of plane k from a light in front of j only when the point lies
+    behind j. In the own view that is a half-plane of pixels, ``(v_k - v_j) . x < 0``
+    (its edge is the image of the planes' meeting line), so each reach is cut to it.
+    """
+    h, w = shape
+    image = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    out = {}
+    for i, occ in enumerate(occluders):
+        j, obj = occ.plane, occ.lifted
+        scale = _gamma_scale([obj])
+        light_in_front = min(frame.plane_vector(j) @ frame.light(mu) for mu in (mu0, mu1)) > 0
+        for k in range(n_planes):
+            if k == j:
+                continue
+            tris = _casting_triangles(frame, k, obj, scale)
+            reach = _shadow_reach(frame, k, obj, mu0, mu1, shape) if len(tris) else None
+            if reach is None:
+                continue
+            window, hull = reach
+            if light_in_front:
+                hull = _behind_plane(image if hull is None else hull, frame.plane_v[k] - frame.plane_v[j])
+                window = bbox_pixels(hull.min(0), hull.max(0), shape) if len(hull) >= 3 else None
+            if window is not None:
+                out[k, first + i] = (tris, window, hull)
+    return out
+
+
 def _union_window(reaches: dict, shape) -> tuple[slice, slice] | None:
     """The smallest window holding every shadow reach."""
     if not reaches:
@@ -536,6 +581,9 @@ def view_visibility(
 ) -> ViewResult:
     """Visibility map of the own view (view A of ``corr``).
 
+    The objects cast shadows, and so does every plane with a region, on the other planes'
+    points behind it (:mod:`shadow.plane_occluders`).
+
     Args:
         geom: the view's geometry from :func:`shadow.scene.solve_view`.
         corr: correspondences with this view as A.
@@ -554,6 +602,9 @@ def view_visibility(
     mus = light_samples(mu0, mu1, lights)
     span = (mu0, mu1) if method == "exact" else (float(mus.min()), float(mus.max()))
     reaches = _reaches(frame, len(corr.planes), objects, *span, shape)
+    occluders = plane_occluders(geom, corr, shape)
+    reaches.update(_plane_reaches(frame, len(corr.planes), occluders, len(objects), *span, shape))
+    casters = objects + [o.lifted for o in occluders]
     window = _union_window(reaches, shape)
     if window is None:  # no object can shadow any plane
         return ViewResult(vis, LabelMap(np.empty((0, 0), np.int16), slice(0, 0), slice(0, 0)), tuple(warnings))
@@ -561,11 +612,14 @@ def view_visibility(
     lm = surface_labels(frame, corr, objects, shape, window)
     for k in range(len(corr.planes)):
         if method == "exact":
-            _exact_plane(frame, k, objects, lm, reaches, mu0, mu1, vis)
+            _exact_plane(frame, k, casters, lm, reaches, mu0, mu1, vis)
         elif method == "sampled":
-            _sampled_plane(frame, k, objects, lm, reaches, mus, vis)
+            _sampled_plane(frame, k, casters, lm, reaches, mus, vis)
         else:
             warnings += _paper_plane(geom, corr, k, objects, lm, reaches, mus, vis)
+            if any(key[0] == k and key[1] >= len(objects) for key in reaches):
+                warnings.append(f"plane '{corr.planes[k].id}': the paper's method leaves out the shadows that other "
+                                "receiving planes cast on it (the exact and sampled methods include them)")
     return ViewResult(vis, lm, tuple(warnings))
 
 
