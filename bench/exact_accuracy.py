@@ -1,7 +1,7 @@
 """Accuracy of the exact visibility against 3D truth on physical synthetic scenes.
 
 For each scene kind (one plane, several planes, epipole finite and at infinity,
-unequal camera heights) and each view: the maximum absolute error per pixel
+unequal camera heights, a low wall that shades the floor behind it) and each view: the maximum absolute error per pixel
 against the analytic 3D truth, away from shadow edges and within 1 px of them
 (reported separately), and the check of that truth against 2048 shadow rays per
 pixel on a sample of penumbra pixels. Exact correspondences, so any error is the
@@ -55,7 +55,7 @@ def main() -> None:
     size = tuple(int(v) for v in args.size.split("x"))
     print(f"{'scene':10s} {'view':4s} {'max err interior':>17s} {'max err edge':>13s} "
           f"{'truth vs 2048 rays':>19s} {'shadow px':>10s}  epipole |w|")
-    for kind in syn.SCENE_KINDS:
+    for kind in syn.SCENE_KINDS + syn.PLANE_OCCLUDER_KINDS:
         for view in (0, 1):
             rows = [evaluate(kind, seed, size, view) for seed in range(args.seeds)]
             print(

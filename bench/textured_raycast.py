@@ -1,6 +1,6 @@
 """The automatic run on textured ray-cast scenes: any-shadow IoU and shadow MAE against the exact truth.
 
-Each scene kind of ``pipeline.synthetic`` (``SCENE_KINDS`` and ``CURVED_KINDS``) is built at
+Each scene kind of ``pipeline.synthetic`` (``SCENE_KINDS``, ``CURVED_KINDS``, ``PLANE_OCCLUDER_KINDS``) is built at
 640x480 with seed 4 and rendered with ``render_textured`` (texture seed 5, noise 1.5), the
 style in which the objects' faces do not pair by colour. The run is ``synthesize`` with the
 balanced preset, fully automatic; the truth is ``truth_visibility`` (analytic in 3D), scored
@@ -24,7 +24,7 @@ from pipeline.api import synthesize
 from pipeline.auto import AutoFailure
 from pipeline.config import resolve
 from pipeline.evaluate import score_visibility
-from pipeline.synthetic import CURVED_KINDS, SCENE_KINDS, make_scene, render_textured, truth_visibility
+from pipeline.synthetic import CURVED_KINDS, PLANE_OCCLUDER_KINDS, SCENE_KINDS, make_scene, render_textured, truth_visibility
 
 SIZE = (640, 480)
 
@@ -48,7 +48,7 @@ def score(kind: str) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kinds", nargs="+", default=list(SCENE_KINDS) + list(CURVED_KINDS))
+    ap.add_argument("--kinds", nargs="+", default=list(SCENE_KINDS + CURVED_KINDS + PLANE_OCCLUDER_KINDS))
     ap.add_argument("--json", default=None, help="write the rows here")
     args = ap.parse_args()
     rows = []

@@ -46,7 +46,7 @@ from .objects import (
     silhouette_polygon,
     with_overlapping_regions,
 )
-from .planes import find_planes, matched_exposure
+from .planes import bounded_regions, find_planes, matched_exposure
 from .platforms import find_platforms, platform_object
 from .run import Timer
 
@@ -115,9 +115,12 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             sheet = _sheet_or_fail(img_a, img_b, H0, e_b, config, det, unmodelled)
         objects = [sheet]
     objects += platforms
-    top_regions = {k: tops[(k, j)][0] for k, j in tops}
+    regions = {k: bounded_regions(det.confirmed_labels, planes, base, k, e_b, objects) for k in order if k != base}
+    regions.update({k: tops[(k, j)][0] for k, j in tops})
+    for k, pair in regions.items():  # the report says which planes the run bounded (and so occlude)
+        det.planes[k]["region"] = ["bounded" if r is not None else "whole image" for r in pair]
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
-                             *top_regions.get(k, (None, None))) for k in order)
+                             *regions.get(k, (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
 
 

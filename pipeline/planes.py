@@ -11,21 +11,27 @@ from __future__ import annotations
 from contextlib import nullcontext
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
+from detectors.parallax import orient_epipole
 from detectors.parallel import beside, per_view
 from detectors.regions import exposure_gains, saturated_fraction, with_gains
 from detectors.registry import detect_and_match
 from detectors.robust import MultiPlaneOptions, fit_planes, is_layer, is_second_plane
 from detectors.types import Matches
+from shadow.epipolar import relative_affine_structure
 from shadow.failure import Failed
 from shadow.homography import fit_homography, transfer_error
+from shadow.projective import apply_homography
+from shadow.scene import SceneObject
 
 from .config import Config
 from .detection import AutoFailure, Detection
 
-__all__ = ["FoundPlane", "PLANE_POINTS", "find_planes", "split_layers", "matched_exposure", "EXPOSURE_TOLERANCE"]
+__all__ = ["FoundPlane", "PLANE_POINTS", "find_planes", "split_layers", "matched_exposure", "EXPOSURE_TOLERANCE",
+           "bounded_regions"]
 
 
 def _marker_planes(img_a, img_b, det: Detection) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
@@ -202,3 +208,72 @@ def matched_exposure(img_a: np.ndarray, img_b: np.ndarray, planes: list[FoundPla
                                 f"and {clipped:.0%} more of its pixels are saturated; their colours cannot be matched, "
                                 "so objects there may be cut wrong: check overlay_b.png")
     return with_gains(img_b, gains) if applied else img_b
+
+
+# The base plane shows behind another plane (a low wall, the floor seen over it) when at least
+# this share of its confirmed pixels, and this many, stand behind it by at least BEHIND_PX of
+# parallax (pixels near the planes' meeting line have none either way). The share keeps far
+# floor that a parallel platform's homography also explains (3.4 % of the slab scene's A)
+# from bounding the floor under a platform.
+BEHIND_SHARE = 0.05
+BEHIND_MIN_PX = 400
+BEHIND_PX = 2.0
+# Every n-th confirmed base pixel is tested (the count only decides a threshold).
+BEHIND_STRIDE = 7
+
+
+def bounded_regions(confirmed: tuple[np.ndarray, np.ndarray], planes: list[FoundPlane], base: int, k: int,
+                    e_b: np.ndarray, objects: list[SceneObject]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Plane k's image region in A and B where a view sees past it, else None (the whole image).
+
+    A region says where a plane is, and so which pixels it hides and where it casts a shadow
+    (``shadow.plane_occluders``). Without one, the plane is everywhere behind itself, which is
+    right for a wall that hides what lies beyond it and wrong for a low one with the floor
+    seen over it. So a view gets a region only when some of the base plane's confirmed pixels
+    (``confirmed``: found-plane labels, -1 unconfirmed) lie behind plane k. That is the sign
+    of their relative affine structure with respect to plane k: a base-plane point at ``x_a``
+    is seen in B at ``H_base x_a ~ H_k x_a + gamma_k e_b``, ``gamma_k > 0`` on the cameras'
+    side. ``e_b`` is oriented by the objects (``objects``, standing on the base plane, so in
+    front of it); one orientation serves every plane's oriented homography. A table top over
+    the floor qualifies, the floor under a platform the objects stand on does not. The region is
+    the convex hull of plane k's largest confirmed component (walls and tops are convex; objects
+    in front of them are filled over).
+    """
+    H_base, H_k = planes[base].H_ab, planes[k].H_ab
+    x_a, x_b = _standing_points(objects)
+    views = ((H_base, H_k, e_b, x_a, x_b),
+             (np.linalg.inv(H_base), np.linalg.inv(H_k), np.linalg.solve(H_base, e_b), x_b, x_a))
+    out = []
+    for labels, (H0, Hk, e, own, other) in zip(confirmed, views):
+        e = orient_epipole(H0, e, own, other)
+        out.append(_largest_hull(labels == k) if e is not None and _base_behind(labels, base, H0, Hk, e) else None)
+    return out[0], out[1]
+
+
+def _standing_points(objects: list[SceneObject]) -> tuple[np.ndarray, np.ndarray]:
+    """(x_a, x_b) of the vertices off the base plane (plane 0) seen in both views, of the objects standing on it."""
+    rows = [(o.x_a[m], o.x_b[m]) for o in objects
+            if o.plane == 0 and (m := ~np.asarray(o.base, bool) & np.isfinite(o.x_a).all(1) & np.isfinite(o.x_b).all(1)).any()]
+    return tuple(np.concatenate([r[v] for r in rows]) if rows else np.empty((0, 2)) for v in (0, 1))
+
+
+def _base_behind(labels: np.ndarray, base: int, H0: np.ndarray, Hk: np.ndarray, e: np.ndarray) -> bool:
+    """Do enough of the base plane's confirmed pixels lie behind plane k (own view -> other: H0, Hk, e)?"""
+    rows, cols = np.nonzero(labels == base)
+    if not len(rows):
+        return False
+    x = np.stack([cols, rows], axis=1)[::BEHIND_STRIDE].astype(np.float64)
+    seen, on_k = apply_homography(H0, x), apply_homography(Hk, x)
+    moved = np.linalg.norm(seen - on_k, axis=1) >= BEHIND_PX
+    behind = np.count_nonzero(relative_affine_structure(Hk, e, x[moved], seen[moved]) < 0) * BEHIND_STRIDE
+    return behind >= max(BEHIND_MIN_PX, BEHIND_SHARE * len(rows))
+
+
+def _largest_hull(mask: np.ndarray) -> np.ndarray | None:
+    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
+    if n < 2:
+        return None
+    # The hull of the pixel centres: a pixel is in a region when its centre is (shadow.raster).
+    points = cv2.findNonZero((comp == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8))
+    return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)

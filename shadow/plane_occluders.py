@@ -14,7 +14,9 @@ The pieces are therefore clipped to the box holding the image and the epipole
 (bounded, so no vertex goes to infinity at the plane's horizon).
 
 A plane without a region (the whole image, as the automatic run gives the base plane)
-has no known extent and occludes nothing.
+has no known extent and occludes nothing. Nor does the top of a platform, a plane that
+some object's vertices lie in (``SceneObject.on_plane``): the object's faces are that
+extent, fitted to its corners, and they cast its shadow.
 """
 
 from __future__ import annotations
@@ -150,11 +152,15 @@ def _pieces(geom: ViewGeometry, corr: Correspondences, j: int, box) -> list[np.n
 
 
 def plane_occluders(geom: ViewGeometry, corr: Correspondences, shape: tuple[int, int]) -> list[PlaneOccluder]:
-    """Every plane with a region, as triangles lying in it in the own view's frame (view A of ``corr``)."""
+    """Every plane with a region and no object on top of it, as triangles lying in it in the own view's
+    frame (view A of ``corr``)."""
     frame = geom.frame
     box = _box(frame, shape)
+    topped = {int(j) for o in corr.objects if o.on_plane is not None for j in np.asarray(o.on_plane) if j >= 0}
     out = []
     for j, plane in enumerate(corr.planes):
+        if j in topped:
+            continue
         points, tris, offset = [], [], 0
         for poly in _pieces(geom, corr, j, box):
             t = triangulate_polygon(poly)

@@ -99,3 +99,16 @@ def test_ear_clipping_covers_a_non_convex_polygon_exactly(flip):
     assert areas.sum() == pytest.approx(6.0)
     centroids = (a + b + c) / 3
     assert not ((centroids[:, 0] > 1) & (centroids[:, 1] > 1)).any()  # nothing in the notch
+
+
+def test_a_platforms_top_is_shaded_by_its_object_not_again_by_its_region():
+    geom, corr, lifted = view_inputs("slab", 0)
+    assert [o.plane for o in plane_occluders(geom, corr, SHAPE)] == [0, 1]
+    slab = corr.objects[0]
+    on_top = np.where(np.asarray(slab.base, bool), -1, 1)  # the slab's top corners lie in plane 1
+    topped = Correspondences(corr.planes, (replace(slab, on_plane=on_top),) + corr.objects[1:])
+    assert [o.plane for o in plane_occluders(geom, topped, SHAPE)] == [0]
+    ref = truth("slab", 0)
+    valid = np.isfinite(ref)
+    vis = view_visibility(geom, topped, lifted, SHAPE, (0.0, 1.0), "exact").visibility
+    assert np.abs(vis - np.where(valid, ref, 1.0))[valid].max() <= 1e-3
