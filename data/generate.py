@@ -889,6 +889,19 @@ _reg(Spec(
 ))
 
 
+_reg(Spec(
+    "low_wall", 1313, cam_a=(-0.7, -2.4, 2.1), cam_b=(0.65, -2.5, 1.7), target=(0.0, 0.45, 0.2),
+    # A free-standing wall lower than the cameras: the floor behind it shows over its top, and the wall
+    # shades it (B, lower, sees less of it than A). Markers on both planes; ids 28 and 29 are new.
+    planes=[_ground("gravel", [_m(10, -0.95, -0.75, 0.2), _m(11, 0.9, -0.8, 0.2), _m(12, -1.0, 0.35, 0.2),
+                               _m(13, 1.0, 0.3, 0.2), _m(5, -0.3, 1.9, 0.2)]),
+            Plane("wall", (-1.1, 0.75, 0.0), (1, 0, 0), (0, 0, 1), 2.2, 0.5, "brick", 400.0,
+                  [(28, 0.45, 0.26, 0.18), (29, 1.75, 0.26, 0.18)])],
+    objects=[Obj("box", "box", "ground", (0.15, 0.05, 0.0), (0.4, 0.35, 0.5), 15.0, (0.5, 0.3, 0.3),
+                 texture="printed")],
+    spp=64,
+))
+
 # ----------------------------------------------------------------------------
 # Building the Mitsuba scene
 # ----------------------------------------------------------------------------

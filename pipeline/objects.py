@@ -561,6 +561,13 @@ def layer_vertices(poly_a: np.ndarray, poly_b, layer: FoundPlane, H_ab: np.ndarr
     return outline_on_lines(poly_b, lines, near, LAYER_REACH_PX)
 
 
+# A solid modelled from its face corners must cover this part of its silhouette in each view
+# with the hull of its vertices; corners found on a print (a panel, a label) leave most of it
+# out. Measured: 0.91-1.0 on the bundled plain scenes' objects, 0.31 / 0.38 on textured_objects'
+# printed box, whose photo panel's corners paired.
+MIN_CORNER_COVER = 0.75
+
+
 def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: np.ndarray,
                         e_b: np.ndarray, config: Config, det: Detection, base: int = 0,
                         polys: tuple | None = None) -> SceneObject | None:
@@ -594,6 +601,14 @@ def object_from_corners(k: int, regions: tuple, pairings: list[Pairing], H_ab: n
     if off.sum() < 1 or len(xa) < 4:
         det.warnings.append(f"object {name}: {int(off.sum())} corners off the plane and {len(ba)} base points matched; "
                             "a solid needs 4 vertices with at least one off the plane; not modelled from its corners")
+        return None
+    cover = [model_outline_check(x[np.isfinite(x).all(axis=1)], r, np.zeros(r.shape, bool))[0]
+             for x, r in ((xa, regions[0]), (xb, regions[1]))]
+    record["corner_cover"] = [round(c, 3) for c in cover]
+    if min(cover) < MIN_CORNER_COVER:
+        det.warnings.append(f"object {name}: the hull of its {len(xa)} vertices from the face corners covers "
+                            f"{cover[0]:.0%} / {cover[1]:.0%} of its silhouette in A / B, needs {MIN_CORNER_COVER:.0%} "
+                            "(corners of a print or of a face inside it?); not modelled from its corners")
         return None
     ids = tuple(f"v{i}" for i in range(len(xa)))
     return SceneObject(name, 0, ids, xa, xb, is_base)

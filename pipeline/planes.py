@@ -236,8 +236,9 @@ def bounded_regions(confirmed: tuple[np.ndarray, np.ndarray], planes: list[Found
     side. ``e_b`` is oriented by the objects (``objects``, standing on the base plane, so in
     front of it); one orientation serves every plane's oriented homography. A table top over
     the floor qualifies, the floor under a platform the objects stand on does not. The region is
-    the convex hull of plane k's largest confirmed component (walls and tops are convex; objects
-    in front of them are filled over).
+    the convex hull of plane k's largest confirmed component where the two planes' homographies
+    part (:func:`_distinct`): walls and tops are convex, objects in front of them are filled
+    over, and the band along a wall's foot where they do not part is left to the base plane.
     """
     H_base, H_k = planes[base].H_ab, planes[k].H_ab
     x_a, x_b = _standing_points(objects)
@@ -246,7 +247,8 @@ def bounded_regions(confirmed: tuple[np.ndarray, np.ndarray], planes: list[Found
     out = []
     for labels, (H0, Hk, e, own, other) in zip(confirmed, views):
         e = orient_epipole(H0, e, own, other)
-        out.append(_largest_hull(labels == k) if e is not None and _base_behind(labels, base, H0, Hk, e) else None)
+        behind = e is not None and _base_behind(labels, base, H0, Hk, e)
+        out.append(_largest_hull((labels == k) & _distinct(labels.shape, H0, Hk)) if behind else None)
     return out[0], out[1]
 
 
@@ -269,11 +271,26 @@ def _base_behind(labels: np.ndarray, base: int, H0: np.ndarray, Hk: np.ndarray, 
     return behind >= max(BEHIND_MIN_PX, BEHIND_SHARE * len(rows))
 
 
+def _distinct(shape: tuple[int, int], H0: np.ndarray, Hk: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels where the two planes' homographies part by at least :data:`BEHIND_PX`.
+
+    Near the line where the planes meet both explain a pixel, and the photometric
+    confirmation takes either: the floor along a wall's foot, and beyond its ends, is
+    confirmed as the wall there. Only where they part does a confirmed label say which.
+    """
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    x = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
+    gap = np.linalg.norm(apply_homography(H0, x) - apply_homography(Hk, x), axis=1)
+    return (gap >= BEHIND_PX).reshape(h, w)
+
+
 def _largest_hull(mask: np.ndarray) -> np.ndarray | None:
+    """The convex hull of the pixel centres of ``mask``'s largest component (closed by 5 x 5)."""
     closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
     n, comp, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
     if n < 2:
         return None
-    # The hull of the pixel centres: a pixel is in a region when its centre is (shadow.raster).
+    # Pixel centres: a pixel is in a region when its centre is (shadow.raster).
     points = cv2.findNonZero((comp == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8))
     return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)

@@ -11,8 +11,8 @@ import pytest
 from pipeline import evaluate as ev
 from pipeline.scenes import DEFAULT_SCENE, list_scenes, load_scene, marker_reprojection
 
-EXPECTED = ["box_markers", "clutter", "curved", "curved_textured", "hard", "low_texture_floor", "multi_objects",
-            "no_markers", "room_corner", "slab", "textured_objects", "unequal_heights"]
+EXPECTED = ["box_markers", "clutter", "curved", "curved_textured", "hard", "low_texture_floor", "low_wall",
+            "multi_objects", "no_markers", "room_corner", "slab", "textured_objects", "unequal_heights"]
 # scenes without markers (their points.json holds projected plane points)
 NO_MARKERS = ["clutter", "no_markers", "textured_objects"]
 SCENES = list_scenes()

@@ -3,7 +3,8 @@
 The generator's visibility comes from Mitsuba's ray tracer.  Here the same
 quantity is recomputed without Mitsuba: each pixel is back-projected onto its
 plane with K, R, t, and each of the 256 shadow segments is clipped against the
-objects' polyhedral models (Cyrus-Beck).  For box / prism / slab scenes the
+objects' polyhedral models (Cyrus-Beck) and against the other receiving planes'
+rectangles (a low wall shades the floor behind it).  For box / prism / slab scenes the
 models are the exact rendered shapes, so the two must agree up to rays that graze
 an edge."""
 from __future__ import annotations
@@ -15,8 +16,8 @@ import pytest
 
 from pipeline.scenes import load_scene
 
-EXACT_MODEL_SCENES = ["box_markers", "hard", "low_texture_floor", "multi_objects", "no_markers", "room_corner", "slab",
-                      "textured_objects", "unequal_heights"]
+EXACT_MODEL_SCENES = ["box_markers", "hard", "low_texture_floor", "low_wall", "multi_objects", "no_markers",
+                      "room_corner", "slab", "textured_objects", "unequal_heights"]
 
 
 def _convex(obj):
@@ -58,6 +59,19 @@ def _segment_hits(P, L, N, h, eps=1e-9):
     return ~outside & (s_in < s_out - 1e-9)
 
 
+def _rectangle_hits(P, L, corners, normal, d):
+    """Does segment P -> L (arrays (M, 3)) cross the convex planar polygon ``corners`` (K, 3)?"""
+    hp, hl = P @ normal - d, L @ normal - d
+    crosses = (hp * hl < 0) & (np.abs(hp) > 1e-9)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = P + (hp / (hp - hl))[:, None] * (L - P)
+    inside = crosses.copy()
+    for i in range(len(corners)):
+        edge = corners[(i + 1) % len(corners)] - corners[i]
+        inside &= (np.cross(edge, X - corners[i]) @ normal) >= 0
+    return inside
+
+
 @pytest.mark.parametrize("name", EXACT_MODEL_SCENES)
 def test_visibility_matches_polyhedral_clipping(name):
     s = load_scene(name)
@@ -86,6 +100,15 @@ def test_visibility_matches_polyhedral_clipping(name):
             LL = np.broadcast_to(L, P.shape)
             for N, h in polys:
                 blocked[:, j] |= _segment_hits(P, LL, N, h)
+            for k, plane in enumerate(s.meta["planes"]):
+                corners = np.asarray(plane["corners_3d"], float)
+                if k == 0 or len(corners) < 3:  # the ground lies under everything
+                    continue
+                normal = np.asarray(plane["normal"], float)
+                if np.cross(corners[1] - corners[0], corners[2] - corners[0]) @ normal < 0:
+                    corners = corners[::-1]
+                other = pid[ys, xs] != k
+                blocked[other, j] |= _rectangle_hits(P[other], LL[other], corners, normal, float(plane["d"]))
             blocked[:, j] |= np.einsum("nk,nk->n", L - P, normals) <= 0
         mine = 1.0 - blocked.mean(1)
         diff = np.abs(mine - vis[ys, xs])

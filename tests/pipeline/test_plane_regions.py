@@ -42,7 +42,9 @@ def test_a_low_wall_with_floor_seen_over_it_gets_its_region(seed):
     for view in (0, 1):
         assert regions[view] is not None
         wall = labels[view] == 1
-        assert _iou(regions[view], truth[view], wall.shape) > 0.9  # the box in front of it filled over
+        # the box in front of it filled over; the band along its foot where the planes'
+        # homographies part by under BEHIND_PX left out
+        assert _iou(regions[view], truth[view], wall.shape) > 0.8
         floor_taken = (polygon_mask(regions[view], wall.shape) & (labels[view] == 0)).sum()
         assert floor_taken <= 0.05 * wall.sum()  # the boundary pixels' squares, no more
 
@@ -56,7 +58,7 @@ def test_a_top_over_the_floor_is_bounded_and_the_floor_under_a_top_is_not():
     corr, planes, labels, e_b, objects = _inputs("slab")
     top = bounded_regions(labels, planes, 0, 1, e_b, objects)
     assert all(r is not None for r in top)
-    assert _iou(top[0], corr.planes[1].region_a, labels[0].shape) > 0.9
+    assert _iou(top[0], corr.planes[1].region_a, labels[0].shape) > 0.85
     # Seen from the top (as base), the floor lies behind it: the floor is not bounded by the top's pixels.
     on_top = [replace(o, plane=0) for o in objects if o.plane == 1]
     assert bounded_regions(labels, planes, 1, 0, e_b, on_top) == (None, None)
