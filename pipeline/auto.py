@@ -115,7 +115,8 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             sheet = _sheet_or_fail(img_a, img_b, H0, e_b, config, det, unmodelled)
         objects = [sheet]
     objects += platforms
-    regions = {k: bounded_regions(det.confirmed_labels, planes, base, k, e_b, objects) for k in order if k != base}
+    regions = {k: bounded_regions((img_a, img_b), det.confirmed_labels, planes, base, k, e_b, objects)
+               for k in order if k != base}
     regions.update({k: tops[(k, j)][0] for k, j in tops})
     for k, pair in regions.items():  # the report says which planes the run bounded (and so occlude)
         det.planes[k]["region"] = ["bounded" if r is not None else "whole image" for r in pair]

@@ -17,9 +17,10 @@ import numpy as np
 from detectors.markers import detect_markers, group_markers_by_plane, marker_correspondences
 from detectors.parallax import orient_epipole
 from detectors.parallel import beside, per_view
-from detectors.regions import exposure_gains, saturated_fraction, with_gains
+from detectors.regions import exposure_gains, recut_outline, saturated_fraction, with_gains
 from detectors.registry import detect_and_match
 from detectors.robust import MultiPlaneOptions, fit_planes, is_layer, is_second_plane
+from detectors.silhouettes import fill_convex
 from detectors.types import Matches
 from shadow.epipolar import relative_affine_structure
 from shadow.failure import Failed
@@ -222,8 +223,9 @@ BEHIND_PX = 2.0
 BEHIND_STRIDE = 7
 
 
-def bounded_regions(confirmed: tuple[np.ndarray, np.ndarray], planes: list[FoundPlane], base: int, k: int,
-                    e_b: np.ndarray, objects: list[SceneObject]) -> tuple[np.ndarray | None, np.ndarray | None]:
+def bounded_regions(images: tuple[np.ndarray, np.ndarray], confirmed: tuple[np.ndarray, np.ndarray],
+                    planes: list[FoundPlane], base: int, k: int, e_b: np.ndarray,
+                    objects: list[SceneObject]) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Plane k's image region in A and B where a view sees past it, else None (the whole image).
 
     A region says where a plane is, and so which pixels it hides and where it casts a shadow
@@ -237,18 +239,19 @@ def bounded_regions(confirmed: tuple[np.ndarray, np.ndarray], planes: list[Found
     front of it); one orientation serves every plane's oriented homography. A table top over
     the floor qualifies, the floor under a platform the objects stand on does not. The region is
     the convex hull of plane k's largest confirmed component where the two planes' homographies
-    part (:func:`_distinct`): walls and tops are convex, objects in front of them are filled
-    over, and the band along a wall's foot where they do not part is left to the base plane.
+    part (:func:`_distinct`), its outline recut by colour (:func:`_region`): walls and tops are
+    convex, objects in front of them are filled over, and the band along a wall's foot where
+    the homographies do not part is left to the base plane.
     """
     H_base, H_k = planes[base].H_ab, planes[k].H_ab
     x_a, x_b = _standing_points(objects)
     views = ((H_base, H_k, e_b, x_a, x_b),
              (np.linalg.inv(H_base), np.linalg.inv(H_k), np.linalg.solve(H_base, e_b), x_b, x_a))
     out = []
-    for labels, (H0, Hk, e, own, other) in zip(confirmed, views):
+    for image, labels, (H0, Hk, e, own, other) in zip(images, confirmed, views):
         e = orient_epipole(H0, e, own, other)
         behind = e is not None and _base_behind(labels, base, H0, Hk, e)
-        out.append(_largest_hull((labels == k) & _distinct(labels.shape, H0, Hk)) if behind else None)
+        out.append(_region((labels == k) & _distinct(labels.shape, H0, Hk), image) if behind else None)
     return out[0], out[1]
 
 
@@ -285,12 +288,26 @@ def _distinct(shape: tuple[int, int], H0: np.ndarray, Hk: np.ndarray) -> np.ndar
     return (gap >= BEHIND_PX).reshape(h, w)
 
 
-def _largest_hull(mask: np.ndarray) -> np.ndarray | None:
-    """The convex hull of the pixel centres of ``mask``'s largest component (closed by 5 x 5)."""
+# The photometric confirmation takes a patch that holds a plane's contrasted edge for the
+# plane, so it bleeds past such an edge by its radius and blur (2-5 px above low_wall's wall),
+# and stops short of a faint one. A region's outline is recut by colour within this band.
+EDGE_BAND_PX = 8
+
+
+def _largest(mask: np.ndarray) -> np.ndarray | None:
+    """``mask``'s largest component (closed by 5 x 5), or None for an empty mask."""
     closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
     n, comp, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
-    if n < 2:
+    return comp == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n > 1 else None
+
+
+def _region(mask: np.ndarray, image: np.ndarray) -> np.ndarray | None:
+    """The convex region of ``mask``'s largest component, its outline recut by colour
+    (``detectors.regions.recut_outline``, :data:`EDGE_BAND_PX`): (K, 2) hull of pixel
+    centres (a pixel is in a region when its centre is, ``shadow.raster``)."""
+    core = _largest(mask)
+    if core is None:
         return None
-    # Pixel centres: a pixel is in a region when its centre is (shadow.raster).
-    points = cv2.findNonZero((comp == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8))
+    recut = _largest(recut_outline(image, fill_convex(core), EDGE_BAND_PX))
+    points = cv2.findNonZero((core if recut is None else recut).astype(np.uint8))
     return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)
