@@ -40,6 +40,7 @@ from .objects import (
     object_from_gamma,
     object_layer,
     object_regions,
+    on_other_planes,
     parallax_components,
     parallax_epipole,
     recut_and_fit,
@@ -92,8 +93,8 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
             modelled = [(k, o) for k in range(len(regions))
                         if solid[k] and (o := model_object(k, feet[k][0], (la, lb), pairs[k], pairings, H0, e_b, config,
                                                            det, base, layer_of[k], feet[k][1]))]
-    from_gamma, maps = _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, pairs, H0, e_b, base, config, det,
-                                           timer)
+    from_gamma, maps = _objects_from_gamma(img_a, img_b, feet, layer_of, modelled, pairs, planes, base, e_b, config,
+                                           det, timer)
     by_gamma = {k for k, _ in from_gamma}
     modelled = sorted([ko for ko in modelled if ko[0] not in by_gamma] + from_gamma, key=lambda ko: ko[0])
     det.modelled = tuple(tuple(pairs[k][v] for k, _ in modelled) for v in range(2))
@@ -150,7 +151,7 @@ def _all_matches(det: Detection) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple], layer_of: list, modelled: list,
-                        pairs: list[tuple[int, int]], H0: np.ndarray, e_b: np.ndarray, base: int, config: Config,
+                        pairs: list[tuple[int, int]], planes: list, base: int, e_b: np.ndarray, config: Config,
                         det: Detection, timer: Timer) -> tuple[list[tuple[int, SceneObject]], object]:
     """``(k, object)`` for each object that neither its layer nor its face corners modelled but
     its silhouettes' vertices and the dense gamma do (:func:`pipeline.objects.object_from_gamma`),
@@ -169,14 +170,19 @@ def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple],
                or (layer_of[k] is not None and (k not in done or not done[k].base.any()))]
     if not missing or not config.detect.dense.enabled:
         return [], None
+    H0 = planes[base].H_ab
     with timer.stage("gamma"):
         maps = object_gamma_maps(img_a, img_b, H0, e_b, _all_matches(det), config.detect.dense)
         if isinstance(maps, Failed):
             det.warnings.append(f"objects from the dense gamma: {maps.reason}")
             return [], None
+        others = [p.H_ab for j, p in enumerate(planes) if j != base]
+        walls = (on_other_planes(maps.gmaps[0], H0, maps.epipoles[1], others),
+                 on_other_planes(maps.gmaps[1], np.linalg.inv(H0), maps.epipoles[0], [np.linalg.inv(H) for H in others]))
         out = []
+        paired = tuple(np.array(sorted({p[v] for p in pairs}), int) for v in (0, 1))
         for k in missing:
-            o = _object_from_gamma(k, feet[k], maps, pairs[k], H0, base, config, det)
+            o = _object_from_gamma(k, feet[k], maps, walls, pairs[k], paired, H0, base, config, det)
             if not isinstance(o, Failed):
                 out.append((k, o))
             else:
@@ -247,19 +253,25 @@ def _parallax_object(k: int, images: tuple, regions: tuple, maps, H0: np.ndarray
     return object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base, require_base=True), masks
 
 
-def _object_from_gamma(k: int, feet: tuple, maps, labels: tuple, H0: np.ndarray, base: int, config: Config,
-                       det: Detection) -> SceneObject | Failed:
-    """Object ``k`` from its gamma (:func:`pipeline.objects.object_from_gamma`) on its silhouettes,
-    else on its silhouettes completed by the dense parallax (:func:`completed_silhouette`)."""
+def _object_from_gamma(k: int, feet: tuple, maps, walls: tuple, labels: tuple, paired: tuple, H0: np.ndarray,
+                       base: int, config: Config, det: Detection) -> SceneObject | Failed:
+    """Object ``k`` (colour labels ``labels`` of A and B) from its gamma
+    (:func:`pipeline.objects.object_from_gamma`) on its silhouettes, else on its silhouettes
+    completed by the dense parallax (:func:`completed_silhouette`), which may take the
+    regions of neither view's pairs (``paired``: per view, the labels in some pair) nor the
+    pixels that the dense parallax puts on another plane (``walls``,
+    :func:`pipeline.objects.on_other_planes`)."""
     masks, polys = feet
     if polys is None:
         polys = per_view(silhouette_polygon, (masks[0], config), (masks[1], config))
     first = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
     if not isinstance(first, Failed):
         return first
-    # not another object's, nor a plane's the photos confirm (a wall stands off the base plane too)
-    others = tuple(((det.labels[v] > 0) & (det.labels[v] != labels[v])) | (det.confirmed_labels[v] >= 0)
-                   for v in (0, 1))
+    # not another paired object's, nor a plane's the photos confirm (a wall stands off the base
+    # plane too); a region of one view that pairs with nothing may be a piece of this object (its
+    # top seen against a wall that the photometric step took for the wall's occlusion)
+    others = tuple(np.isin(det.labels[v], paired[v][paired[v] != labels[v]]) | (det.confirmed_labels[v] >= 0)
+                   | walls[v] for v in (0, 1))
     grown = tuple(completed_silhouette(masks[v], maps.gmaps[v], config.detect.dense.min_parallax_px, others[v])
                   for v in (0, 1))
     if all(g.sum() < 1.05 * m.sum() for g, m in zip(grown, masks)):

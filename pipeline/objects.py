@@ -56,7 +56,7 @@ __all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette"
            "parallax_epipole", "marker_pose_epipole",
            "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
            "recut_and_fit", "silhouette_polygon", "object_from_gamma", "vertices_from_gamma", "model_outline_check",
-           "on_the_plane", "completed_silhouette", "parallax_components", "gamma_above_model",
+           "on_the_plane", "on_other_planes", "completed_silhouette", "parallax_components", "gamma_above_model",
            "with_overlapping_regions"]
 
 
@@ -563,8 +563,9 @@ def layer_vertices(poly_a: np.ndarray, poly_b, layer: FoundPlane, H_ab: np.ndarr
 
 # A solid modelled from its face corners must cover this part of its silhouette in each view
 # with the hull of its vertices; corners found on a print (a panel, a label) leave most of it
-# out. Measured: 0.91-1.0 on the bundled plain scenes' objects, 0.31 / 0.38 on textured_objects'
-# printed box, whose photo panel's corners paired.
+# out. Measured: 0.95-1.0 on the bundled plain scenes' objects; a label low on a ray-cast box's
+# side 0.69 / 0.76 (tests/pipeline/test_corner_cover.py), and 0.31 / 0.38 on textured_objects'
+# printed box when its photo panel's corners paired.
 MIN_CORNER_COVER = 0.75
 
 
@@ -818,13 +819,16 @@ def completed_silhouette(mask: np.ndarray, gmap: GammaMap, min_parallax_px: floa
     The photometric step cannot tell an object's face from the floor the other view
     does not see: both disagree with the plane. The dense parallax can: a face both views
     see is matched, and has parallax; floor one view does not see is not matched. So the
-    off-plane components (``GammaMap.off_plane``, less specks) within
+    off-plane components (``GammaMap.off_plane``, less specks, joined across the rows the
+    matcher lost by a 5 x 5 closing) within
     :data:`COMPLETION_TOUCH_PX` of the mask are the object's too. ``others``: pixels
     that are not taken (other objects', and those a plane is confirmed on: a wall stands
     off the base plane as well).
     """
     off = gmap.off_plane(min_parallax_px) & ~others
     off = cv2.morphologyEx(off.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    # joined across the rows the matcher lost, as parallax_components does
+    off = cv2.morphologyEx(off, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) & (~others).astype(np.uint8)
     n, labels = cv2.connectedComponents(off, connectivity=8)
     if n <= 1:
         return mask
@@ -834,6 +838,35 @@ def completed_silhouette(mask: np.ndarray, gmap: GammaMap, min_parallax_px: floa
     if not len(touching):
         return mask
     return fill_convex(mask | np.isin(labels, touching))
+
+
+# A pixel whose measured parallax puts it within this of where another found plane's
+# homography does lies on that plane: a wall stands off the base plane too.
+ON_PLANE_PX = 1.5
+
+
+def on_other_planes(gmap: GammaMap, H: np.ndarray, e_other: np.ndarray, others: list[np.ndarray],
+                    min_confidence: float = 0.5) -> np.ndarray:
+    """(H, W) bool: pixels the dense parallax confidently puts on one of the other planes.
+
+    The dense analogue of a plane's photometric confirmation: ``gmap`` is measured against
+    the base plane (``H``, ``e_other``: own view -> other), and each pixel's gamma predicts
+    its position in the other view (``x_other ~ H x + gamma e_other``); where that lies
+    within :data:`ON_PLANE_PX` of another plane's transfer (``others``: own -> other
+    homographies), the pixel is that plane's. Patches of a wall that the photometric check
+    leaves unconfirmed are so kept from the silhouette of an object in front of it.
+    """
+    out = np.zeros(gmap.gamma.shape, bool)
+    if not len(others):
+        return out
+    with np.errstate(invalid="ignore"):
+        ys, xs = np.nonzero(np.isfinite(gmap.gamma) & (gmap.confidence >= min_confidence))
+    x = np.stack([xs, ys], axis=1).astype(np.float64)
+    there = _predicted(H, e_other, x, gmap.gamma[ys, xs])
+    for H_k in others:
+        with np.errstate(invalid="ignore"):
+            out[ys, xs] |= np.linalg.norm(there - apply_homography(H_k, x), axis=1) < ON_PLANE_PX
+    return out
 
 
 def parallax_components(gmap: GammaMap, exclude: np.ndarray, min_area: float, min_parallax_px: float) -> np.ndarray:

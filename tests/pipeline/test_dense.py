@@ -305,3 +305,29 @@ def test_the_textured_raycast_bench_scores_a_run_against_the_analytic_truth():
     row = bench.score("rectified")   # an epipole at infinity: parallel epipolar lines
     assert "failed" not in row and "gamma" in row["models"]
     assert min(row["iou_a"], row["iou_b"]) > 0.85 and max(row["mae_a"], row["mae_b"]) < 0.2
+
+
+def test_pixels_whose_gamma_is_another_planes_lie_on_it():
+    """``H_k = H_0 + e v^T`` (docs/geometry.md §5): a pixel with ``gamma = v . x`` is seen where
+    plane k's homography puts it; a pixel standing half as high is not, nor is an unmeasured one."""
+    from types import SimpleNamespace
+
+    from pipeline.objects import on_other_planes
+
+    h, w = 60, 80
+    H0 = np.array([[1.0, 0.02, 3.0], [0.01, 1.0, -2.0], [1e-5, 2e-5, 1.0]])
+    e = np.array([100.0, 10.0, 0.0])  # the other view's epipole, at infinity
+    v = np.array([2e-3, 1e-2, -0.1])
+    Hk = H0 + np.outer(e, v)
+    ys, xs = np.mgrid[0:h, 0:w]
+    gamma = (v[0] * xs + v[1] * ys + v[2]).astype(np.float32)
+    gamma[:, w // 2:] *= 0.5  # the right half stands off plane k
+    gamma[:5] = np.nan
+    gmap = SimpleNamespace(gamma=gamma, confidence=np.ones((h, w), np.float32))
+    on = on_other_planes(gmap, H0, e, [Hk])
+    far = np.abs(v[0] * xs + v[1] * ys + v[2]) * 0.5 * np.linalg.norm(e[:2]) > 2.0  # half the height is 2 px off
+    assert on[5:, : w // 2].all()
+    assert far[5:, w // 2:].sum() > 1000
+    assert not on[5:, w // 2:][far[5:, w // 2:]].any()
+    assert not on[:5].any()
+    assert not on_other_planes(gmap, H0, e, []).any()
