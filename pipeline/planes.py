@@ -251,7 +251,7 @@ def bounded_regions(images: tuple[np.ndarray, np.ndarray], confirmed: tuple[np.n
     for image, labels, (H0, Hk, e, own, other) in zip(images, confirmed, views):
         e = orient_epipole(H0, e, own, other)
         behind = e is not None and _base_behind(labels, base, H0, Hk, e)
-        out.append(_region((labels == k) & _distinct(labels.shape, H0, Hk), image) if behind else None)
+        out.append(_region(_distinct(labels == k, H0, Hk), image) if behind else None)
     return out[0], out[1]
 
 
@@ -274,18 +274,18 @@ def _base_behind(labels: np.ndarray, base: int, H0: np.ndarray, Hk: np.ndarray, 
     return behind >= max(BEHIND_MIN_PX, BEHIND_SHARE * len(rows))
 
 
-def _distinct(shape: tuple[int, int], H0: np.ndarray, Hk: np.ndarray) -> np.ndarray:
-    """(H, W) bool: pixels where the two planes' homographies part by at least :data:`BEHIND_PX`.
+def _distinct(mask: np.ndarray, H0: np.ndarray, Hk: np.ndarray) -> np.ndarray:
+    """``mask`` where the two planes' homographies part by at least :data:`BEHIND_PX`.
 
     Near the line where the planes meet both explain a pixel, and the photometric
     confirmation takes either: the floor along a wall's foot, and beyond its ends, is
     confirmed as the wall there. Only where they part does a confirmed label say which.
     """
-    h, w = shape
-    ys, xs = np.mgrid[0:h, 0:w]
-    x = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
-    gap = np.linalg.norm(apply_homography(H0, x) - apply_homography(Hk, x), axis=1)
-    return (gap >= BEHIND_PX).reshape(h, w)
+    ys, xs = np.nonzero(mask)
+    x = np.stack([xs, ys], axis=1).astype(np.float64)
+    out = np.zeros(mask.shape, bool)
+    out[ys, xs] = np.linalg.norm(apply_homography(H0, x) - apply_homography(Hk, x), axis=1) >= BEHIND_PX
+    return out
 
 
 # The photometric confirmation takes a patch that holds a plane's contrasted edge for the

@@ -48,15 +48,22 @@ class PlaneOccluder:
 
 
 def _box(frame: ViewFrame, shape: tuple[int, int]) -> tuple[float, float, float, float]:
-    """``x0, y0, x1, y1``: the image, grown to hold the own epipole, at most BOX_REACH images out."""
+    """``x0, y0, x1, y1``: the image, grown to hold the own epipole, at most BOX_REACH images out
+    (an epipole at infinity grows it that far both ways along its direction)."""
     h, w = shape
     x0, y0, x1, y1 = -0.5, -0.5, w - 0.5, h - 0.5
-    e = frame.e_own
-    if abs(e[2]) > 1e-12:
+    reach_x, reach_y = BOX_REACH * w, BOX_REACH * h
+    e = np.asarray(frame.e_own, dtype=np.float64)
+    if abs(e[2]) > 1e-9 * np.linalg.norm(e[:2]):
         ex, ey = e[0] / e[2], e[1] / e[2]
         x0, x1 = min(x0, ex), max(x1, ex)
         y0, y1 = min(y0, ey), max(y1, ey)
-    reach_x, reach_y = BOX_REACH * w, BOX_REACH * h
+    else:
+        d = e[:2] / np.linalg.norm(e[:2])
+        if abs(d[0]) > 1e-3:
+            x0, x1 = x0 - reach_x, x1 + reach_x
+        if abs(d[1]) > 1e-3:
+            y0, y1 = y0 - reach_y, y1 + reach_y
     return max(x0, -reach_x), max(y0, -reach_y), min(x1, w + reach_x), min(y1, h + reach_y)
 
 

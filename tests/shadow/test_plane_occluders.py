@@ -112,3 +112,16 @@ def test_a_platforms_top_is_shaded_by_its_object_not_again_by_its_region():
     valid = np.isfinite(ref)
     vis = view_visibility(geom, topped, lifted, SHAPE, (0.0, 1.0), "exact").visibility
     assert np.abs(vis - np.where(valid, ref, 1.0))[valid].max() <= 1e-3
+
+
+def test_the_clip_box_holds_the_image_and_reaches_towards_the_epipole():
+    from types import SimpleNamespace
+
+    from shadow.plane_occluders import BOX_REACH, _box
+
+    h, w = SHAPE
+    assert _box(SimpleNamespace(e_own=np.array([10.0, 20.0, 1.0])), SHAPE) == (-0.5, -0.5, w - 0.5, h - 0.5)
+    x0, y0, x1, y1 = _box(SimpleNamespace(e_own=np.array([-300.0, 20.0, 1.0])), SHAPE)
+    assert x0 == -300.0 and (y0, x1, y1) == (-0.5, w - 0.5, h - 0.5)
+    far = _box(SimpleNamespace(e_own=np.array([1.0, 0.0, 1e-12])), SHAPE)  # at infinity along x
+    assert far == (-BOX_REACH * w, -0.5, w - 0.5 + BOX_REACH * w, h - 0.5)
