@@ -260,3 +260,19 @@ def test_auto_scaling_builds_its_cases(tmp_path):
     assert scaling.case_pair("playtable_q", tmp_path)[0].name == "a.png"
     with pytest.raises(SystemExit, match="unknown case"):
         scaling.case_pair("huge", tmp_path)
+
+
+def test_real_figure_panels_tint_the_shadow_only_and_stack_into_rows():
+    fig = _load("real_figure")
+    image = np.full((40, 60, 3), 200, np.uint8)
+    vis = np.ones((40, 60), np.float32)
+    vis[10:20, 10:30] = 0.0
+    vis[30:, :] = np.nan  # no floor known there: lit
+    panel = fig._panel(image, vis, "x")
+    assert panel.shape[0] == fig.ROW_HEIGHT
+    s = fig.ROW_HEIGHT / 40
+    shadow, lit = panel[int(15 * s), int(20 * s)], panel[int(35 * s), int(50 * s)]
+    assert shadow[1] < 100 and shadow[0] > 200  # magenta: green gone, blue and red up
+    assert (lit == 200).all()
+    rows = fig._montage([[panel, panel], [panel]])
+    assert rows.shape == (2 * (fig.ROW_HEIGHT + 4), 2 * panel.shape[1], 3)
