@@ -17,10 +17,10 @@ import cv2
 import numpy as np
 
 from shadow.failure import Failed
-from shadow.projective import cross2, homogeneous
+from shadow.projective import homogeneous
 
-__all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "fill_convex", "outline_on_lines",
-           "outline_polygons", "triangulate_polygon"]
+__all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "fill_convex", "largest_component",
+           "outline_on_lines", "outline_polygons"]
 
 
 def transfer(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -71,6 +71,14 @@ def fill_convex(mask: np.ndarray) -> np.ndarray:
     out = np.zeros(mask.shape, np.uint8)
     cv2.fillPoly(out, [hull], 1)
     return out > 0
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the largest 8-connected component of ``mask`` (all False for an empty mask)."""
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n < 2:
+        return np.zeros(mask.shape, bool)
+    return lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
 
 
 def mask_hull(mask: np.ndarray) -> np.ndarray:
@@ -144,7 +152,7 @@ def outline_on_lines(polygons, lines: np.ndarray, near: np.ndarray, reach_px: fl
 def outline_polygons(mask: np.ndarray, tol_px: float, min_area: float = 0.0) -> list[np.ndarray]:
     """Per region of ``mask`` of at least ``min_area`` px, largest first, its outer outline as
     (V, 2) vertices simplified to ``tol_px`` (``cv2.approxPolyDP``) and ordered to a positive
-    signed area (:func:`triangulate_polygon`'s convention)."""
+    signed area (``shadow.projective.triangulate_polygon``'s convention)."""
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     out = []
     for c in sorted(contours, key=cv2.contourArea, reverse=True):
@@ -157,47 +165,5 @@ def outline_polygons(mask: np.ndarray, tol_px: float, min_area: float = 0.0) -> 
 
 
 def _signed_area(poly: np.ndarray) -> float:
-    """Signed area of an (N, 2) polygon, positive for :func:`triangulate_polygon`'s orientation."""
+    """Signed area of an (N, 2) polygon, positive for ``shadow.projective.triangulate_polygon``'s orientation."""
     return float(cv2.contourArea(np.asarray(poly, np.float32).reshape(-1, 1, 2), oriented=True))
-
-
-def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
-    """(V - 2, 3) vertex indices of triangles covering the simple polygon ``poly`` exactly.
-
-    Ear clipping (Meisters 1975). Written here because nothing in the stack triangulates
-    a non-convex polygon with its own edges kept (``scipy.spatial.Delaunay`` and
-    ``cv2.Subdiv2D`` triangulate the points' hull and would bridge the outline's notches).
-    A polygon that is not simple (a self-touching outline, which ``cv2.approxPolyDP`` can
-    produce) may get triangles that overlap or leave it; a light leak or a spurious
-    patch of shadow there, never a crash.
-    """
-    P = np.asarray(poly, float).reshape(-1, 2)
-    if _signed_area(P) < 0:
-        order = list(range(len(P)))[::-1]
-    else:
-        order = list(range(len(P)))
-    tris = []
-    while len(order) > 3:
-        n = len(order)
-        for i in range(n):
-            a, b, c = order[i - 1], order[i], order[(i + 1) % n]
-            if cross2(P[b] - P[a], P[c] - P[b]) <= 0:
-                continue  # reflex (or flat) corner: not an ear
-            others = [j for j in order if j not in (a, b, c)]
-            if others and _inside_triangle(P[others], P[a], P[b], P[c]).any():
-                continue
-            tris.append((a, b, c))
-            del order[i]
-            break
-        else:
-            break  # no ear: not a simple polygon
-    if len(order) == 3 and cross2(P[order[1]] - P[order[0]], P[order[2]] - P[order[1]]) > 0:
-        tris.append(tuple(order))
-    return np.array(tris, np.int64).reshape(-1, 3)
-
-
-def _inside_triangle(pts: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(N,) bool: points inside or on the counter-clockwise triangle abc."""
-    def side(p, q):
-        return (q[0] - p[0]) * (pts[:, 1] - p[1]) - (q[1] - p[1]) * (pts[:, 0] - p[0])
-    return (side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)

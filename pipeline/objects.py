@@ -41,11 +41,11 @@ from detectors.parallel import per_view
 from detectors.regions import PlaneEvidence, object_masks, plane_around, recut_outline
 from detectors.registry import detect_and_match
 from detectors.robust import fit_epipole_robust, homology_invariant, is_second_plane
-from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer, triangulate_polygon
+from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer
 from detectors.types import Polygon
 from shadow.epipolar import parallax_px, relative_affine_structure
 from shadow.failure import Failed
-from shadow.projective import apply_homography
+from shadow.projective import apply_homography, triangulate_polygon
 from shadow.scene import SceneObject
 
 from .config import Config
@@ -519,7 +519,7 @@ def object_from_layer(k: int, silhouettes: tuple, layer: FoundPlane, H_ab: np.nd
     by its own silhouette in A, not filled: the outline's vertices (simplified to
     ``detect.layer_outline_px``), matched along their
     epipolar lines onto B's outline (:func:`layer_vertices`), triangulated as a sheet
-    (:func:`detectors.silhouettes.triangulate_polygon`); vertices with less parallax than
+    (:func:`shadow.projective.triangulate_polygon`); vertices with less parallax than
     ``detect.base_px`` are its base points. A light between the camera centres sees the
     object much as the cameras do, so its silhouette is what casts the shadow.
     """

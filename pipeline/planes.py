@@ -20,7 +20,7 @@ from detectors.parallel import beside, per_view
 from detectors.regions import exposure_gains, recut_outline, saturated_fraction, with_gains
 from detectors.registry import detect_and_match
 from detectors.robust import MultiPlaneOptions, fit_planes, is_layer, is_second_plane
-from detectors.silhouettes import fill_convex
+from detectors.silhouettes import fill_convex, largest_component
 from detectors.types import Matches
 from shadow.epipolar import relative_affine_structure
 from shadow.failure import Failed
@@ -294,11 +294,9 @@ def _distinct(mask: np.ndarray, H0: np.ndarray, Hk: np.ndarray) -> np.ndarray:
 EDGE_BAND_PX = 8
 
 
-def _largest(mask: np.ndarray) -> np.ndarray | None:
-    """``mask``'s largest component (closed by 5 x 5), or None for an empty mask."""
-    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
-    return comp == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n > 1 else None
+def _largest(mask: np.ndarray) -> np.ndarray:
+    """``mask``'s largest component once closed by 5 x 5 (all False for an empty mask)."""
+    return largest_component(cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)))
 
 
 def _region(mask: np.ndarray, image: np.ndarray) -> np.ndarray | None:
@@ -306,8 +304,8 @@ def _region(mask: np.ndarray, image: np.ndarray) -> np.ndarray | None:
     (``detectors.regions.recut_outline``, :data:`EDGE_BAND_PX`): (K, 2) hull of pixel
     centres (a pixel is in a region when its centre is, ``shadow.raster``)."""
     core = _largest(mask)
-    if core is None:
+    if not core.any():
         return None
     recut = _largest(recut_outline(image, fill_convex(core), EDGE_BAND_PX))
-    points = cv2.findNonZero((core if recut is None else recut).astype(np.uint8))
+    points = cv2.findNonZero((recut if recut.any() else core).astype(np.uint8))
     return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)

@@ -27,7 +27,7 @@ import numpy as np
 
 from detectors.corners import Polygon, fit_polygon, nearest_edge
 from detectors.regions import closed, dilated, local_texture, plane_around, ring_around
-from detectors.silhouettes import fill_convex, transfer
+from detectors.silhouettes import fill_convex, largest_component, transfer
 from shadow.scene import SceneObject
 
 from .config import Config
@@ -115,13 +115,6 @@ EDGE_RING_PX = 30
 RING_PX = 9
 
 
-def _largest(mask: np.ndarray) -> np.ndarray:
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if n < 2:
-        return np.zeros(mask.shape, bool)
-    return lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-
-
 def plane_region(confirmed_labels: np.ndarray, k: int) -> np.ndarray:
     """(H, W) bool: plane ``k``'s region, the convex hull of its largest confirmed area.
 
@@ -130,7 +123,7 @@ def plane_region(confirmed_labels: np.ndarray, k: int) -> np.ndarray:
     and the largest is filled to its convex hull.
     """
     mine = cv2.morphologyEx((confirmed_labels == k).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0
-    region = _largest(closed(mine, REGION_CLOSE_PX))  # strands joined, then the largest
+    region = largest_component(closed(mine, REGION_CLOSE_PX))  # strands joined, then the largest
     return fill_convex(region) if region.any() else region  # the hull has no holes to fill
 
 

@@ -26,10 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .frame import ViewFrame, lift_plane_points
-from .projective import cross2, homogeneous
+from .projective import cross2, homogeneous, triangulate_polygon
 from .scene import Correspondences, LiftedObject, ViewGeometry
+from .trajectory import clip_polygon
 
-__all__ = ["PlaneOccluder", "plane_occluders", "clip_polygon_to_box", "triangulate_polygon"]
+__all__ = ["PlaneOccluder", "plane_occluders", "clip_polygon_to_box"]
 
 # How far beyond the image, in image sizes, a piece of a plane is kept (an epipole
 # farther out is a nearly parallel light direction; the box stops there).
@@ -70,30 +71,21 @@ def _box(frame: ViewFrame, shape: tuple[int, int]) -> tuple[float, float, float,
 def clip_polygon_to_box(points_h: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
     """Clip a polygon given by homogeneous vertices (M, 3) to an axis-aligned box: (K, 2).
 
-    Sutherland-Hodgman against ``x >= x0 w``, ``x <= x1 w``, ``y >= y0 w`` and
-    ``y <= y1 w``, linear in the homogeneous coordinates. So the clip is exact across
+    Sutherland-Hodgman (:func:`shadow.trajectory.clip_polygon`) against ``x >= x0 w``,
+    ``x <= x1 w``, ``y >= y0 w`` and ``y <= y1 w``, linear in the homogeneous coordinates. So the clip is exact across
     the line at infinity: vertices with ``w <= 0`` (beyond a plane's horizon, or behind
     the camera) are cut away, as those four constraints together force ``w >= 0``.
     Vertices must be scaled so that ``w > 0`` where the polygon is visible.
     """
     x0, y0, x1, y1 = box
-    poly = [np.asarray(p, dtype=np.float64) for p in points_h]
+    poly = np.asarray(points_h, dtype=np.float64).reshape(-1, 3)
     for c in (np.array([1.0, 0.0, -x0]), np.array([-1.0, 0.0, x1]), np.array([0.0, 1.0, -y0]), np.array([0.0, -1.0, y1])):
-        if not poly:
+        if not len(poly):
             break
-        out = []
-        for i, p in enumerate(poly):
-            q = poly[(i + 1) % len(poly)]
-            sp, sq = c @ p, c @ q
-            if sp >= 0:
-                out.append(p)
-            if (sp >= 0) != (sq >= 0):
-                out.append(p + (q - p) * (sp / (sp - sq)))
-        poly = out
+        poly = clip_polygon(poly, c)
     if len(poly) < 3:
         return np.zeros((0, 2))
-    pts = np.array(poly)
-    return pts[:, :2] / pts[:, 2:3]
+    return poly[:, :2] / poly[:, 2:3]
 
 
 def _simplified(poly: np.ndarray) -> np.ndarray:
@@ -111,38 +103,6 @@ def _simplified(poly: np.ndarray) -> np.ndarray:
                 changed = True
                 break
     return np.array(pts) if len(pts) >= 3 else np.zeros((0, 2))
-
-
-def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
-    """(T, 3) vertex indices triangulating a simple polygon (M, 2), possibly non-convex.
-
-    Ear clipping, O(M^2): the regions have a handful of vertices, and neither OpenCV's
-    Delaunay subdivision nor scikit-image triangulates a polygon with its edges kept.
-    """
-    n = len(poly)
-    if n < 3:
-        return np.zeros((0, 3), dtype=np.int64)
-    area2 = float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
-    order = list(range(n)) if area2 > 0 else list(range(n))[::-1]  # counter-clockwise
-    tris = []
-    guard = 0
-    while len(order) > 3 and guard < n * n:
-        guard += 1
-        for i in range(len(order)):
-            ia, ib, ic = order[i - 1], order[i], order[(i + 1) % len(order)]
-            a, b, c = poly[ia], poly[ib], poly[ic]
-            if cross2(b - a, c - b) <= 0:  # reflex or flat: not an ear
-                continue
-            others = [poly[j] for j in order if j not in (ia, ib, ic)]
-            if any(cross2(b - a, p - a) >= 0 and cross2(c - b, p - b) >= 0 and cross2(a - c, p - c) >= 0 for p in others):
-                continue
-            tris.append((ia, ib, ic))
-            order.pop(i)
-            break
-        else:  # no ear: a self-intersecting polygon; fan what is left
-            break
-    tris += [(order[0], order[i], order[i + 1]) for i in range(1, len(order) - 1)]
-    return np.array(tris, dtype=np.int64).reshape(-1, 3)
 
 
 def _pieces(geom: ViewGeometry, corr: Correspondences, j: int, box) -> list[np.ndarray]:

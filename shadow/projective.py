@@ -22,6 +22,8 @@ __all__ = [
     "hartley_normalization",
     "cross_matrix",
     "cross2",
+    "signed_area",
+    "triangulate_polygon",
     "resampling",
 ]
 
@@ -147,6 +149,55 @@ def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """z-component of the cross product of (..., 2) vectors: ``a_x b_y - a_y b_x``."""
     a, b = np.asarray(a), np.asarray(b)
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def signed_area(poly: np.ndarray) -> float:
+    """Signed area of an (N, 2) polygon (shoelace), positive when its corners turn with
+    ``cross2 > 0`` (:func:`triangulate_polygon`'s orientation)."""
+    P = np.asarray(poly, float).reshape(-1, 2)
+    return 0.5 * float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
+
+
+def triangulate_polygon(poly: np.ndarray) -> np.ndarray:
+    """(V - 2, 3) vertex indices of triangles covering the simple polygon ``poly`` exactly.
+
+    Ear clipping (Meisters 1975). Written here because nothing in the stack triangulates
+    a non-convex polygon with its own edges kept (``scipy.spatial.Delaunay`` and
+    ``cv2.Subdiv2D`` triangulate the points' hull and would bridge the outline's notches).
+    A polygon that is not simple (a self-touching outline, which ``cv2.approxPolyDP`` can
+    produce) may get triangles that overlap or leave it; a light leak or a spurious
+    patch of shadow there, never a crash.
+    """
+    P = np.asarray(poly, float).reshape(-1, 2)
+    if signed_area(P) < 0:
+        order = list(range(len(P)))[::-1]
+    else:
+        order = list(range(len(P)))
+    tris = []
+    while len(order) > 3:
+        n = len(order)
+        for i in range(n):
+            a, b, c = order[i - 1], order[i], order[(i + 1) % n]
+            if cross2(P[b] - P[a], P[c] - P[b]) <= 0:
+                continue  # reflex (or flat) corner: not an ear
+            others = [j for j in order if j not in (a, b, c)]
+            if others and _inside_triangle(P[others], P[a], P[b], P[c]).any():
+                continue
+            tris.append((a, b, c))
+            del order[i]
+            break
+        else:
+            break  # no ear: not a simple polygon
+    if len(order) == 3 and cross2(P[order[1]] - P[order[0]], P[order[2]] - P[order[1]]) > 0:
+        tris.append(tuple(order))
+    return np.array(tris, np.int64).reshape(-1, 3)
+
+
+def _inside_triangle(pts: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(N,) bool: points inside or on the counter-clockwise triangle abc."""
+    def side(p, q):
+        return (q[0] - p[0]) * (pts[:, 1] - p[1]) - (q[1] - p[1]) * (pts[:, 0] - p[0])
+    return (side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)
 
 
 def right_singular(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ from .plane_occluders import PlaneOccluder, plane_occluders
 from .projective import cofactor4, cross2, homogeneous, line_through, right_singular
 from .raster import bbox_pixels, polygon_mask
 from .scene import Correspondences, LiftedObject, ViewGeometry, vertex_planes
-from .trajectory import project_from_light, propagate_edges, shadow_polygon, tau_from_mu
+from .trajectory import clip_polygon, project_from_light, propagate_edges, shadow_polygon, tau_from_mu
 from .visibility import convex_intervals, pair_intervals, point_light_shadowed, sparse_visibility, triangle_set
 
 __all__ = [
@@ -353,16 +353,8 @@ def _reaches(frame: ViewFrame, n_planes: int, objects: list[LiftedObject], mu0: 
 
 
 def _behind_plane(poly: np.ndarray, line: np.ndarray) -> np.ndarray:
-    """The part of a convex polygon (M, 2) where ``line . (x, y, 1) < 0``: (K, 2), K < 3 for none."""
-    out = []
-    for i, p in enumerate(poly):
-        q = poly[(i + 1) % len(poly)]
-        sp, sq = -(line[:2] @ p + line[2]), -(line[:2] @ q + line[2])
-        if sp >= 0:
-            out.append(p)
-        if (sp >= 0) != (sq >= 0):
-            out.append(p + (q - p) * (sp / (sp - sq)))
-    return np.array(out).reshape(-1, 2)
+    """The part of a convex polygon (M, 2) where ``line . (x, y, 1) <= 0``: (K, 2), K < 3 for none."""
+    return clip_polygon(homogeneous(poly), -np.asarray(line, dtype=np.float64))[:, :2]
 
 
 def _plane_reaches(frame: ViewFrame, n_planes: int, occluders: list[PlaneOccluder], first: int,
@@ -377,17 +369,11 @@ def _plane_reaches(frame: ViewFrame, n_planes: int, occluders: list[PlaneOcclude
     image = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
     out = {}
     for i, occ in enumerate(occluders):
-        j, obj = occ.plane, occ.lifted
-        scale = _gamma_scale([obj])
+        j = occ.plane
         light_in_front = min(frame.plane_vector(j) @ frame.light(mu) for mu in (mu0, mu1)) > 0
-        for k in range(n_planes):
+        for (k, _), (tris, window, hull) in _reaches(frame, n_planes, [occ.lifted], mu0, mu1, shape).items():
             if k == j:
                 continue
-            tris = _casting_triangles(frame, k, obj, scale)
-            reach = _shadow_reach(frame, k, obj, mu0, mu1, shape) if len(tris) else None
-            if reach is None:
-                continue
-            window, hull = reach
             if light_in_front:
                 hull = _behind_plane(image if hull is None else hull, frame.plane_v[k] - frame.plane_v[j])
                 window = bbox_pixels(hull.min(0), hull.max(0), shape) if len(hull) >= 3 else None

@@ -69,10 +69,12 @@ def project_from_light(points: np.ndarray, plane: np.ndarray, light: np.ndarray)
 
 
 def clip_polygon(polygon: np.ndarray, covector: np.ndarray, floor: float = 0.0) -> np.ndarray:
-    """Sutherland-Hodgman clip of a convex (M, 4) polygon to ``covector . X >= floor``.
+    """Sutherland-Hodgman clip of an (M, D) polygon of homogeneous points to ``covector . X >= floor``.
 
-    Interpolating oriented 4-vectors with positive weights stays on the real
-    segment (all points are in front of the own camera), so this is exact.
+    Interpolating oriented vectors with positive weights stays on the real segment
+    (all points are in front of the own camera), so this is exact. Scene points
+    (D = 4) are clipped here, and image points (D = 3) by :mod:`shadow.plane_occluders`
+    and the shadow reaches of :mod:`shadow.render`.
     """
     values = polygon @ covector - floor
     out = []
@@ -84,7 +86,7 @@ def clip_polygon(polygon: np.ndarray, covector: np.ndarray, floor: float = 0.0) 
             out.append(p)
         if (fp >= 0) != (fq >= 0):
             out.append(p + (fp / (fp - fq)) * (q - p))
-    return np.array(out).reshape(-1, 4)
+    return np.array(out).reshape(-1, np.shape(polygon)[1])
 
 
 def shadow_polygon(frame: ViewFrame, k: int, polygon: np.ndarray, mu: float) -> np.ndarray:

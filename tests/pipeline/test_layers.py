@@ -6,8 +6,9 @@ import pytest
 
 from detectors.regions import _with_layer_objects
 from detectors.robust import MultiPlaneOptions
-from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects, triangulate_polygon
+from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects
 from pipeline.planes import FoundPlane, split_layers
+from shadow.projective import triangulate_polygon
 
 LAYER_SPREAD = MultiPlaneOptions().layer_spread
 

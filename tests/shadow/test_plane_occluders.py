@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline import synthetic as syn
-from shadow.plane_occluders import clip_polygon_to_box, plane_occluders, triangulate_polygon
-from shadow.projective import homogeneous
+from shadow.plane_occluders import clip_polygon_to_box, plane_occluders
+from shadow.projective import homogeneous, triangulate_polygon
 from shadow.render import view_visibility
 from shadow.scene import Correspondences
 from tests.conftest import SIZE, scene, truth, view_inputs
