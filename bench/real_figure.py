@@ -2,8 +2,8 @@
 beside photo A with the truth's.
 
 The Middlebury motorcycle (``bench/middlebury.py``: its run and its disparity truth, 64
-lights) and the full-size Middlebury Playtable (``bench/real_pairs.py``; its truth is the
-quarter-size pair's, upscaled 2x). Both shadows are tinted magenta in proportion to the
+lights) and the Middlebury Playtable at full and quarter size (``bench/real_pairs.py``; the
+full-size pair's truth is the quarter-size one's, upscaled 2x). Both shadows are tinted magenta in proportion to the
 light they hide; the truth is lit where it knows no floor. Each row's caption gives the
 any-shadow IoU of view A.
 
@@ -54,17 +54,16 @@ def _motorcycle(tmp: Path) -> list[np.ndarray]:
             _panel(image, truth, "motorcycle, disparity truth")]
 
 
-def _playtable(tmp: Path) -> list[np.ndarray]:
-    name = "middlebury2014_playtable"
-    row = real_pairs.score(name, tmp / "playtable")
+def _playtable(tmp: Path, name: str, label: str) -> list[np.ndarray]:
+    row = real_pairs.score(name, tmp / name)
     sc = load_real_pair(name)
     image = cv2.imread(str(sc.image_a_path))[..., ::-1]
     if "failed" in row:
-        return [_panel(image, np.ones(image.shape[:2]), f"Playtable: {row['failed'][:60]}")]
-    run = np.load(tmp / "playtable" / "visibility_a.npy")
+        return [_panel(image, np.ones(image.shape[:2]), f"{label}: {row['failed'][:60]}")]
+    run = np.load(tmp / name / "visibility_a.npy")
     quarter = load_real_pair("middlebury2014_playtable_q").truth.get("vis", "a")
     truth = cv2.resize(quarter, (image.shape[1], image.shape[0]), interpolation=cv2.INTER_NEAREST)
-    return [_panel(image, run, f"Playtable, run (IoU {row['iou_a']:.2f})"), _panel(image, truth, "Playtable, truth")]
+    return [_panel(image, run, f"{label}, run (IoU {row['iou_a']:.2f})"), _panel(image, truth, f"{label}, truth")]
 
 
 def _montage(rows: list[list[np.ndarray]]) -> np.ndarray:
@@ -81,7 +80,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "charts" / "real_pairs.jpg")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        figure = _montage([_motorcycle(Path(tmp)), _playtable(Path(tmp))])
+        figure = _montage([_motorcycle(Path(tmp)),
+                           _playtable(Path(tmp), "middlebury2014_playtable", "Playtable 1362x924"),
+                           _playtable(Path(tmp), "middlebury2014_playtable_q", "Playtable 681x462")])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(args.out), figure, [cv2.IMWRITE_JPEG_QUALITY, 85])
     print(f"wrote {args.out} ({figure.shape[1]}x{figure.shape[0]})")

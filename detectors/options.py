@@ -34,6 +34,11 @@ class FeatureOptions:
             0.01, not OpenCV's 0.04: Middlebury's concrete floor needs it to give a plane,
             and the bundled scenes score the same (BENCHMARKS.md §7b, §7d). Backends
             without DoG map it onto their own threshold (documented per backend).
+        sigma: the blur of SIFT's finest scale, pixels (> 0; OpenCV's and scikit-image's
+            SIFT, 1.6 as Lowe's; the other backends have no such scale). 1.0 finds the
+            fine texture of a small photo: the quarter-size Playtable's carpet gives 359
+            matches on the floor H instead of 11 (the automatic run detects again so where the
+            planes explain few matches: :data:`pipeline.planes.MIN_PLANE_SHARE`).
         clahe: equalise contrast locally (CLAHE) before detection.
         clahe_clip: CLAHE clip limit (> 0).
         clahe_tiles: CLAHE tile grid size per axis (>= 1).
@@ -41,13 +46,14 @@ class FeatureOptions:
 
     max_keypoints: int = 4000
     contrast_threshold: float = 0.01
+    sigma: float = 1.6
     clahe: bool = False
     clahe_clip: float = 2.0
     clahe_tiles: int = 8
 
     def __post_init__(self) -> None:
-        check(self, max_keypoints=integer(1), contrast_threshold=number(0, 1, "()"), clahe_clip=number(0, ends="()"),
-              clahe_tiles=integer(1))
+        check(self, max_keypoints=integer(1), contrast_threshold=number(0, 1, "()"), sigma=number(0, ends="()"),
+              clahe_clip=number(0, ends="()"), clahe_tiles=integer(1))
 
 
 @dataclass(frozen=True)
@@ -100,8 +106,9 @@ class MultiPlaneOptions:
             (:func:`is_layer`): a solid seen over a small range of depths, not a plane.
         max_layers: layers found on the way do not count toward ``max_planes``; at most
             this many more fits are made for them.
-        tight_threshold_px: where the largest consensus is loose, MAGSAC's threshold for
+        tight_threshold_px: where the largest consensus is loose, the threshold for
             looking for a tight plane inside it first (:func:`_fit_tight_first`), > 0.
+        tight_method: the estimator of that search, one of ``HOMOGRAPHY_METHOD_NAMES``.
     """
 
     homography: HomographyOptions = HomographyOptions()
@@ -116,8 +123,11 @@ class MultiPlaneOptions:
     layer_min_px: float = 0.5
     max_layers: int = 3
     tight_threshold_px: float = 0.75
+    tight_method: str = "usac_accurate"
 
     def __post_init__(self) -> None:
+        if self.tight_method not in HOMOGRAPHY_METHOD_NAMES:
+            raise ValueError(f"tight_method must be one of {HOMOGRAPHY_METHOD_NAMES}, got {self.tight_method!r}")
         positive = number(0, ends="()")
         check(self, max_planes=integer(1), min_support=number(0, 1, "()"), min_extent=number(0, 1, "[)"),
               min_separation_px=positive, min_homology=number(0, 1, "[)"), max_vertex_angle_deg=positive,

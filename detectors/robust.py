@@ -173,7 +173,7 @@ def _fit_tight_first(matches: Matches, options: MultiPlaneOptions, need: int, tr
     fit = fit_plane_homography(matches, options.homography)
     if not fit or fit.spread_px <= options.layer_min_px:
         return fit
-    tight_options = replace(options.homography, threshold_px=options.tight_threshold_px)
+    tight_options = replace(options.homography, threshold_px=options.tight_threshold_px, method=options.tight_method)
     pool = np.arange(len(matches))
     for _ in range(tries):
         if len(pool) < need:

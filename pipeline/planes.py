@@ -107,42 +107,96 @@ def _plane_from_points(name, ids, xa, xb, matches: Matches, claimed, threshold: 
                       len(ids) // 4, int(near.sum())), near
 
 
+# Where the planes found (no marker among them) explain less than this share of the matches,
+# the features are detected again at a finer scale (SIFT's sigma FINE_SIGMA, FINE_KEYPOINTS
+# times the keypoints), and the finer planes are kept if they explain a larger share. SIFT's
+# default blur smooths away the fine texture of a small photo: on the quarter-size
+# Playtable (681 x 462) 11 of 551 matches lie within 1 px of the floor's homography; its planes
+# explain 17 % of them, without the floor; finer, 28 %, the floor at 0.15 px among them.
+# Without markers, the bundled scenes' planes explain 38-62 %, the textured ray-cast ones'
+# 51-99 %, the full-size Playtable's 47 %; the motorcycle's 18 % (its layers take most),
+# and finer 11 %, so it keeps its features (BENCHMARKS.md §7d).
+MIN_PLANE_SHARE = 0.25
+FINE_SIGMA = 1.0
+FINE_KEYPOINTS = 2
+
+
 def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                 det: Detection) -> tuple[list[FoundPlane], list[FoundPlane]]:
     """Planes: marker groups first (each refitted with the matches it explains), then MAGSAC planes;
-    and the object layers among those fits (:func:`split_layers`).
+    and the object layers among those fits (:func:`split_layers`). Features are detected again
+    at a finer scale where the planes explain few of the matches (:data:`MIN_PLANE_SHARE`).
 
     Raises:
         AutoFailure: no plane has enough support.
     """
     cfg = config.detect
-    options, need = cfg.planes, cfg.planes.homography.min_inliers
+    options = cfg.planes
     # the markers are found while SIFT runs: its serial parts leave a core idle
     with beside(_marker_planes, img_a, img_b, det) if cfg.markers else nullcontext() as markers:
         _, _, matches = detect_and_match(img_a, img_b, cfg.feature_backend, cfg.features)
     groups = markers.result() if markers is not None else []
+    found = _planes_of(matches, groups, options)
+    share = _plane_share(found[0], len(matches))
+    if not any(p.markers for p in found[0]) and share < MIN_PLANE_SHARE and cfg.features.sigma > FINE_SIGMA:
+        fine = replace(cfg.features, sigma=FINE_SIGMA, max_keypoints=FINE_KEYPOINTS * cfg.features.max_keypoints)
+        _, _, fine_matches = detect_and_match(img_a, img_b, cfg.feature_backend, fine)
+        refound = _planes_of(fine_matches, groups, options)
+        fine_share = _plane_share(refound[0], len(fine_matches))
+        det.counts["fine_features"] = {"share": round(share, 3), "fine_share": round(fine_share, 3),
+                                       "kept": fine_share > share}
+        if fine_share > share:
+            det.warnings.append(f"planes: they explain {share:.0%} of the {len(matches)} matches (needs "
+                                f"{MIN_PLANE_SHARE:.0%}); features detected at a finer scale (SIFT sigma {FINE_SIGMA}, "
+                                f"{fine.max_keypoints} keypoints) give {len(fine_matches)} matches, {fine_share:.0%} "
+                                "on planes")
+            matches, found = fine_matches, refound
+    planes, fit_reason, warnings = found
+    det.warnings.extend(warnings)
     det.counts["matches"] = len(matches)
     det.matches = matches  # all of them, for the epipole from every match's parallax (pipeline.objects)
+    planes, layers = split_layers(planes, options)
+    det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches, "residual_px": round(p.residual_px, 3)}
+                  for p in planes]
+    det.layers = [{"id": p.id, "matches": p.matches, "residual_px": round(p.residual_px, 3)} for p in layers]
+    if not planes:
+        raise AutoFailure(
+            f"no receiving plane: {det.markers.get('a', 0)} markers in A, {det.markers.get('b', 0)} in B; "
+            f"best homography: {fit_reason}")
+    for p in planes:
+        det.inliers.append((p.x_a, p.x_b))
+    return planes, layers
+
+
+def _plane_share(planes: list[FoundPlane], n_matches: int) -> float:
+    """The share of the matches that the planes (not the layers) explain."""
+    tightest = min((p.residual_px for p in planes), default=np.inf)
+    return sum(p.matches for p in planes if not is_layer(p.residual_px, tightest)) / max(n_matches, 1)
+
+
+def _planes_of(matches: Matches, groups: list, options: MultiPlaneOptions) -> tuple[list[FoundPlane], str, list[str]]:
+    """``(planes, why none was fitted, warnings)``: the marker groups' planes, each refitted with
+    the matches it explains, then the MAGSAC planes of the matches left."""
+    need = options.homography.min_inliers
     claimed = np.zeros(len(matches), bool)
-    planes = []
-    if cfg.markers:
-        if len(groups) > options.max_planes:  # the planes of the most markers first, then in order
-            groups = sorted(groups, key=lambda g: -len(g[1]))
-        for name, ids, xa, xb in groups:
-            if len(planes) == options.max_planes:
-                det.warnings.append(f"plane of {name} left out: detect.planes.max_planes is {options.max_planes}")
-                continue
-            found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
-            if found is None:
-                continue
-            p, near = found
-            # one marker's four corners extrapolate poorly: it needs the matches to confirm it
-            if p.markers >= 2 or p.matches >= need:
-                planes.append(p)
-                claimed |= near
-            else:  # its matches stay free for the MAGSAC planes below
-                det.warnings.append(f"plane of {name} left out: one marker, confirmed by {p.matches} matches, "
-                                    f"needs {need} (detect.planes.homography.min_inliers)")
+    planes, warnings = [], []
+    if len(groups) > options.max_planes:  # the planes of the most markers first, then in order
+        groups = sorted(groups, key=lambda g: -len(g[1]))
+    for name, ids, xa, xb in groups:
+        if len(planes) == options.max_planes:
+            warnings.append(f"plane of {name} left out: detect.planes.max_planes is {options.max_planes}")
+            continue
+        found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
+        if found is None:
+            continue
+        p, near = found
+        # one marker's four corners extrapolate poorly: it needs the matches to confirm it
+        if p.markers >= 2 or p.matches >= need:
+            planes.append(p)
+            claimed |= near
+        else:  # its matches stay free for the MAGSAC planes below
+            warnings.append(f"plane of {name} left out: one marker, confirmed by {p.matches} matches, "
+                            f"needs {need} (detect.planes.homography.min_inliers)")
     rest = np.flatnonzero(~claimed)
     fit_reason = f"{len(rest)} matches left by the markers, a plane needs {need}"
     if len(planes) < options.max_planes and len(rest) >= need:
@@ -161,17 +215,7 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                                          matches.xy_a[sel], matches.xy_b[sel], 0, len(idx)))
         else:
             fit_reason = fits.reason
-    planes, layers = split_layers(planes, options)
-    det.planes = [{"id": p.id, "markers": p.markers, "matches": p.matches, "residual_px": round(p.residual_px, 3)}
-                  for p in planes]
-    det.layers = [{"id": p.id, "matches": p.matches, "residual_px": round(p.residual_px, 3)} for p in layers]
-    if not planes:
-        raise AutoFailure(
-            f"no receiving plane: {det.markers.get('a', 0)} markers in A, {det.markers.get('b', 0)} in B; "
-            f"best homography: {fit_reason}")
-    for p in planes:
-        det.inliers.append((p.x_a, p.x_b))
-    return planes, layers
+    return planes, fit_reason, warnings
 
 
 # B is brought to A's exposure when some channel's gain is further than this from 1: a

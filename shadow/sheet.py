@@ -220,15 +220,37 @@ def columns_on_plane(grid: EpipolarGrid, row: np.ndarray, col: np.ndarray, gamma
     (``N.X > 0``), the light too (``N.L > 0``), and the shadow is in front of the camera.
     With ``v = 0`` it is :func:`shadow_columns`.
     """
+    return _columns_over_plane(grid, col, _heights_over_plane(grid, row, col, gamma, v), v, mu, rho)
+
+
+def _heights_over_plane(grid: EpipolarGrid, row: np.ndarray, col: np.ndarray, gamma: np.ndarray,
+                        v: np.ndarray) -> np.ndarray:
+    """``N.X = gamma - v . x`` of sheet points at grid ``(row, col)``: their height over the plane
+    ``gamma = v . x`` in the frame's scale, which no light changes."""
+    return gamma - homogeneous(grid.point(row, col)) @ v
+
+
+def _columns_over_plane(grid: EpipolarGrid, col: np.ndarray, nx: np.ndarray, v: np.ndarray, mu: float,
+                        rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`columns_on_plane` from the points' heights over the plane (:func:`_heights_over_plane`).
+
+    With ``k = mu rho N.X`` the shadow is ``S ~ (N.L) x - k e``, whose third coordinate is
+    ``N.L - k e_3``. About a finite epipole its distance from it is the point's, times
+    ``N.L / (N.L - k e_3)``; for one at infinity it is the point moved by ``-(k / N.L) e``
+    along the lines. Either is one multiply per point, with no trigonometry, which matters
+    since it runs once per light.
+    """
     e = grid.epipole
-    xy = grid.point(row, col)
-    xh = homogeneous(xy)
     nl = (1.0 - mu + mu * rho) - mu * rho * float(v @ e)
-    nx = gamma - xh @ v
-    s = nl * xh - (nx * mu * rho)[:, None] * e[None, :]
-    real = (nx > 0) & (nl > 0) & (s[:, 2] > 0)
-    pts = s[:, :2] / np.where(real, s[:, 2], 1.0)[:, None]
-    return grid.coordinates(pts)[1], real
+    k = mu * rho * nx
+    s3 = nl - k * e[2]
+    real = (nx > 0) & (nl > 0) & (s3 > 0)
+    safe = np.where(real, s3, 1.0)
+    if grid.polar:
+        radius = grid.start + grid.sign * col
+        return grid.sign * (radius * (nl / safe) - grid.start), real
+    shift = (k / nl if nl > 0 else np.zeros_like(k)) * float(e[:2] @ grid.u)
+    return col - grid.sign * shift, real
 
 
 def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray, receiving: np.ndarray,
@@ -269,6 +291,9 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
     lit = np.zeros((rows, cols), np.int32)
     if not len(r):
         return np.ones((rows, cols), np.float32)
+    # each plane's interval ends and their heights over it are the same under every light
+    on_planes = [(mask, vv, _plane_edges(grid, (r, c, g), (lr, lc, lg0, lg1), vv))
+                 for mask, vv in ((m, np.asarray(v, np.float64)) for m, v in planes)]
     for tau in np.asarray(taus, np.float64):
         lo_parts, hi_parts, row_parts = [], [], []
         s0, ok0 = shadow_columns(grid, c - 0.5, g, tau)
@@ -288,9 +313,8 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
         lit += ~covered & receiving
         if planes:
             mu = float(mu_from_tau(tau, rho))
-            for mask, v in planes:
-                lit += ~_covered_on_plane(grid, (r, c, g), (lr, lc, lg0, lg1), np.asarray(v, np.float64), mu, rho,
-                                          (rows, cols)) & mask
+            for mask, v, edges in on_planes:
+                lit += ~_covered_on_plane(grid, edges, v, mu, rho, (rows, cols)) & mask
     vis = lit.astype(np.float32) / len(taus)
     shaded = receiving.copy()
     for mask, _ in planes:
@@ -299,25 +323,32 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
     return vis
 
 
-def _covered_on_plane(grid: EpipolarGrid, cells: tuple, links: tuple, v: np.ndarray, mu: float, rho: float,
-                      shape: tuple[int, int]) -> np.ndarray:
-    """The cells a plane's shadow of the sheet covers under one light (see :func:`sheet_visibility`)."""
+def _plane_edges(grid: EpipolarGrid, cells: tuple, links: tuple, v: np.ndarray) -> list[tuple]:
+    """The interval ends a plane's shadow of the sheet is made of, with their heights over it:
+    ``(rows, (col, height) at one end, (col, height) at the other)`` for the cells' half-cell
+    edges and for the linked pairs (see :func:`sheet_visibility`)."""
     r, c, g = cells
     lr, lc, lg0, lg1 = links
-    rows_f = r.astype(np.float64)
-    s0, ok0 = columns_on_plane(grid, rows_f, c - 0.5, g, v, mu, rho)
-    s1, ok1 = columns_on_plane(grid, rows_f, c + 0.5, g, v, mu, rho)
-    ok = ok0 & ok1
-    lo, hi, row = [np.minimum(s0, s1)[ok]], [np.maximum(s0, s1)[ok]], [r[ok]]
+    rows_f, lrow = r.astype(np.float64), lr.astype(np.float64)
+    ends = [(r, (c - 0.5, g, rows_f), (c + 0.5, g, rows_f))]
     if len(lr):
-        lrow = lr.astype(np.float64)
-        t0, k0 = columns_on_plane(grid, lrow, lc.astype(np.float64), lg0, v, mu, rho)
-        t1, k1 = columns_on_plane(grid, lrow, lc + 1.0, lg1, v, mu, rho)
-        k = k0 & k1
-        lo.append(np.minimum(t0, t1)[k])
-        hi.append(np.maximum(t0, t1)[k])
-        row.append(lr[k])
-    return _covered(np.concatenate(row), np.concatenate(lo), np.concatenate(hi), *shape)
+        ends.append((lr, (lc.astype(np.float64), lg0, lrow), (lc + 1.0, lg1, lrow)))
+    return [(row, (c0, _heights_over_plane(grid, q0, c0, g0, v)), (c1, _heights_over_plane(grid, q1, c1, g1, v)))
+            for row, (c0, g0, q0), (c1, g1, q1) in ends]
+
+
+def _covered_on_plane(grid: EpipolarGrid, edges: list[tuple], v: np.ndarray, mu: float, rho: float,
+                      shape: tuple[int, int]) -> np.ndarray:
+    """The cells a plane's shadow of the sheet covers under one light (see :func:`sheet_visibility`)."""
+    lo, hi, rows = [], [], []
+    for row, (c0, h0), (c1, h1) in edges:
+        s0, ok0 = _columns_over_plane(grid, c0, h0, v, mu, rho)
+        s1, ok1 = _columns_over_plane(grid, c1, h1, v, mu, rho)
+        ok = ok0 & ok1
+        lo.append(np.minimum(s0, s1)[ok])
+        hi.append(np.maximum(s0, s1)[ok])
+        rows.append(row[ok])
+    return _covered(np.concatenate(rows), np.concatenate(lo), np.concatenate(hi), *shape)
 
 
 def _covered(row: np.ndarray, lo: np.ndarray, hi: np.ndarray, rows: int, cols: int) -> np.ndarray:

@@ -32,7 +32,7 @@ def _cv_mask(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | No
 
 @dataclass(frozen=True)
 class OpenCVSIFT:
-    """``cv2.SIFT``: DoG keypoints, 128-D float descriptors. ``contrast_threshold`` is SIFT's own.
+    """``cv2.SIFT``: DoG keypoints, 128-D float descriptors. ``contrast_threshold`` and ``sigma`` are SIFT's own.
 
     Attributes:
         edge_threshold: SIFT's principal-curvature ratio limit (OpenCV default 10).
@@ -46,7 +46,7 @@ class OpenCVSIFT:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
         gray = preprocess(image, options)
         sift = cv2.SIFT_create(nfeatures=options.max_keypoints, contrastThreshold=options.contrast_threshold,
-                               edgeThreshold=self.edge_threshold)
+                               edgeThreshold=self.edge_threshold, sigma=options.sigma)
         kps, desc = sift.detectAndCompute(gray, _cv_mask(mask, gray.shape))
         return top_k(_to_keypoints(kps, desc, 128, np.float32), options.max_keypoints)
 

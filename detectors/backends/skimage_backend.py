@@ -57,7 +57,8 @@ class SkimageORB:
 @dataclass(frozen=True)
 class SkimageSIFT:
     """``skimage.feature.SIFT``; descriptors as float32. ``contrast_threshold`` is ``c_dog``
-    scaled as scikit-image does (``c_dog = contrast_threshold / 3``, 0.04 -> 0.0133)."""
+    scaled as scikit-image does (``c_dog = contrast_threshold / 3``, 0.04 -> 0.0133); ``sigma`` is its
+    ``sigma_min``."""
 
     name: str = "skimage_sift"
 
@@ -66,7 +67,7 @@ class SkimageSIFT:
         """Keypoints of a (H, W) or (H, W, 3) uint8 image, only where the (H, W) ``mask`` is True."""
         gray = preprocess(image, options)
         mask = check_mask(mask, gray.shape)
-        sift = skimage.feature.SIFT(c_dog=options.contrast_threshold / 3.0)
+        sift = skimage.feature.SIFT(c_dog=options.contrast_threshold / 3.0, sigma_min=options.sigma)
         try:
             sift.detect_and_extract(gray.astype(np.float64) / 255.0)
         except RuntimeError:

@@ -134,3 +134,30 @@ def test_columns_on_the_base_plane_are_the_closed_form():
     closed, _ = shadow_columns(grid, col, gamma, float(tau_from_mu(mu, rho)))
     np.testing.assert_allclose(on_plane, closed, atol=1e-6)
     assert real.all()
+
+
+@pytest.mark.parametrize("e_own", [[900.0, 200.0, 1.0], [150.0, 120.0, 1.0], [1.0, 0.05, 0.0]],
+                         ids=["epipole outside", "epipole inside", "epipole at infinity"])
+def test_columns_on_a_plane_are_the_central_projection(e_own):
+    """The per-light closed form (a distance scaled about the epipole, or a shift along parallel
+    lines) against the frame's central projection ``(N.L) X - (N.X) L`` of docs/geometry.md §2."""
+    from shadow.projective import homogeneous
+    from shadow.sheet import columns_on_plane
+
+    e = np.asarray(e_own)
+    grid = with_parallax_columns(epipolar_grid((240, 320), e, 0.0), (240, 320), e)
+    rng = np.random.default_rng(3)
+    row, col = rng.uniform(0, grid.map_x.shape[0] - 1, 500), rng.uniform(0, grid.map_x.shape[1] - 1, 500)
+    gamma = rng.uniform(0.0, 0.01, 500)
+    v = np.array([1e-5, -2e-5, 0.002])
+    for mu, rho in ((0.3, 1.0), (0.8, 1.4), (1.0, 0.7)):
+        xh = homogeneous(grid.point(row, col))
+        nl = (1.0 - mu + mu * rho) - mu * rho * float(v @ grid.epipole)
+        nx = gamma - xh @ v
+        s = nl * xh - (nx * mu * rho)[:, None] * grid.epipole[None, :]
+        want_real = (nx > 0) & (nl > 0) & (s[:, 2] > 0)
+        want = grid.coordinates(s[want_real, :2] / s[want_real, 2:])[1]
+        got, real = columns_on_plane(grid, row, col, gamma, v, mu, rho)
+        np.testing.assert_array_equal(real, want_real)
+        assert 0.2 < real.mean()
+        np.testing.assert_allclose(got[real], want, atol=1e-6)
