@@ -6,8 +6,8 @@ It serves the shadow twice (:func:`with_dense_sheet`):
 
 * **what is not the plane does not receive the base plane's shadow.** A pixel that stands
   confidently off the base plane (a wall, a shelf, clutter the run did not model) is
-  lit: the core would shade it as floor. Pixels another receiving plane explains are
-  that plane's;
+  lit: the core would shade it as floor. Pixels another receiving plane explains, by
+  the photometric check or by their parallax, are that plane's;
 * **what stands off the plane and is not a polyhedron casts a shadow** on the base plane
   and on the other receiving planes: every such pixel with its gamma is an occluder
   point, and the sheet they form is shaded one epipolar line at a time
@@ -33,11 +33,12 @@ from detectors.epipole import epipolar_distance_px
 from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
 from shadow.failure import Failed
 from shadow.frame import ViewFrame
-from shadow.projective import apply_homography, resampling
+from shadow.projective import apply_homography, homogeneous, resampling
 from shadow.scene import SceneObject
 from shadow.sheet import light_taus, sheet_visibility
 
 from .detection import to_original
+from .objects import ON_PLANE_PX
 
 __all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "sheet_object", "ObjectGamma", "object_gamma_maps"]
 
@@ -85,6 +86,43 @@ def _to_grid(gmap: GammaMap, mask: np.ndarray) -> np.ndarray:
                      borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
 
 
+def _to_grid_labels(gmap: GammaMap, labels: np.ndarray) -> np.ndarray:
+    """A detection-pixel label image (int, -1 for none) sampled at the grid's cells (nearest)."""
+    s = gmap.scale
+    mx, my = to_original(gmap.grid.map_x, s), to_original(gmap.grid.map_y, s)
+    return cv2.remap(labels.astype(np.int16), mx.astype(np.float32), my.astype(np.float32), cv2.INTER_NEAREST,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=-1).astype(np.int32)
+
+
+def _with_parallax_on_planes(gmap: GammaMap, occ: np.ndarray, gamma: np.ndarray, labels: np.ndarray,
+                             v_grid: list[np.ndarray]) -> np.ndarray:
+    """``labels`` (grid cells' receiving plane, -1 none) with the off-plane cells whose
+    measured gamma is another plane's, ``gamma = v_j . x``, labelled ``j``.
+
+    A wall stands off the base plane too: where the photometric check leaves a patch of
+    it unconfirmed, the parallax still puts it on the wall, which receives a shadow and
+    casts none (:func:`pipeline.objects.on_other_planes` does the same for silhouettes). The
+    tolerance is ``ON_PLANE_PX`` of parallax (matching pixels), in gamma by the cell's own
+    ratio of gamma to parallax.
+    """
+    r, c = np.nonzero(occ & (labels <= 0))
+    if not len(r) or len(v_grid) < 2:
+        return labels
+    xh = homogeneous(gmap.grid.point(r.astype(np.float64), c.astype(np.float64)))
+    g = gamma[r, c].astype(np.float64)
+    par = gmap.grid_parallax_px[r, c].astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tol = ON_PLANE_PX * np.abs(g / par)
+    out = labels.copy()
+    best = np.full(len(r), np.inf)
+    for j in range(1, len(v_grid)):
+        off = np.abs(g - xh @ v_grid[j])
+        hit = (off < tol) & (off < best)
+        out[r[hit], c[hit]] = j
+        best[hit] = off[hit]
+    return out
+
+
 def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], fill: float) -> np.ndarray:
     """Grid values at each detection pixel of ``shape`` (bilinear), ``fill`` off the grid."""
     h, w = shape
@@ -123,15 +161,18 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         occ, gamma = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
         # a modelled object, with a margin for the matcher's blur of its outline, is the core's
         ring = cv2.dilate(modelled[view].astype(np.uint8), np.ones((MODEL_MARGIN_PX * 2 + 1,) * 2, np.uint8)) > 0
-        other = _to_grid(gmap, plane_of[view] > 0)
+        # plane j's v in grid pixels: gamma = v . x_orig = v . T^-1 x_grid
+        T = resampling(gmap.scale) @ D
+        v_grid = [np.linalg.inv(T).T @ frame.plane_v[j] for j in range(len(frame.plane_v))]
+        grid_plane = _to_grid_labels(gmap, plane_of[view])
+        grid_plane = _with_parallax_on_planes(gmap, occ, gamma, grid_plane, v_grid)
+        other = grid_plane > 0
         occ &= ~_to_grid(gmap, ring) & ~other
         gamma = np.where(occ, gamma, np.nan).astype(np.float32)
         off = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
         receiving = ~occ & ~other
-        # plane j's v in grid pixels: gamma = v . x_orig = v . T^-1 x_grid
-        T = resampling(gmap.scale) @ D
-        planes = tuple((_to_grid(gmap, plane_of[view] == j) & ~occ, np.linalg.inv(T).T @ frame.plane_v[j])
-                       for j in range(1, len(frame.plane_v)) if (plane_of[view] == j).any())
+        planes = tuple(((grid_plane == j) & ~occ, v_grid[j]) for j in range(1, len(frame.plane_v))
+                       if (grid_plane == j).any())
         out.append(DenseSheet(gmap, occ, gamma, off, receiving, planes))
     return out[0], out[1]
 

@@ -331,3 +331,30 @@ def test_pixels_whose_gamma_is_another_planes_lie_on_it():
     assert not on[5:, w // 2:][far[5:, w // 2:]].any()
     assert not on[:5].any()
     assert not on_other_planes(gmap, H0, e, []).any()
+
+
+def test_sheet_cells_whose_parallax_is_a_walls_are_the_walls():
+    """A box before a wall, the true gamma of view A: with no photometric confirmation at all,
+    the wall's cells are put on the wall by their parallax, and the box's are not (measured: all, none)."""
+    from detectors.parallax import GammaMap
+    from pipeline.dense import _with_parallax_on_planes
+    from shadow.sheet import epipolar_grid, shadow_columns, with_parallax_columns
+
+    scene = make_scene("wall", 1, size=(320, 240))
+    geom, _, _ = view_inputs(scene, 0)
+    labels, gamma = surface_gamma(scene, 0, geom)
+    f = geom.frame
+    grid = with_parallax_columns(epipolar_grid(labels.shape, f.e_own, 0.0), labels.shape, f.e_own)
+    xi, yi = np.rint(grid.map_x).astype(int), np.rint(grid.map_y).astype(int)
+    inside = (xi >= 0) & (xi < 320) & (yi >= 0) & (yi < 240)
+    lab = np.where(inside, labels[np.clip(yi, 0, 239), np.clip(xi, 0, 319)], -1)
+    g = np.where(inside, gamma[np.clip(yi, 0, 239), np.clip(xi, 0, 319)], np.nan)
+    cols = np.broadcast_to(np.arange(g.shape[1], dtype=np.float64), g.shape)
+    moved, _ = shadow_columns(grid, cols.ravel(), np.nan_to_num(g).ravel(), 1.0)  # where B's warp shows it
+    par = np.abs(cols - moved.reshape(g.shape)).astype(np.float32)
+    gmap = GammaMap(gamma, None, None, f.e_other, 100.0, grid, g.astype(np.float32), par, None, 1.0)
+    box, wall = lab == -2, lab == 1
+    assert box.sum() > 500 and wall.sum() > 5000
+    out = _with_parallax_on_planes(gmap, (box | wall) & (par >= 1.5), g, np.full(g.shape, -1), [None, f.plane_v[1]])
+    assert (out[wall & (par >= 1.5)] == 1).mean() > 0.95
+    assert (out[box] == 1).mean() < 0.05
