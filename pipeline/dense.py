@@ -80,10 +80,7 @@ class DenseSheet:
 
 def _to_grid(gmap: GammaMap, mask: np.ndarray) -> np.ndarray:
     """A detection-pixel mask sampled at the grid's cells (nearest)."""
-    s = gmap.scale
-    mx, my = to_original(gmap.grid.map_x, s), to_original(gmap.grid.map_y, s)
-    return cv2.remap(mask.astype(np.uint8), mx.astype(np.float32), my.astype(np.float32), cv2.INTER_NEAREST,
-                     borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
+    return _to_grid_labels(gmap, mask.astype(np.int16)) > 0
 
 
 def _to_grid_labels(gmap: GammaMap, labels: np.ndarray) -> np.ndarray:
