@@ -151,6 +151,9 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                                 f"{fine.max_keypoints} keypoints) give {len(fine_matches)} matches, {fine_share:.0%} "
                                 "on planes")
             matches, found = fine_matches, refound
+        elif not found[0]:  # the failure says that the finer scale found no plane either
+            found = (found[0], f"{found[1]}; at a finer scale (SIFT sigma {FINE_SIGMA}), {len(fine_matches)} matches: "
+                               f"{refound[1]}", found[2])
     planes, fit_reason, warnings = found
     det.warnings.extend(warnings)
     det.counts["matches"] = len(matches)

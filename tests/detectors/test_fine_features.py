@@ -88,3 +88,15 @@ def test_planes_with_markers_keep_their_features():
     det = Detection()
     find_planes(a[..., ::-1].copy(), b[..., ::-1].copy(), resolve("balanced"), det)
     assert "fine_features" not in det.counts
+
+
+def test_no_plane_at_either_scale_says_so():
+    """The white TUM desk: too few matches on a plane at either scale (11 and 12 of 30)."""
+    from pipeline.config import resolve
+    from pipeline.detection import AutoFailure, Detection
+    from pipeline.planes import find_planes
+
+    a, b = load_real_pair("tum_fr3_desk_cube").load_images()
+    with pytest.raises(AutoFailure, match=r"no receiving plane: .*needs 30; at a finer scale \(SIFT sigma 1.0\), "
+                                          r"\d+ matches: \d+ inliers of \d+ matches, needs 30"):
+        find_planes(a[..., ::-1].copy(), b[..., ::-1].copy(), resolve("balanced"), Detection())
