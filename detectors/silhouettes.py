@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from shadow.failure import Failed
-from shadow.projective import homogeneous
+from shadow.projective import homogeneous, signed_area
 
 __all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "fill_convex", "largest_component",
            "outline_on_lines", "outline_polygons"]
@@ -160,10 +160,5 @@ def outline_polygons(mask: np.ndarray, tol_px: float, min_area: float = 0.0) -> 
             break
         poly = cv2.approxPolyDP(c, tol_px, True).reshape(-1, 2).astype(np.float64)
         if len(poly) >= 3:
-            out.append(poly if _signed_area(poly) > 0 else poly[::-1].copy())
+            out.append(poly if signed_area(poly) > 0 else poly[::-1].copy())
     return out
-
-
-def _signed_area(poly: np.ndarray) -> float:
-    """Signed area of an (N, 2) polygon, positive for ``shadow.projective.triangulate_polygon``'s orientation."""
-    return float(cv2.contourArea(np.asarray(poly, np.float32).reshape(-1, 1, 2), oriented=True))

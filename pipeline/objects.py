@@ -812,6 +812,15 @@ def vertices_from_gamma(polys: tuple, masks: tuple, gmaps: tuple, H_ab: np.ndarr
 COMPLETION_TOUCH_PX = 3
 
 
+def _off_plane_pixels(gmap: GammaMap, exclude: np.ndarray, min_parallax_px: float) -> np.ndarray:
+    """(H, W) uint8: the pixels the dense parallax stands confidently off the plane
+    (``GammaMap.off_plane``), less ``exclude``, opened by 3 x 3 (specks) and closed by 5 x 5
+    (joined across the rows the matcher lost), never into ``exclude``."""
+    off = (gmap.off_plane(min_parallax_px) & ~exclude).astype(np.uint8)
+    off = cv2.morphologyEx(off, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    return cv2.morphologyEx(off, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) & (~exclude).astype(np.uint8)
+
+
 def completed_silhouette(mask: np.ndarray, gmap: GammaMap, min_parallax_px: float, others: np.ndarray) -> np.ndarray:
     """``mask`` with the confidently off-plane pixels of ``gmap`` that touch it, filled to
     its convex hull.
@@ -825,11 +834,7 @@ def completed_silhouette(mask: np.ndarray, gmap: GammaMap, min_parallax_px: floa
     that are not taken (other objects', and those a plane is confirmed on: a wall stands
     off the base plane as well).
     """
-    off = gmap.off_plane(min_parallax_px) & ~others
-    off = cv2.morphologyEx(off.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    # joined across the rows the matcher lost, as parallax_components does
-    off = cv2.morphologyEx(off, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) & (~others).astype(np.uint8)
-    n, labels = cv2.connectedComponents(off, connectivity=8)
+    n, labels = cv2.connectedComponents(_off_plane_pixels(gmap, others, min_parallax_px), connectivity=8)
     if n <= 1:
         return mask
     k = 2 * COMPLETION_TOUCH_PX + 1
@@ -873,10 +878,8 @@ def parallax_components(gmap: GammaMap, exclude: np.ndarray, min_area: float, mi
     """(H, W) int32 labels (0: none, 1..K) of the regions the dense parallax stands confidently
     off the plane (``GammaMap.off_plane``), less ``exclude``, opened by 3 x 3 and closed by
     5 x 5 (a row the matcher lost), of at least ``min_area`` pixels."""
-    off = (gmap.off_plane(min_parallax_px) & ~exclude).astype(np.uint8)
-    off = cv2.morphologyEx(off, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    off = cv2.morphologyEx(off, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) & (~exclude).astype(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(off, connectivity=8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(_off_plane_pixels(gmap, exclude, min_parallax_px),
+                                                           connectivity=8)
     keep = np.zeros(n, np.int32)
     big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_area]
     keep[big] = np.arange(1, len(big) + 1)

@@ -136,13 +136,13 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     with beside(_marker_planes, img_a, img_b, det) if cfg.markers else nullcontext() as markers:
         _, _, matches = detect_and_match(img_a, img_b, cfg.feature_backend, cfg.features)
     groups = markers.result() if markers is not None else []
-    found = _planes_of(matches, groups, options)
-    share = _plane_share(found[0], len(matches))
-    if not any(p.markers for p in found[0]) and share < MIN_PLANE_SHARE and cfg.features.sigma > FINE_SIGMA:
+    planes, fit_reason, warnings = _planes_of(matches, groups, options)
+    share = _plane_share(planes, len(matches), options)
+    if not any(p.markers for p in planes) and share < MIN_PLANE_SHARE and cfg.features.sigma > FINE_SIGMA:
         fine = replace(cfg.features, sigma=FINE_SIGMA, max_keypoints=FINE_KEYPOINTS * cfg.features.max_keypoints)
         _, _, fine_matches = detect_and_match(img_a, img_b, cfg.feature_backend, fine)
-        refound = _planes_of(fine_matches, groups, options)
-        fine_share = _plane_share(refound[0], len(fine_matches))
+        fine_planes, fine_reason, fine_warnings = _planes_of(fine_matches, groups, options)
+        fine_share = _plane_share(fine_planes, len(fine_matches), options)
         det.counts["fine_features"] = {"share": round(share, 3), "fine_share": round(fine_share, 3),
                                        "kept": fine_share > share}
         if fine_share > share:
@@ -150,11 +150,9 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
                                 f"{MIN_PLANE_SHARE:.0%}); features detected at a finer scale (SIFT sigma {FINE_SIGMA}, "
                                 f"{fine.max_keypoints} keypoints) give {len(fine_matches)} matches, {fine_share:.0%} "
                                 "on planes")
-            matches, found = fine_matches, refound
-        elif not found[0]:  # the failure says that the finer scale found no plane either
-            found = (found[0], f"{found[1]}; at a finer scale (SIFT sigma {FINE_SIGMA}), {len(fine_matches)} matches: "
-                               f"{refound[1]}", found[2])
-    planes, fit_reason, warnings = found
+            matches, planes, fit_reason, warnings = fine_matches, fine_planes, fine_reason, fine_warnings
+        elif not planes:  # the failure says that the finer scale found no plane either
+            fit_reason += f"; at a finer scale (SIFT sigma {FINE_SIGMA}), {len(fine_matches)} matches: {fine_reason}"
     det.warnings.extend(warnings)
     det.counts["matches"] = len(matches)
     det.matches = matches  # all of them, for the epipole from every match's parallax (pipeline.objects)
@@ -171,10 +169,9 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     return planes, layers
 
 
-def _plane_share(planes: list[FoundPlane], n_matches: int) -> float:
-    """The share of the matches that the planes (not the layers) explain."""
-    tightest = min((p.residual_px for p in planes), default=np.inf)
-    return sum(p.matches for p in planes if not is_layer(p.residual_px, tightest)) / max(n_matches, 1)
+def _plane_share(planes: list[FoundPlane], n_matches: int, options: MultiPlaneOptions) -> float:
+    """The share of the matches that the planes, not the layers (:func:`split_layers`), explain."""
+    return sum(p.matches for p in split_layers(planes, options)[0]) / max(n_matches, 1)
 
 
 def _planes_of(matches: Matches, groups: list, options: MultiPlaneOptions) -> tuple[list[FoundPlane], str, list[str]]:

@@ -292,8 +292,10 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
     if not len(r):
         return np.ones((rows, cols), np.float32)
     # each plane's interval ends and their heights over it are the same under every light
-    on_planes = [(mask, vv, _plane_edges(grid, (r, c, g), (lr, lc, lg0, lg1), vv))
-                 for mask, vv in ((m, np.asarray(v, np.float64)) for m, v in planes)]
+    on_planes = []
+    for mask, v in planes:
+        v = np.asarray(v, np.float64)
+        on_planes.append((mask, v, _plane_edges(grid, (r, c, g), (lr, lc, lg0, lg1), v)))
     for tau in np.asarray(taus, np.float64):
         lo_parts, hi_parts, row_parts = [], [], []
         s0, ok0 = shadow_columns(grid, c - 0.5, g, tau)

@@ -6,9 +6,9 @@ import pytest
 
 from detectors.regions import _with_layer_objects
 from detectors.robust import MultiPlaneOptions
-from detectors.silhouettes import _signed_area, outline_on_lines, outline_polygons, pair_objects
+from detectors.silhouettes import outline_on_lines, outline_polygons, pair_objects
 from pipeline.planes import FoundPlane, split_layers
-from shadow.projective import triangulate_polygon
+from shadow.projective import signed_area, triangulate_polygon
 
 LAYER_SPREAD = MultiPlaneOptions().layer_spread
 
@@ -68,7 +68,7 @@ def test_outline_on_lines_searches_every_piece():
 
 
 def _area_of(poly: np.ndarray, tris: np.ndarray) -> float:
-    return sum(abs(_signed_area(poly[list(t)])) for t in tris)
+    return sum(abs(signed_area(poly[list(t)])) for t in tris)
 
 
 def test_triangulation_covers_a_notched_polygon_exactly_once():
@@ -78,7 +78,7 @@ def test_triangulation_covers_a_notched_polygon_exactly_once():
     for poly in (comb, comb[::-1]):
         tris = triangulate_polygon(poly)
         assert len(tris) == len(poly) - 2
-        assert _area_of(poly, tris) == pytest.approx(abs(_signed_area(poly)))
+        assert _area_of(poly, tris) == pytest.approx(abs(signed_area(poly)))
         centroids = poly[tris].mean(axis=1).astype(np.float32)
         contour = poly.astype(np.float32).reshape(-1, 1, 2)
         import cv2
@@ -93,8 +93,8 @@ def test_outline_polygons_keep_each_large_piece_and_drop_specks():
     mask[2:4, 95:97] = True              # a speck
     pieces = outline_polygons(mask, 1.0, min_area=50)
     assert len(pieces) == 2
-    assert all(_signed_area(p) > 0 for p in pieces)
-    area = [abs(_signed_area(p)) for p in pieces]
+    assert all(signed_area(p) > 0 for p in pieces)
+    area = [abs(signed_area(p)) for p in pieces]
     assert area[0] == pytest.approx(40 * 50 - 10 * 35, rel=0.08) and area[1] == pytest.approx(30 * 30, rel=0.08)
 
 
