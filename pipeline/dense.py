@@ -13,7 +13,10 @@ It serves the shadow twice (:func:`with_dense_sheet`):
   point, and the sheet they form is shaded one epipolar line at a time
   (:func:`shadow.sheet.sheet_visibility`). Where the core's shadow and the sheet's
   overlap, the darker wins (a lower bound on the shadow; exact wherever one of them
-  alone covers a pixel).
+  alone covers a pixel);
+* **the sheet's outline is grown by colour** over what the matcher cannot reach, a limb
+  or a face the other view sees edge on (:func:`_grown_sheet`), where no plane point
+  that both views see is confirmed (:func:`seen_by_both`).
 
 The polyhedra (from corners or gamma) are left out of the sheet, with a margin: their
 exact shadows are the better model where they exist ("model no more than a scene
@@ -28,9 +31,11 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from detectors.epipole import epipolar_distance_px
 from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
+from detectors.regions import dilated, plane_likeness, warp_into
 from shadow.failure import Failed
 from shadow.frame import ViewFrame
 from shadow.projective import apply_homography, homogeneous, resampling
@@ -40,7 +45,7 @@ from shadow.sheet import light_taus, sheet_visibility
 from .detection import to_original
 from .objects import ON_PLANE_PX
 
-__all__ = ["DenseSheet", "measure_sheets", "with_dense_sheet", "sheet_object", "ObjectGamma", "object_gamma_maps"]
+__all__ = ["DenseSheet", "measure_sheets", "seen_by_both", "with_dense_sheet", "sheet_object", "ObjectGamma", "object_gamma_maps"]
 
 
 # detection pixels around a modelled object that the sheet leaves to the core's exact shadow
@@ -120,6 +125,68 @@ def _with_parallax_on_planes(gmap: GammaMap, occ: np.ndarray, gamma: np.ndarray,
     return out
 
 
+# The sheet's outline is grown by colour (:func:`_grown_sheet`) at most this far (matching
+# pixels: the matcher loses a limb of about this width at any image size), into pixels at
+# least e^GROW_LIKENESS times likelier under the sheet's colours than under those of the
+# image beyond. Measured on the textured ray-cast kinds, the curved and textured bundled
+# scenes, the quarter-size Playtable and the motorcycle (BENCHMARKS.md §7b): 3 / 4 / 5 / 8 /
+# 12 px at 3, and 1 / 2 / 3 at 8 px. 1 takes the motorcycle from 0.715 to 0.597; 8 px and
+# more take the slab's B from 0.80 to 0.70-0.78.
+GROW_PX = 4
+GROW_LIKENESS = 3.0
+
+
+def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.ndarray, not_object: np.ndarray,
+                 options: DenseParallaxOptions) -> tuple[np.ndarray, np.ndarray]:
+    """The occluder cells grown by colour from the sheet's pixels.
+
+    The dense parallax cannot reach an object's limb, nor a face the other view sees
+    edge on: neither is matched, and neither is the plane seen beside the object, which
+    the other view does not see. Colour can: a pixel within :data:`GROW_PX` (matching
+    pixels) of the sheet, joined to it, whose appearance is :data:`GROW_LIKENESS` (log)
+    likelier under the sheet's than under that of the image beyond
+    (:func:`detectors.regions.plane_likeness`), is the sheet's, unless it is in
+    ``not_object`` (detection pixels: the planes confirmed and the modelled objects) or
+    the parallax puts it on the plane. It takes the gamma of the nearest sheet cell, which
+    on a limb is the surface's just inside it. A plain floor is common in the image
+    beyond, so a sheet does not grow into it.
+    """
+    if not occ.any():
+        return occ, gamma
+    px = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
+    with np.errstate(invalid="ignore"):
+        on_plane = (gmap.confidence >= 0.5) & (np.abs(gmap.parallax_px) < options.min_parallax_px)
+    near = dilated(px, max(1, int(round(GROW_PX / gmap.scale))))
+    background = (not_object | on_plane) & ~px
+    like = plane_likeness(image, ~near, px)
+    band = near & ~px & ~background & (like < -GROW_LIKENESS)
+    _, labels = cv2.connectedComponents((band | px).astype(np.uint8), connectivity=8)
+    touching = np.unique(labels[px])
+    grown = np.isin(labels, touching[touching > 0]) & band
+    new = _to_grid(gmap, grown) & ~occ
+    if not new.any():
+        return occ, gamma
+    # each new cell takes the gamma of its nearest sheet cell
+    _, (ri, ci) = distance_transform_edt(~occ, return_indices=True)
+    out_occ, out_gamma = occ | new, gamma.copy()
+    out_gamma[new] = gamma[ri[new], ci[new]]
+    return out_occ, out_gamma
+
+
+def seen_by_both(confirmed: np.ndarray, other_off_plane: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """``confirmed`` (one view's pixels that the photos put on the plane of ``H``, this view
+    -> the other's pixels) less those whose plane point the other view cannot see: there it
+    shows something standing off the plane (``other_off_plane``).
+
+    The photometric check compares a pixel with the other view's pixel of the same plane
+    point. Beside a curved object's limb, or a face the other view sees edge on, both
+    pixels show the same object, and agree: a confirmation by accident, which this
+    undoes. Occlusion tells the two apart where colour cannot.
+    """
+    there, valid = warp_into(other_off_plane.astype(np.uint8), H, confirmed.shape)
+    return confirmed & ~((there > 0) & valid)
+
+
 def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], fill: float) -> np.ndarray:
     """Grid values at each detection pixel of ``shape`` (bilinear), ``fill`` off the grid."""
     h, w = shape
@@ -146,14 +213,13 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
             base plane) the photometric evidence says each pixel shows, -1 for none.
     """
     D = resampling(det_scale)
-    out = []
+    measured = []
     for view in (0, 1):
         frame = frames[view]
         H = D @ frame.H @ np.linalg.inv(D)
-        e_other = D @ frame.e_other
-        gmap = gamma_map(images[view], images[1 - view], H, e_other, options)
+        gmap = gamma_map(images[view], images[1 - view], H, D @ frame.e_other, options)
         if isinstance(gmap, Failed):
-            out.append(gmap)
+            measured.append(gmap)
             continue
         occ, gamma = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
         # a modelled object, with a margin for the matcher's blur of its outline, is the core's
@@ -161,14 +227,29 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
         # plane j's v in grid pixels: gamma = v . x_orig = v . T^-1 x_grid
         T = resampling(gmap.scale) @ D
         v_grid = [np.linalg.inv(T).T @ frame.plane_v[j] for j in range(len(frame.plane_v))]
-        grid_plane = _to_grid_labels(gmap, plane_of[view])
-        grid_plane = _with_parallax_on_planes(gmap, occ, gamma, grid_plane, v_grid)
+        grid_plane = _with_parallax_on_planes(gmap, occ, gamma, _to_grid_labels(gmap, plane_of[view]), v_grid)
+        occ &= ~_to_grid(gmap, ring) & ~(grid_plane > 0)
+        measured.append((gmap, H, occ, gamma, ring, grid_plane, v_grid))
+    # what each view's sheet stands off the plane (a modelled object's faces are the core's)
+    off_px = [None if isinstance(m, Failed) else _to_image(m[0], m[2].astype(np.float32), m[0].gamma.shape, 0.0) >= 0.5
+              for m in measured]
+    out = []
+    for view, m in enumerate(measured):
+        if isinstance(m, Failed):
+            out.append(m)
+            continue
+        gmap, H, occ, gamma, ring, grid_plane, v_grid = m
         other = grid_plane > 0
+        confirmed = plane_of[view] == 0
+        if off_px[1 - view] is not None:
+            confirmed = seen_by_both(confirmed, off_px[1 - view], H)
+        confirmed |= plane_of[view] > 0  # another plane's pixel is another homography's to check
+        occ, gamma = _grown_sheet(images[view], gmap, occ, gamma, ring | confirmed, options)
         occ &= ~_to_grid(gmap, ring) & ~other
         gamma = np.where(occ, gamma, np.nan).astype(np.float32)
         off = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
         receiving = ~occ & ~other
-        planes = tuple(((grid_plane == j) & ~occ, v_grid[j]) for j in range(1, len(frame.plane_v))
+        planes = tuple(((grid_plane == j) & ~occ, v_grid[j]) for j in range(1, len(v_grid))
                        if (grid_plane == j).any())
         out.append(DenseSheet(gmap, occ, gamma, off, receiving, planes))
     return out[0], out[1]

@@ -358,3 +358,86 @@ def test_sheet_cells_whose_parallax_is_a_walls_are_the_walls():
     out = _with_parallax_on_planes(gmap, (box | wall) & (par >= 1.5), g, np.full(g.shape, -1), [None, f.plane_v[1]])
     assert (out[wall & (par >= 1.5)] == 1).mean() > 0.95
     assert (out[box] == 1).mean() < 0.05
+
+
+def _sphere_sheet_without_its_limb(limb_px: int = 4, band_px: int = 8):
+    """The textured sphere scene's view A with its true gamma on the epipolar grid, as the
+    matcher sees it: the objects' cells within ``limb_px`` of their outline and the floor
+    within ``band_px`` of it unmatched (a limb and the floor the other view does not see),
+    the rest matched. Returns the rendered image, the map, the sheet's cells and gamma, the
+    true object pixels and the limb's pixels."""
+    from detectors.parallax import GammaMap
+    from detectors.regions import dilated
+    from shadow.sheet import epipolar_grid, with_parallax_columns
+
+    scene = make_scene("sphere", 4, size=(320, 240))
+    geom, _, _ = view_inputs(scene, 0)
+    labels, gamma = surface_gamma(scene, 0, geom)
+    image = render_textured(scene, 0, seed=5)
+    f = geom.frame
+    obj = labels == -2
+    inner = cv2.erode(obj.astype(np.uint8), np.ones((2 * limb_px + 1,) * 2, np.uint8)) > 0
+    unmatched = (obj & ~inner) | (dilated(obj, band_px) & ~obj)
+    par = np.where(obj, 10.0, 0.0).astype(np.float32)
+    conf = np.where(unmatched, 0.0, 1.0).astype(np.float32)
+    grid = with_parallax_columns(epipolar_grid(labels.shape, f.e_own, 0.0), labels.shape, f.e_own)
+    xi, yi = np.rint(grid.map_x).astype(int), np.rint(grid.map_y).astype(int)
+    ok = (xi >= 0) & (xi < 320) & (yi >= 0) & (yi < 240)
+    xi, yi = np.clip(xi, 0, 319), np.clip(yi, 0, 239)
+    occ = ok & inner[yi, xi]
+    g = np.where(occ, gamma[yi, xi], np.nan).astype(np.float32)
+    gmap = GammaMap(gamma.astype(np.float32), par, conf, f.e_other, 100.0, grid, g, np.where(occ, 10.0, 0.0), None, 1.0)
+    return image, gmap, occ, g, obj, obj & ~inner
+
+
+def test_a_sheet_grows_by_colour_over_the_limb_the_matcher_lost():
+    """The sphere's unmatched limb is the sheet's again, with the surface's gamma, and the
+    unmatched floor beside it is not (measured: 55 % of the limb's pixels, none of the floor's)."""
+    from pipeline.dense import _grown_sheet, _to_image
+
+    image, gmap, occ, gamma, obj, limb = _sphere_sheet_without_its_limb()
+    grown, g = _grown_sheet(image, gmap, occ, gamma, np.zeros(obj.shape, bool), DenseParallaxOptions())
+    assert (grown >= occ).all() and grown.sum() > occ.sum()
+    px = _to_image(gmap, grown.astype(np.float32), obj.shape, 0.0) >= 0.5
+    before = _to_image(gmap, occ.astype(np.float32), obj.shape, 0.0) >= 0.5
+    new = px & ~before
+    assert (px & limb).sum() > 0.4 * limb.sum()
+    assert (new & ~obj).sum() < 0.02 * new.sum()
+    assert np.isfinite(g[grown]).all() and (g[grown] > 0).all()
+
+
+def test_a_sheet_does_not_grow_into_what_has_its_colours():
+    """The same sheet on a plain grey image, and on the sphere's image where every pixel around
+    it is confirmed as the plane: nothing is grown."""
+    from pipeline.dense import _grown_sheet
+
+    image, gmap, occ, gamma, obj, _ = _sphere_sheet_without_its_limb()
+    plain = np.full_like(image, 128)
+    assert (_grown_sheet(plain, gmap, occ, gamma, np.zeros(obj.shape, bool), DenseParallaxOptions())[0] == occ).all()
+    assert (_grown_sheet(image, gmap, occ, gamma, np.ones(obj.shape, bool), DenseParallaxOptions())[0] == occ).all()
+
+
+def test_a_plane_point_hidden_from_the_other_view_is_not_confirmed():
+    """Every pixel of A taken as confirmed: ``seen_by_both`` keeps those whose point of the
+    floor (on its ray, in 3D) B sees, and drops those whose floor point B sees behind an
+    object, the objects' own pixels among them (measured: agrees on 99.99 % of the floor's
+    pixels and 99.7 % of the objects')."""
+    from pipeline.dense import seen_by_both
+    from pipeline.synthetic import ray_cast
+
+    scene = make_scene("sphere", 4, size=(320, 240))
+    geom, _, _ = view_inputs(scene, 0)
+    labels_a, _ = ray_cast(scene, 0)
+    labels_b, _ = ray_cast(scene, 1)
+    kept = seen_by_both(np.ones(labels_a.shape, bool), labels_b == -2, geom.frame.H)
+    cam = scene.cameras[0]
+    ys, xs = np.mgrid[0:240, 0:320]
+    rays = np.stack([xs, ys, np.ones_like(xs)], -1).reshape(-1, 3).astype(float) @ np.linalg.inv(cam.K).T @ cam.R
+    centre = -cam.R.T @ cam.t
+    floor_points = centre + rays * (-centre[2] / rays[:, 2])[:, None]  # the ground is z = 0
+    xi, yi = np.rint(scene.cameras[1].project(floor_points)).astype(int).T
+    inside = ((xi >= 0) & (xi < 320) & (yi >= 0) & (yi < 240)).reshape(240, 320)
+    seen = np.zeros(labels_a.shape, bool)
+    seen[inside] = labels_b[yi.reshape(240, 320)[inside], xi.reshape(240, 320)[inside]] == 0
+    for part in (labels_a == 0, labels_a == -2):
+        assert (kept == seen)[part & inside].mean() > 0.99
