@@ -146,8 +146,10 @@ def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.n
     pixels) of the sheet, joined to it, whose appearance is :data:`GROW_LIKENESS` (log)
     likelier under the sheet's than under that of the image beyond
     (:func:`detectors.regions.plane_likeness`), is the sheet's, unless it is in
-    ``not_object`` (detection pixels: the planes confirmed and the modelled objects) or
-    the parallax puts it on the plane. It takes the gamma of the nearest sheet cell, which
+    ``not_object`` (detection pixels: those the photos give a plane whose point both
+    views see, :func:`seen_by_both`, and the modelled objects) or the parallax puts it
+    on the plane. So it grows only where the other view shows its sheet at the pixel's
+    plane point. It takes the gamma of the nearest sheet cell, which
     on a limb is the surface's just inside it. A plain floor is common in the image
     beyond, so a sheet does not grow into it.
     """
@@ -174,7 +176,7 @@ def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.n
 
 
 def seen_by_both(confirmed: np.ndarray, other_off_plane: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """``confirmed`` (one view's pixels that the photos put on the plane of ``H``, this view
+    """``confirmed`` (one view's pixels that the photos give the plane of ``H``, this view
     -> the other's pixels) less those whose plane point the other view cannot see: there it
     shows something standing off the plane (``other_off_plane``).
 
@@ -240,11 +242,12 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
             continue
         gmap, H, occ, gamma, ring, grid_plane, v_grid = m
         other = grid_plane > 0
-        confirmed = plane_of[view] == 0
+        # the pixels the photos give a plane: the base plane's only where both views see the point
+        on_planes = plane_of[view] == 0
         if off_px[1 - view] is not None:
-            confirmed = seen_by_both(confirmed, off_px[1 - view], H)
-        confirmed |= plane_of[view] > 0  # another plane's pixel is another homography's to check
-        occ, gamma = _grown_sheet(images[view], gmap, occ, gamma, ring | confirmed, options)
+            on_planes = seen_by_both(on_planes, off_px[1 - view], H)
+        on_planes |= plane_of[view] > 0  # another plane's pixel is another homography's to check
+        occ, gamma = _grown_sheet(images[view], gmap, occ, gamma, ring | on_planes, options)
         occ &= ~_to_grid(gmap, ring) & ~other
         gamma = np.where(occ, gamma, np.nan).astype(np.float32)
         off = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
