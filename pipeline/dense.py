@@ -149,9 +149,9 @@ def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.n
     ``not_object`` (detection pixels: those the photos give a plane whose point both
     views see, :func:`seen_by_both`, and the modelled objects) or the parallax puts it
     on the plane. So it grows only where the other view shows its sheet at the pixel's
-    plane point. It takes the gamma of the nearest sheet cell, which
-    on a limb is the surface's just inside it. A plain floor is common in the image
-    beyond, so a sheet does not grow into it.
+    plane point. It takes the gamma of the nearest sheet cell, which on a limb is the
+    surface's just inside it. A plain floor is common in the image beyond, so a sheet
+    does not grow into it.
     """
     if not occ.any():
         return occ, gamma
@@ -215,47 +215,74 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
             base plane) the photometric evidence says each pixel shows, -1 for none.
     """
     D = resampling(det_scale)
-    measured = []
-    for view in (0, 1):
-        frame = frames[view]
-        H = D @ frame.H @ np.linalg.inv(D)
-        gmap = gamma_map(images[view], images[1 - view], H, D @ frame.e_other, options)
-        if isinstance(gmap, Failed):
-            measured.append(gmap)
-            continue
-        occ, gamma = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
-        # a modelled object, with a margin for the matcher's blur of its outline, is the core's
-        ring = cv2.dilate(modelled[view].astype(np.uint8), np.ones((MODEL_MARGIN_PX * 2 + 1,) * 2, np.uint8)) > 0
-        # plane j's v in grid pixels: gamma = v . x_orig = v . T^-1 x_grid
-        T = resampling(gmap.scale) @ D
-        v_grid = [np.linalg.inv(T).T @ frame.plane_v[j] for j in range(len(frame.plane_v))]
-        grid_plane = _with_parallax_on_planes(gmap, occ, gamma, _to_grid_labels(gmap, plane_of[view]), v_grid)
-        occ &= ~_to_grid(gmap, ring) & ~(grid_plane > 0)
-        measured.append((gmap, H, occ, gamma, ring, grid_plane, v_grid))
-    # what each view's sheet stands off the plane (a modelled object's faces are the core's)
-    off_px = [None if isinstance(m, Failed) else _to_image(m[0], m[2].astype(np.float32), m[0].gamma.shape, 0.0) >= 0.5
-              for m in measured]
-    out = []
-    for view, m in enumerate(measured):
-        if isinstance(m, Failed):
-            out.append(m)
-            continue
-        gmap, H, occ, gamma, ring, grid_plane, v_grid = m
-        other = grid_plane > 0
-        # the pixels the photos give a plane: the base plane's only where both views see the point
-        on_planes = plane_of[view] == 0
-        if off_px[1 - view] is not None:
-            on_planes = seen_by_both(on_planes, off_px[1 - view], H)
-        on_planes |= plane_of[view] > 0  # another plane's pixel is another homography's to check
-        occ, gamma = _grown_sheet(images[view], gmap, occ, gamma, ring | on_planes, options)
-        occ &= ~_to_grid(gmap, ring) & ~other
-        gamma = np.where(occ, gamma, np.nan).astype(np.float32)
-        off = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
-        receiving = ~occ & ~other
-        planes = tuple(((grid_plane == j) & ~occ, v_grid[j]) for j in range(1, len(v_grid))
-                       if (grid_plane == j).any())
-        out.append(DenseSheet(gmap, occ, gamma, off, receiving, planes))
-    return out[0], out[1]
+    measured = [_measured_view(images[v], images[1 - v], frames[v], D, modelled[v], plane_of[v], options)
+                for v in (0, 1)]
+    off = [None if isinstance(m, Failed) else m.off_plane() for m in measured]
+    return tuple(m if isinstance(m, Failed) else _finished_sheet(images[v], m, plane_of[v], off[1 - v], options)
+                 for v, m in enumerate(measured))
+
+
+@dataclass(frozen=True)
+class _MeasuredView:
+    """One view's dense parallax and its sheet before the outline is grown (:func:`measure_sheets`).
+
+    Attributes:
+        gmap: the view's gamma map; ``H``: this view -> the other's detection pixels.
+        occ, gamma: the sheet's cells and their gamma (grid-shaped).
+        ring: (H, W) the modelled objects' pixels with a margin; ``grid_plane``: each grid
+            cell's receiving plane (-1 none); ``v_grid``: each plane's ``v`` in grid pixels.
+    """
+
+    gmap: GammaMap
+    H: np.ndarray
+    occ: np.ndarray
+    gamma: np.ndarray
+    ring: np.ndarray
+    grid_plane: np.ndarray
+    v_grid: list
+
+    def off_plane(self) -> np.ndarray:
+        """(H, W) the detection pixels of the sheet."""
+        return _to_image(self.gmap, self.occ.astype(np.float32), self.gmap.gamma.shape, 0.0) >= 0.5
+
+
+def _measured_view(image: np.ndarray, other: np.ndarray, frame: ViewFrame, D: np.ndarray, modelled: np.ndarray,
+                   plane_of: np.ndarray, options: DenseParallaxOptions) -> _MeasuredView | Failed:
+    """One view's gamma map along its frame's epipolar lines (``D``: original -> detection
+    pixels) and its sheet of what stands off the base plane, less the modelled objects
+    and the cells another plane explains."""
+    H = D @ frame.H @ np.linalg.inv(D)
+    gmap = gamma_map(image, other, H, D @ frame.e_other, options)
+    if isinstance(gmap, Failed):
+        return gmap
+    occ, gamma = occluder_sheet(gmap, options.min_parallax_px, options.max_gap_px, options.min_area_px)
+    # a modelled object, with a margin for the matcher's blur of its outline, is the core's
+    ring = cv2.dilate(modelled.astype(np.uint8), np.ones((MODEL_MARGIN_PX * 2 + 1,) * 2, np.uint8)) > 0
+    # plane j's v in grid pixels: gamma = v . x_orig = v . T^-1 x_grid
+    T = resampling(gmap.scale) @ D
+    v_grid = [np.linalg.inv(T).T @ frame.plane_v[j] for j in range(len(frame.plane_v))]
+    grid_plane = _with_parallax_on_planes(gmap, occ, gamma, _to_grid_labels(gmap, plane_of), v_grid)
+    occ = occ & ~_to_grid(gmap, ring) & ~(grid_plane > 0)
+    return _MeasuredView(gmap, H, occ, gamma, ring, grid_plane, v_grid)
+
+
+def _finished_sheet(image: np.ndarray, m: _MeasuredView, plane_of: np.ndarray, other_off_plane: np.ndarray | None,
+                    options: DenseParallaxOptions) -> DenseSheet:
+    """The view's :class:`DenseSheet`: its sheet grown by colour (:func:`_grown_sheet`) where
+    the other view shows its own sheet (``other_off_plane``) at the plane point."""
+    # the pixels the photos give a plane: the base plane's only where both views see the point
+    on_planes = plane_of == 0
+    if other_off_plane is not None:
+        on_planes = seen_by_both(on_planes, other_off_plane, m.H)
+    on_planes |= plane_of > 0  # another plane's pixel is another homography's to check
+    occ, gamma = _grown_sheet(image, m.gmap, m.occ, m.gamma, m.ring | on_planes, options)
+    other = m.grid_plane > 0
+    occ &= ~_to_grid(m.gmap, m.ring) & ~other
+    gamma = np.where(occ, gamma, np.nan).astype(np.float32)
+    off = _to_image(m.gmap, occ.astype(np.float32), m.gmap.gamma.shape, 0.0) >= 0.5
+    planes = tuple(((m.grid_plane == j) & ~occ, m.v_grid[j]) for j in range(1, len(m.v_grid))
+                   if (m.grid_plane == j).any())
+    return DenseSheet(m.gmap, occ, gamma, off, ~occ & ~other, planes)
 
 
 def with_dense_sheet(visibility: np.ndarray, sheet: DenseSheet, frame: ViewFrame, mu_range: tuple[float, float],
