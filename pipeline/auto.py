@@ -31,6 +31,7 @@ from .config import Config
 from .detection import AutoFailure, Detection, check_pair, detection_image, plane_order, square_focal, to_original
 from .objects import (
     base_plane,
+    completed_by_colour,
     completed_silhouette,
     face_pairs,
     find_epipole,
@@ -41,6 +42,7 @@ from .objects import (
     object_layer,
     object_regions,
     on_other_planes,
+    on_the_plane,
     parallax_components,
     parallax_epipole,
     recut_and_fit,
@@ -182,7 +184,7 @@ def _objects_from_gamma(img_a: np.ndarray, img_b: np.ndarray, feet: list[tuple],
         out = []
         paired = tuple(np.array(sorted({p[v] for p in pairs}), int) for v in (0, 1))
         for k in missing:
-            o = _object_from_gamma(k, feet[k], maps, walls, pairs[k], paired, H0, base, config, det)
+            o = _object_from_gamma(k, feet[k], maps, walls, pairs[k], paired, H0, base, config, det, (img_a, img_b))
             if not isinstance(o, Failed):
                 out.append((k, o))
             else:
@@ -254,24 +256,45 @@ def _parallax_object(k: int, images: tuple, regions: tuple, maps, H0: np.ndarray
 
 
 def _object_from_gamma(k: int, feet: tuple, maps, walls: tuple, labels: tuple, paired: tuple, H0: np.ndarray,
-                       base: int, config: Config, det: Detection) -> SceneObject | Failed:
-    """Object ``k`` (colour labels ``labels`` of A and B) from its gamma
-    (:func:`pipeline.objects.object_from_gamma`) on its silhouettes, else on its silhouettes
-    completed by the dense parallax (:func:`completed_silhouette`), which may take the
-    regions of neither view's pairs (``paired``: per view, the labels in some pair) nor the
-    pixels that the dense parallax puts on another plane (``walls``,
-    :func:`pipeline.objects.on_other_planes`)."""
+                       base: int, config: Config, det: Detection, images: tuple) -> SceneObject | Failed:
+    """Object ``k`` (colour labels ``labels`` of A and B; ``images``: the detection images)
+    from its gamma (:func:`_gamma_model_of`) on its silhouettes completed by colour where
+    the other view hides the plane point (:func:`pipeline.objects.completed_by_colour`: a
+    face one view sees edge on is neither matched nor told from the plane by the photos),
+    else on its silhouettes as found. Neither may take the regions of the other views'
+    pairs (``paired``: per view, the labels in some pair) nor the pixels that the dense
+    parallax puts on another plane (``walls``, :func:`pipeline.objects.on_other_planes`)."""
     masks, polys = feet
     if polys is None:
         polys = per_view(silhouette_polygon, (masks[0], config), (masks[1], config))
+    Hs = (H0, np.linalg.inv(H0))
+    taken = tuple(np.isin(det.labels[v], paired[v][paired[v] != labels[v]]) | walls[v] for v in (0, 1))
+    coloured = tuple(completed_by_colour(masks[v], images[v], masks[1 - v], Hs[v], taken[v],
+                                         on_the_plane(maps.gmaps[v], config.detect.dense.min_parallax_px))
+                     for v in (0, 1))
+    if any((c != m).any() for c, m in zip(coloured, masks)):
+        c_polys = per_view(silhouette_polygon, (coloured[0], config), (coloured[1], config))
+        by_colour = _gamma_model_of(k, coloured, c_polys, maps, taken, H0, base, config, det)
+        if not isinstance(by_colour, Failed):
+            det.objects[k]["gamma_model"]["silhouettes"] = ("completed by colour" + ", then by the parallax"
+                                                            * ("silhouettes" in det.objects[k]["gamma_model"]))
+            return by_colour
+    return _gamma_model_of(k, masks, polys, maps, taken, H0, base, config, det)
+
+
+def _gamma_model_of(k: int, masks: tuple, polys: tuple, maps, taken: tuple, H0: np.ndarray, base: int,
+                    config: Config, det: Detection) -> SceneObject | Failed:
+    """Object ``k`` from its gamma (:func:`pipeline.objects.object_from_gamma`) on the
+    silhouettes ``masks``, else on them completed by the dense parallax
+    (:func:`completed_silhouette`), which may take neither ``taken`` nor a plane's
+    confirmed pixels."""
     first = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
     if not isinstance(first, Failed):
         return first
     # not another paired object's, nor a plane's the photos confirm (a wall stands off the base
     # plane too); a region of one view that pairs with nothing may be a piece of this object (its
     # top seen against a wall that the photometric step took for the wall's occlusion)
-    others = tuple(np.isin(det.labels[v], paired[v][paired[v] != labels[v]]) | (det.confirmed_labels[v] >= 0)
-                   | walls[v] for v in (0, 1))
+    others = tuple(t | (det.confirmed_labels[v] >= 0) for v, t in enumerate(taken))
     grown = tuple(completed_silhouette(masks[v], maps.gmaps[v], config.detect.dense.min_parallax_px, others[v])
                   for v in (0, 1))
     if all(g.sum() < 1.05 * m.sum() for g, m in zip(grown, masks)):

@@ -35,7 +35,7 @@ from scipy.ndimage import distance_transform_edt
 
 from detectors.epipole import epipolar_distance_px
 from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
-from detectors.regions import dilated, plane_likeness, warp_into
+from detectors.regions import dilated, warp_into
 from shadow.failure import Failed
 from shadow.frame import ViewFrame
 from shadow.projective import apply_homography, homogeneous, resampling
@@ -43,7 +43,7 @@ from shadow.scene import SceneObject
 from shadow.sheet import light_taus, sheet_visibility
 
 from .detection import to_original
-from .objects import ON_PLANE_PX
+from .objects import ON_PLANE_PX, grown_by_colour
 
 __all__ = ["DenseSheet", "measure_sheets", "seen_by_both", "with_dense_sheet", "sheet_object", "ObjectGamma", "object_gamma_maps"]
 
@@ -145,7 +145,7 @@ def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.n
     the other view does not see. Colour can: a pixel within :data:`GROW_PX` (matching
     pixels) of the sheet, joined to it, whose appearance is :data:`GROW_LIKENESS` (log)
     likelier under the sheet's than under that of the image beyond
-    (:func:`detectors.regions.plane_likeness`), is the sheet's, unless it is in
+    (:func:`pipeline.objects.grown_by_colour`), is the sheet's, unless it is in
     ``not_object`` (detection pixels: those the photos give a plane whose point both
     views see, :func:`seen_by_both`, and the modelled objects) or the parallax puts it
     on the plane. So it grows only where the other view shows its sheet at the pixel's
@@ -159,12 +159,7 @@ def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.n
     with np.errstate(invalid="ignore"):
         on_plane = (gmap.confidence >= 0.5) & (np.abs(gmap.parallax_px) < options.min_parallax_px)
     near = dilated(px, max(1, int(round(GROW_PX / gmap.scale))))
-    background = (not_object | on_plane) & ~px
-    like = plane_likeness(image, ~near, px)
-    band = near & ~px & ~background & (like < -GROW_LIKENESS)
-    _, labels = cv2.connectedComponents((band | px).astype(np.uint8), connectivity=8)
-    touching = np.unique(labels[px])
-    grown = np.isin(labels, touching[touching > 0]) & band
+    grown = grown_by_colour(px, image, near, ~(not_object | on_plane), GROW_LIKENESS)
     new = _to_grid(gmap, grown) & ~occ
     if not new.any():
         return occ, gamma

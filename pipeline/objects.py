@@ -38,7 +38,7 @@ from detectors.faces import (
 )
 from detectors.parallax import FACE_MIN_SAMPLES, GammaMap, gamma_at_points, gamma_faces, inner_samples
 from detectors.parallel import per_view
-from detectors.regions import PlaneEvidence, object_masks, plane_around, recut_outline
+from detectors.regions import PlaneEvidence, dilated, object_masks, plane_around, plane_likeness, recut_outline, warp_into
 from detectors.registry import detect_and_match
 from detectors.robust import fit_epipole_robust, homology_invariant, is_second_plane
 from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer
@@ -843,6 +843,46 @@ def completed_silhouette(mask: np.ndarray, gmap: GammaMap, min_parallax_px: floa
     if not len(touching):
         return mask
     return fill_convex(mask | np.isin(labels, touching))
+
+
+# A silhouette is completed by colour (:func:`completed_by_colour`) up to this part of its
+# size beyond it, into pixels at least e^COLOUR_LIKENESS likelier under its colours than
+# under the rest of the image's. Measured on the textured ray-cast kinds (BENCHMARKS.md
+# §7b); filling the completed silhouette to its hull took the full-size Playtable from
+# 0.553 to 0.456 (chairs modelled as solids).
+COLOUR_REACH = 0.25
+COLOUR_LIKENESS = 3.0
+
+
+def completed_by_colour(mask: np.ndarray, image: np.ndarray, other_mask: np.ndarray, H: np.ndarray,
+                        others: np.ndarray, on_plane: np.ndarray) -> np.ndarray:
+    """``mask`` with the pixels beside it that show the object by colour where the other view
+    cannot see the plane point (its silhouette ``other_mask`` covers ``H x``: this view ->
+    the other's pixels), within :data:`COLOUR_REACH` of the mask's size and joined to it.
+
+    A face the other view sees edge on has no parallax match, and the photometric check
+    finds it consistent with the plane by accident: at its plane point the other view shows
+    the same object. Its own view's colours tell it from the floor hidden there.
+    ``others``: pixels not to take; ``on_plane``: pixels the parallax puts on the plane.
+    """
+    if not mask.any():
+        return mask
+    ys, xs = np.nonzero(mask)
+    near = dilated(mask, max(1, int(round(COLOUR_REACH * max(np.ptp(xs), np.ptp(ys))))))
+    there, valid = warp_into(other_mask.astype(np.uint8), H, mask.shape)
+    return mask | grown_by_colour(mask, image, near, (there > 0) & valid & ~others & ~on_plane, COLOUR_LIKENESS)
+
+
+def grown_by_colour(mask: np.ndarray, image: np.ndarray, near: np.ndarray, allowed: np.ndarray,
+                    likeness: float) -> np.ndarray:
+    """(H, W) bool: the ``allowed`` pixels of ``near`` outside ``mask``, joined to it through
+    such pixels, whose appearance is at least ``likeness`` (log) likelier under the mask's
+    than under that of the image beyond ``near`` (:func:`detectors.regions.plane_likeness`)."""
+    like = plane_likeness(image, ~near, mask)
+    band = near & ~mask & allowed & (like < -likeness)
+    _, labels = cv2.connectedComponents((band | mask).astype(np.uint8), connectivity=8)
+    keep = np.unique(labels[mask])
+    return np.isin(labels, keep[keep > 0]) & band
 
 
 # A pixel whose measured parallax puts it within this of where another found plane's

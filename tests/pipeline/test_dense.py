@@ -441,3 +441,30 @@ def test_a_plane_point_hidden_from_the_other_view_is_not_confirmed():
     seen[inside] = labels_b[yi.reshape(240, 320)[inside], xi.reshape(240, 320)[inside]] == 0
     for part in (labels_a == 0, labels_a == -2):
         assert (kept == seen)[part & inside].mean() > 0.99
+
+
+def test_a_face_one_view_sees_edge_on_is_completed_by_colour():
+    """The textured ray-cast box in B, its silhouette without the pixels whose surface A does
+    not see (by ray casting: the face A sees edge on): the colour completion gives most of
+    them back in stripes, enough for its polygon, and next to no floor (measured: 48 % of
+    them, 4 floor px against 1 608). On a plain image it adds nothing."""
+    from pipeline.objects import completed_by_colour
+    from pipeline.synthetic import ray_cast
+
+    scene = make_scene("box", 4, size=(640, 480))
+    geom, _, _ = view_inputs(scene, 1)
+    labels_a, points_a = ray_cast(scene, 0)
+    labels_b, points_b = ray_cast(scene, 1)
+    box_a, box_b = labels_a == -2, labels_b == -2
+    xi, yi = np.rint(scene.cameras[0].project(points_b[box_b])).astype(int).T
+    seen_by_a = np.linalg.norm(points_a[np.clip(yi, 0, 479), np.clip(xi, 0, 639)] - points_b[box_b], axis=1) < 1e-2
+    only_b = np.zeros(box_b.shape, bool)
+    only_b[box_b] = ~seen_by_a
+    assert only_b.sum() > 300
+    mask, nothing = box_b & ~only_b, np.zeros(box_b.shape, bool)
+    image_b = render_textured(scene, 1, seed=5)
+    done = completed_by_colour(mask, image_b, box_a, geom.frame.H, nothing, nothing)
+    assert (done & only_b).sum() > 0.35 * only_b.sum()
+    assert (done & ~box_b).sum() < 0.01 * only_b.sum()
+    plain = np.full_like(image_b, 128)
+    assert (completed_by_colour(mask, plain, box_a, geom.frame.H, nothing, nothing) == mask).all()

@@ -41,12 +41,13 @@ def test_the_walls_region_makes_it_shade_the_floor_behind_it(tmp_path, scene):
 def test_the_automatic_run_bounds_the_wall_and_models_the_printed_box_from_its_gamma(tmp_path, scene):
     """The printed box's faces give no corners; in B its top, seen against the wall, is cut off
     its silhouette (the photometric step takes it for the wall's occlusion), and the off-plane
-    parallax that touches it completes it (BENCHMARKS.md §7b)."""
+    parallax that touches it completes it, after the colour completion or without it
+    (BENCHMARKS.md §7b)."""
     result = run_and_save(scene.image_a_path, scene.image_b_path, tmp_path / "out", config=resolve("balanced"))
     det = result.report["detection"]
     wall = [p for p in det["planes"] if p["id"].startswith("markers 28")]
     assert wall and wall[0]["region"] == ["bounded", "bounded"]
     box = [o for o in det["objects"] if o.get("model") == "gamma"]
-    assert box and box[0]["gamma_model"].get("silhouettes") == "completed by the parallax"
+    assert box and box[0]["gamma_model"].get("silhouettes", "").endswith("by the parallax")
     for iou, mae in _scores(tmp_path / "out", scene).values():
         assert iou > 0.75 and mae < 0.2
