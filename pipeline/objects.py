@@ -38,7 +38,7 @@ from detectors.faces import (
 )
 from detectors.parallax import FACE_MIN_SAMPLES, GammaMap, gamma_at_points, gamma_faces, inner_samples
 from detectors.parallel import per_view
-from detectors.regions import PlaneEvidence, dilated, object_masks, plane_around, plane_likeness, recut_outline, warp_into
+from detectors.regions import PlaneEvidence, object_masks, plane_around, plane_likeness, recut_outline, warp_into
 from detectors.registry import detect_and_match
 from detectors.robust import fit_epipole_robust, homology_invariant, is_second_plane
 from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer
@@ -868,7 +868,9 @@ def completed_by_colour(mask: np.ndarray, image: np.ndarray, other_mask: np.ndar
     if not mask.any():
         return mask
     ys, xs = np.nonzero(mask)
-    near = dilated(mask, max(1, int(round(COLOUR_REACH * max(np.ptp(xs), np.ptp(ys))))))
+    # within the reach: a distance transform, whose cost does not grow with it as a dilation's does
+    reach = max(1.0, COLOUR_REACH * max(np.ptp(xs), np.ptp(ys)))
+    near = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= reach
     there, valid = warp_into(other_mask.astype(np.uint8), H, mask.shape)
     return mask | grown_by_colour(mask, image, near, (there > 0) & valid & ~others & ~on_plane, COLOUR_LIKENESS)
 
