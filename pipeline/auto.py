@@ -276,8 +276,9 @@ def _object_from_gamma(k: int, feet: tuple, maps, walls: tuple, labels: tuple, p
         c_polys = per_view(silhouette_polygon, (coloured[0], config), (coloured[1], config))
         by_colour = _gamma_model_of(k, coloured, c_polys, maps, taken, H0, base, config, det)
         if not isinstance(by_colour, Failed):
-            det.objects[k]["gamma_model"]["silhouettes"] = ("completed by colour" + ", then by the parallax"
-                                                            * ("silhouettes" in det.objects[k]["gamma_model"]))
+            model = det.objects[k]["gamma_model"]
+            model["silhouettes"] = ("completed by colour, then by the parallax" if "silhouettes" in model
+                                    else "completed by colour")
             return by_colour
     return _gamma_model_of(k, masks, polys, maps, taken, H0, base, config, det)
 

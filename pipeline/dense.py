@@ -35,7 +35,7 @@ from scipy.ndimage import distance_transform_edt
 
 from detectors.epipole import epipolar_distance_px
 from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
-from detectors.regions import dilated, warp_into
+from detectors.regions import dilated
 from shadow.failure import Failed
 from shadow.frame import ViewFrame
 from shadow.projective import apply_homography, homogeneous, resampling
@@ -43,7 +43,7 @@ from shadow.scene import SceneObject
 from shadow.sheet import light_taus, sheet_visibility
 
 from .detection import to_original
-from .objects import ON_PLANE_PX, grown_by_colour
+from .objects import ON_PLANE_PX, grown_by_colour, hidden_from_other, on_the_plane
 
 __all__ = ["DenseSheet", "measure_sheets", "seen_by_both", "with_dense_sheet", "sheet_object", "ObjectGamma", "object_gamma_maps"]
 
@@ -136,8 +136,8 @@ GROW_PX = 4
 GROW_LIKENESS = 3.0
 
 
-def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.ndarray, not_object: np.ndarray,
-                 options: DenseParallaxOptions) -> tuple[np.ndarray, np.ndarray]:
+def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.ndarray, px: np.ndarray,
+                 not_object: np.ndarray, options: DenseParallaxOptions) -> tuple[np.ndarray, np.ndarray]:
     """The occluder cells grown by colour from the sheet's pixels.
 
     The dense parallax cannot reach an object's limb, nor a face the other view sees
@@ -151,14 +151,12 @@ def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.n
     on the plane. So it grows only where the other view shows its sheet at the pixel's
     plane point. It takes the gamma of the nearest sheet cell, which on a limb is the
     surface's just inside it. A plain floor is common in the image beyond, so a sheet
-    does not grow into it.
+    does not grow into it. ``px``: the sheet's detection pixels (:func:`_sheet_pixels`).
     """
     if not occ.any():
         return occ, gamma
-    px = _to_image(gmap, occ.astype(np.float32), gmap.gamma.shape, 0.0) >= 0.5
-    with np.errstate(invalid="ignore"):
-        on_plane = (gmap.confidence >= 0.5) & (np.abs(gmap.parallax_px) < options.min_parallax_px)
     near = dilated(px, max(1, int(round(GROW_PX / gmap.scale))))
+    on_plane = on_the_plane(gmap, options.min_parallax_px)
     grown = grown_by_colour(px, image, near, ~(not_object | on_plane), GROW_LIKENESS)
     new = _to_grid(gmap, grown) & ~occ
     if not new.any():
@@ -180,8 +178,12 @@ def seen_by_both(confirmed: np.ndarray, other_off_plane: np.ndarray, H: np.ndarr
     pixels show the same object, and agree: a confirmation by accident, which this
     undoes. Occlusion tells the two apart where colour cannot.
     """
-    there, valid = warp_into(other_off_plane.astype(np.uint8), H, confirmed.shape)
-    return confirmed & ~((there > 0) & valid)
+    return confirmed & ~hidden_from_other(other_off_plane, H, confirmed.shape)
+
+
+def _sheet_pixels(gmap: GammaMap, cells: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """(H, W) bool: the detection pixels of grid ``cells`` (of ``gmap``'s shape unless given)."""
+    return _to_image(gmap, cells.astype(np.float32), gmap.gamma.shape if shape is None else shape, 0.0) >= 0.5
 
 
 def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], fill: float) -> np.ndarray:
@@ -213,7 +215,7 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
     measured = [_measured_view(images[v], images[1 - v], frames[v], D, modelled[v], plane_of[v], options)
                 for v in (0, 1)]
     off = [None if isinstance(m, Failed) else m.off_plane() for m in measured]
-    return tuple(m if isinstance(m, Failed) else _finished_sheet(images[v], m, plane_of[v], off[1 - v], options)
+    return tuple(m if isinstance(m, Failed) else _finished_sheet(images[v], m, plane_of[v], off[v], off[1 - v], options)
                  for v, m in enumerate(measured))
 
 
@@ -238,7 +240,7 @@ class _MeasuredView:
 
     def off_plane(self) -> np.ndarray:
         """(H, W) the detection pixels of the sheet."""
-        return _to_image(self.gmap, self.occ.astype(np.float32), self.gmap.gamma.shape, 0.0) >= 0.5
+        return _sheet_pixels(self.gmap, self.occ)
 
 
 def _measured_view(image: np.ndarray, other: np.ndarray, frame: ViewFrame, D: np.ndarray, modelled: np.ndarray,
@@ -261,20 +263,21 @@ def _measured_view(image: np.ndarray, other: np.ndarray, frame: ViewFrame, D: np
     return _MeasuredView(gmap, H, occ, gamma, ring, grid_plane, v_grid)
 
 
-def _finished_sheet(image: np.ndarray, m: _MeasuredView, plane_of: np.ndarray, other_off_plane: np.ndarray | None,
-                    options: DenseParallaxOptions) -> DenseSheet:
-    """The view's :class:`DenseSheet`: its sheet grown by colour (:func:`_grown_sheet`) where
-    the other view shows its own sheet (``other_off_plane``) at the plane point."""
+def _finished_sheet(image: np.ndarray, m: _MeasuredView, plane_of: np.ndarray, off_plane: np.ndarray,
+                    other_off_plane: np.ndarray | None, options: DenseParallaxOptions) -> DenseSheet:
+    """The view's :class:`DenseSheet`: its sheet (``off_plane``: its pixels) grown by colour
+    (:func:`_grown_sheet`) where the other view shows its own sheet (``other_off_plane``) at
+    the plane point."""
     # the pixels the photos give a plane: the base plane's only where both views see the point
     on_planes = plane_of == 0
     if other_off_plane is not None:
         on_planes = seen_by_both(on_planes, other_off_plane, m.H)
     on_planes |= plane_of > 0  # another plane's pixel is another homography's to check
-    occ, gamma = _grown_sheet(image, m.gmap, m.occ, m.gamma, m.ring | on_planes, options)
+    occ, gamma = _grown_sheet(image, m.gmap, m.occ, m.gamma, off_plane, m.ring | on_planes, options)
     other = m.grid_plane > 0
     occ &= ~_to_grid(m.gmap, m.ring) & ~other
     gamma = np.where(occ, gamma, np.nan).astype(np.float32)
-    off = _to_image(m.gmap, occ.astype(np.float32), m.gmap.gamma.shape, 0.0) >= 0.5
+    off = _sheet_pixels(m.gmap, occ)
     planes = tuple(((m.grid_plane == j) & ~occ, m.v_grid[j]) for j in range(1, len(m.v_grid))
                    if (m.grid_plane == j).any())
     return DenseSheet(m.gmap, occ, gamma, off, ~occ & ~other, planes)
@@ -387,7 +390,7 @@ def sheet_object(img_a: np.ndarray, img_b: np.ndarray, H_ab: np.ndarray, e_b: np
     if len(r) < options.min_area_px:
         return Failed(f"the dense parallax finds {len(r)} cells off the plane, fewer than {options.min_area_px}")
     if objects_a.any():
-        covered = float((_to_image(gmap, occ.astype(np.float32), objects_a.shape, 0.0) >= 0.5)[objects_a].mean())
+        covered = float(_sheet_pixels(gmap, occ, objects_a.shape)[objects_a].mean())
         if covered < MIN_OBJECT_COVERAGE:
             return Failed(f"it stands {covered:.0%} of the objects' pixels off the plane, needs "
                           f"{MIN_OBJECT_COVERAGE:.0%} (plain colours give the matcher nothing)")

@@ -871,8 +871,15 @@ def completed_by_colour(mask: np.ndarray, image: np.ndarray, other_mask: np.ndar
     # within the reach: a distance transform, whose cost does not grow with it as a dilation's does
     reach = max(1.0, COLOUR_REACH * max(np.ptp(xs), np.ptp(ys)))
     near = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= reach
-    there, valid = warp_into(other_mask.astype(np.uint8), H, mask.shape)
-    return mask | grown_by_colour(mask, image, near, (there > 0) & valid & ~others & ~on_plane, COLOUR_LIKENESS)
+    allowed = hidden_from_other(other_mask, H, mask.shape) & ~others & ~on_plane
+    return mask | grown_by_colour(mask, image, near, allowed, COLOUR_LIKENESS)
+
+
+def hidden_from_other(other_mask: np.ndarray, H: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(``shape``) bool: the pixels whose plane point (``H x``, this view -> the other's
+    pixels) the other view sees behind ``other_mask`` (what stands off the plane there)."""
+    there, valid = warp_into(other_mask.astype(np.uint8), H, shape)
+    return (there > 0) & valid
 
 
 def grown_by_colour(mask: np.ndarray, image: np.ndarray, near: np.ndarray, allowed: np.ndarray,
