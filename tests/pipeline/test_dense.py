@@ -393,13 +393,13 @@ def _sphere_sheet_without_its_limb(limb_px: int = 4, band_px: int = 8):
 def test_a_sheet_grows_by_colour_over_the_limb_the_matcher_lost():
     """The sphere's unmatched limb is the sheet's again, with the surface's gamma, and the
     unmatched floor beside it is not (measured: 55 % of the limb's pixels, none of the floor's)."""
-    from pipeline.dense import _grown_sheet, _to_image
+    from pipeline.dense import _grown_sheet, _sheet_pixels
 
     image, gmap, occ, gamma, obj, limb = _sphere_sheet_without_its_limb()
-    grown, g = _grown_sheet(image, gmap, occ, gamma, np.zeros(obj.shape, bool), DenseParallaxOptions())
+    before = _sheet_pixels(gmap, occ, obj.shape)
+    grown, g = _grown_sheet(image, gmap, occ, gamma, before, np.zeros(obj.shape, bool), DenseParallaxOptions())
     assert (grown >= occ).all() and grown.sum() > occ.sum()
-    px = _to_image(gmap, grown.astype(np.float32), obj.shape, 0.0) >= 0.5
-    before = _to_image(gmap, occ.astype(np.float32), obj.shape, 0.0) >= 0.5
+    px = _sheet_pixels(gmap, grown, obj.shape)
     new = px & ~before
     assert (px & limb).sum() > 0.4 * limb.sum()
     assert (new & ~obj).sum() < 0.02 * new.sum()
@@ -409,12 +409,12 @@ def test_a_sheet_grows_by_colour_over_the_limb_the_matcher_lost():
 def test_a_sheet_does_not_grow_into_what_has_its_colours():
     """The same sheet on a plain grey image, and on the sphere's image where every pixel around
     it is confirmed as the plane: nothing is grown."""
-    from pipeline.dense import _grown_sheet
+    from pipeline.dense import _grown_sheet, _sheet_pixels
 
     image, gmap, occ, gamma, obj, _ = _sphere_sheet_without_its_limb()
-    plain = np.full_like(image, 128)
-    assert (_grown_sheet(plain, gmap, occ, gamma, np.zeros(obj.shape, bool), DenseParallaxOptions())[0] == occ).all()
-    assert (_grown_sheet(image, gmap, occ, gamma, np.ones(obj.shape, bool), DenseParallaxOptions())[0] == occ).all()
+    px, plain, options = _sheet_pixels(gmap, occ, obj.shape), np.full_like(image, 128), DenseParallaxOptions()
+    assert (_grown_sheet(plain, gmap, occ, gamma, px, np.zeros(obj.shape, bool), options)[0] == occ).all()
+    assert (_grown_sheet(image, gmap, occ, gamma, px, np.ones(obj.shape, bool), options)[0] == occ).all()
 
 
 def test_a_plane_point_hidden_from_the_other_view_is_not_confirmed():
