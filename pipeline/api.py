@@ -444,9 +444,11 @@ def _dense_sheets(found, solved: PairSolution, config: Config, timer: Timer) -> 
                       for v in (0, 1))
     index = np.argsort(plane_order(det.base_plane, len(det.planes)))  # found plane -> correspondences' index
     others = tuple(np.where(lab >= 0, index[np.maximum(lab, 0)], -1) for lab in det.plane_labels)
+    confirmed = tuple(lab == det.base_plane for lab in det.confirmed_labels) if det.confirmed_labels else None
+    objects = tuple((det.labels[v] > 0) | polyhedra[v] for v in (0, 1))
     with timer.stage("dense"):
         return measure_sheets(found.images, (solved.geometry[0].frame, solved.geometry[1].frame), det.scale,
-                              polyhedra, others, config.detect.dense)
+                              polyhedra, others, config.detect.dense, confirmed, objects)
 
 
 def _failure(found, inputs: dict, config: Config, files: tuple[Path, ...], timer: Timer) -> DetectionFailed:

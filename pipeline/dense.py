@@ -14,6 +14,10 @@ It serves the shadow twice (:func:`with_dense_sheet`):
   (:func:`shadow.sheet.sheet_visibility`). Where the core's shadow and the sheet's
   overlap, the darker wins (a lower bound on the shadow; exact wherever one of them
   alone covers a pixel);
+* **what neither view sees through is solid:** below each sheet cell, the part of its ray
+  that the other view's sheet hides too casts a shadow (:func:`shadow.sheet.hidden_below`,
+  the two views' visual hull). It fills the shadow where the matcher left holes in the
+  sheet, and adds the sides only the other view sees;
 * **the sheet's outline is grown by colour** over what the matcher cannot reach, a limb
   or a face the other view sees edge on (:func:`_grown_sheet`), where no plane point
   that both views see is confirmed (:func:`seen_by_both`).
@@ -27,7 +31,7 @@ whether it ran and what the sheet held.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -35,17 +39,18 @@ from scipy.ndimage import distance_transform_edt
 
 from detectors.epipole import epipolar_distance_px
 from detectors.parallax import DenseParallaxOptions, GammaMap, gamma_map, occluder_sheet, orient_epipole
-from detectors.regions import dilated
+from detectors.regions import dilated, warp_into
 from shadow.failure import Failed
 from shadow.frame import ViewFrame
 from shadow.projective import apply_homography, homogeneous, resampling
 from shadow.scene import SceneObject
-from shadow.sheet import light_taus, sheet_visibility
+from shadow.sheet import SheetView, hidden_below, light_taus, sheet_visibility
 
 from .detection import to_original
 from .objects import ON_PLANE_PX, grown_by_colour, hidden_from_other, on_the_plane
 
-__all__ = ["DenseSheet", "measure_sheets", "seen_by_both", "with_dense_sheet", "sheet_object", "ObjectGamma", "object_gamma_maps"]
+__all__ = ["DenseSheet", "measure_sheets", "seen_by_both", "in_front_of_the_plane", "with_dense_sheet", "sheet_object",
+           "ObjectGamma", "object_gamma_maps"]
 
 
 # detection pixels around a modelled object that the sheet leaves to the core's exact shadow
@@ -65,6 +70,8 @@ class DenseSheet:
         receiving: (rows, cols) grid cells of the base plane.
         planes: the other receiving planes the view shows, ``(cells, v)`` each (grid pixels,
             :func:`shadow.sheet.sheet_visibility`).
+        solid_to: (rows, cols) the gamma down to which each occluder cell's ray is hidden
+            from the other view too (:func:`shadow.sheet.hidden_below`), None without it.
     """
 
     gmap: GammaMap
@@ -73,6 +80,7 @@ class DenseSheet:
     off_plane: np.ndarray
     receiving: np.ndarray
     planes: tuple = ()
+    solid_to: np.ndarray | None = None
 
     def report(self) -> dict:
         conf = self.gmap.confidence >= 0.5
@@ -147,11 +155,13 @@ def _grown_sheet(image: np.ndarray, gmap: GammaMap, occ: np.ndarray, gamma: np.n
     likelier under the sheet's than under that of the image beyond
     (:func:`pipeline.objects.grown_by_colour`), is the sheet's, unless it is in
     ``not_object`` (detection pixels: those the photos give a plane whose point both
-    views see, :func:`seen_by_both`, and the modelled objects) or the parallax puts it
-    on the plane. So it grows only where the other view shows its sheet at the pixel's
-    plane point. It takes the gamma of the nearest sheet cell, which on a limb is the
-    surface's just inside it. A plain floor is common in the image beyond, so a sheet
-    does not grow into it. ``px``: the sheet's detection pixels (:func:`_sheet_pixels`).
+    views see, :func:`seen_by_both` and :func:`in_front_of_the_plane`, and the modelled
+    objects) or the parallax puts it on the plane. So it grows only where the other view
+    shows its sheet at the pixel's plane point, or sees that point and the photometric
+    check does not confirm the pixel. It takes the gamma of the nearest sheet cell, which
+    on a limb is the surface's just inside it. A plain floor is common in the image
+    beyond, so a sheet does not grow into it. ``px``: the sheet's detection pixels
+    (:func:`_sheet_pixels`).
     """
     if not occ.any():
         return occ, gamma
@@ -181,6 +191,21 @@ def seen_by_both(confirmed: np.ndarray, other_off_plane: np.ndarray, H: np.ndarr
     return confirmed & ~hidden_from_other(other_off_plane, H, confirmed.shape)
 
 
+def in_front_of_the_plane(confirmed: np.ndarray, other_objects: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the pixels that show something in front of their plane point: the other
+    view sees that point (``H x``, this view -> the other's pixels, lands in its image on
+    none of ``other_objects``), and yet the photometric check does not confirm the pixel
+    (``confirmed``: the plane's pixels it confirms).
+
+    Were the pixel that plane point, both views would show the same point and agree. A
+    curved object's limb is lost by the matcher and by the photometric check alike; this is
+    what still says it is not the plane. On a plain plane little is confirmed, and the
+    colours decide (:func:`_grown_sheet`).
+    """
+    there, valid = warp_into(other_objects.astype(np.uint8), H, confirmed.shape)
+    return ~confirmed & valid & (there == 0)
+
+
 def _sheet_pixels(gmap: GammaMap, cells: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
     """(H, W) bool: the detection pixels of grid ``cells`` (of ``gmap``'s shape unless given)."""
     return _to_image(gmap, cells.astype(np.float32), gmap.gamma.shape if shape is None else shape, 0.0) >= 0.5
@@ -199,7 +224,8 @@ def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], f
 
 def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFrame, ViewFrame], det_scale: float,
                    modelled: tuple[np.ndarray, np.ndarray], plane_of: tuple[np.ndarray, np.ndarray],
-                   options: DenseParallaxOptions) -> tuple[DenseSheet | Failed, DenseSheet | Failed]:
+                   options: DenseParallaxOptions, confirmed: tuple[np.ndarray, np.ndarray] | None = None,
+                   objects: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[DenseSheet | Failed, DenseSheet | Failed]:
     """Both views' :class:`DenseSheet`, each measured along its solved frame's epipolar lines.
 
     Args:
@@ -210,13 +236,31 @@ def measure_sheets(images: tuple[np.ndarray, np.ndarray], frames: tuple[ViewFram
             (polyhedra from their corners or gamma).
         plane_of: (H, W) int per view: the receiving plane (the correspondences' index; 0 the
             base plane) the photometric evidence says each pixel shows, -1 for none.
+        confirmed: (H, W) bool per view: the base plane's pixels the photometric check
+            confirms; None: those of ``plane_of``.
+        objects: (H, W) bool per view: the objects found (by colour or parallax); None: the
+            modelled ones.
     """
+    confirmed = tuple(p == 0 for p in plane_of) if confirmed is None else confirmed
+    objects = modelled if objects is None else objects
     D = resampling(det_scale)
     measured = [_measured_view(images[v], images[1 - v], frames[v], D, modelled[v], plane_of[v], options)
                 for v in (0, 1)]
     off = [None if isinstance(m, Failed) else m.off_plane() for m in measured]
-    return tuple(m if isinstance(m, Failed) else _finished_sheet(images[v], m, plane_of[v], off[v], off[1 - v], options)
-                 for v, m in enumerate(measured))
+    sheets = tuple(m if isinstance(m, Failed) else
+                   _finished_sheet(images[v], m, plane_of[v], confirmed[v], off[v], off[1 - v], objects[1 - v], options)
+                   for v, m in enumerate(measured))
+    return _closed_by_each_other(sheets, frames, D)
+
+
+def _closed_by_each_other(sheets: tuple, frames: tuple[ViewFrame, ViewFrame], D: np.ndarray) -> tuple:
+    """Both sheets, each with the solid below its cells that the other view cannot see
+    either (:func:`shadow.sheet.hidden_below`); as they are when either failed."""
+    if any(isinstance(sh, Failed) for sh in sheets):
+        return sheets
+    views = tuple(SheetView(sh.gmap.grid, sh.occluder, sh.gamma, f, resampling(sh.gmap.scale) @ D)
+                  for sh, f in zip(sheets, frames))
+    return tuple(replace(sh, solid_to=hidden_below(views[v], views[1 - v])) for v, sh in enumerate(sheets))
 
 
 @dataclass(frozen=True)
@@ -263,15 +307,19 @@ def _measured_view(image: np.ndarray, other: np.ndarray, frame: ViewFrame, D: np
     return _MeasuredView(gmap, H, occ, gamma, ring, grid_plane, v_grid)
 
 
-def _finished_sheet(image: np.ndarray, m: _MeasuredView, plane_of: np.ndarray, off_plane: np.ndarray,
-                    other_off_plane: np.ndarray | None, options: DenseParallaxOptions) -> DenseSheet:
+def _finished_sheet(image: np.ndarray, m: _MeasuredView, plane_of: np.ndarray, confirmed: np.ndarray,
+                    off_plane: np.ndarray, other_off_plane: np.ndarray | None, other_objects: np.ndarray,
+                    options: DenseParallaxOptions) -> DenseSheet:
     """The view's :class:`DenseSheet`: its sheet (``off_plane``: its pixels) grown by colour
-    (:func:`_grown_sheet`) where the other view shows its own sheet (``other_off_plane``) at
-    the plane point."""
+    (:func:`_grown_sheet`) where the photos do not give the base plane's point seen by both
+    views: where the other view shows its own sheet (``other_off_plane``) at the plane point
+    (:func:`seen_by_both`), or sees that point clear of every object (``other_objects``) and
+    the photometric check does not confirm it (``confirmed``, :func:`in_front_of_the_plane`)."""
     # the pixels the photos give a plane: the base plane's only where both views see the point
     on_planes = plane_of == 0
     if other_off_plane is not None:
         on_planes = seen_by_both(on_planes, other_off_plane, m.H)
+        on_planes &= ~in_front_of_the_plane(confirmed, other_off_plane | other_objects, m.H)
     on_planes |= plane_of > 0  # another plane's pixel is another homography's to check
     occ, gamma = _grown_sheet(image, m.gmap, m.occ, m.gamma, off_plane, m.ring | on_planes, options)
     other = m.grid_plane > 0
@@ -294,7 +342,7 @@ def with_dense_sheet(visibility: np.ndarray, sheet: DenseSheet, frame: ViewFrame
         scale = float(np.nanmax(sheet.gamma))
         vis_grid = sheet_visibility(gmap.grid, sheet.gamma, sheet.occluder, receiving,
                                     light_taus(mu_range, lights, frame.rho), options.link_fraction * scale,
-                                    sheet.planes, frame.rho)
+                                    sheet.planes, frame.rho, sheet.solid_to)
         vis_det = _to_image(gmap, vis_grid, det_shape, 1.0)
         vis = cv2.resize(vis_det, (visibility.shape[1], visibility.shape[0]), interpolation=cv2.INTER_LINEAR)
         out = np.minimum(out, vis)

@@ -21,8 +21,10 @@ The shadow is real only when X lies between the light and the plane: the third
 coordinate of ``(N.L) X - (N.X) L`` in the view frame, ``1 - tau gamma e3`` up to a
 positive factor, must be positive (a point above the light casts nothing down).
 
-The sheet is what one view sees: an occluder's far side, hidden from the view, casts
-nothing (the Middlebury truth of ``bench/middlebury.py`` makes the same assumption).
+The sheet is what one view sees. Below each of its cells, the part of the cell's ray that
+the other view cannot see either (:func:`hidden_below`: the two views' visual hull) can be
+given as solid; otherwise an occluder's far side, hidden from the view, casts nothing
+(the Middlebury truth of ``bench/middlebury.py`` makes that assumption).
 Pure numpy; the images are resampled onto the grid with OpenCV by the caller
 (``detectors.parallax``).
 """
@@ -35,11 +37,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .failure import Failed
+from .frame import ViewFrame
 from .projective import homogeneous
 from .trajectory import mu_from_tau, tau_from_mu
 
 __all__ = ["EpipolarGrid", "epipolar_grid", "with_parallax_columns", "shadow_columns", "columns_on_plane",
-           "sheet_visibility", "light_taus"]
+           "sheet_visibility", "light_taus", "SheetView", "other_gamma_scale", "hidden_below"]
 
 
 @dataclass(frozen=True)
@@ -254,7 +257,8 @@ def _columns_over_plane(grid: EpipolarGrid, col: np.ndarray, nx: np.ndarray, v: 
 
 
 def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray, receiving: np.ndarray,
-                     taus: np.ndarray, link_gamma: float, planes: tuple = (), rho: float = 1.0) -> np.ndarray:
+                     taus: np.ndarray, link_gamma: float, planes: tuple = (), rho: float = 1.0,
+                     solid_to: np.ndarray | None = None) -> np.ndarray:
     """Visibility of the light at each receiving cell of ``grid`` from a sheet of occluders.
 
     Args:
@@ -271,6 +275,11 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
             it, and its ``v`` (``gamma = v . x`` in grid pixels); shaded through
             :func:`columns_on_plane`.
         rho: the height ratio the taus were made with (for ``planes``).
+        solid_to: (rows, cols) or None: each occluder cell stands solid along its ray, from
+            its gamma down to this one (clipped to ``[0, gamma]``), as where the other view
+            cannot see behind it either (:func:`hidden_below`). The shadow of such
+            a segment of the ray is the interval between its ends' shadows, on the cell's
+            row. None: every cell is a point of a surface.
 
     Returns:
         (rows, cols) float32: the lit fraction of the lights at receiving cells, 1 elsewhere.
@@ -282,6 +291,9 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
     occ = occluder & np.isfinite(gamma) & (np.nan_to_num(gamma) > 0)
     r, c = np.nonzero(occ)
     g = gamma[r, c].astype(np.float64)
+    g_low = g if solid_to is None else np.clip(np.nan_to_num(solid_to[r, c].astype(np.float64), nan=np.inf), 0.0, g)
+    deep = g_low < g
+    dr, dc, dg0, dg1 = r[deep], c[deep].astype(np.float64), g[deep], g_low[deep]
     # each occluder cell spans half a cell either side; a linked pair spans the gap between them
     right = occ[:, 1:] & occ[:, :-1]
     with np.errstate(invalid="ignore"):
@@ -295,7 +307,7 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
     on_planes = []
     for mask, v in planes:
         v = np.asarray(v, np.float64)
-        on_planes.append((mask, v, _plane_edges(grid, (r, c, g), (lr, lc, lg0, lg1), v)))
+        on_planes.append((mask, v, _plane_edges(grid, (r, c, g), (lr, lc, lg0, lg1), v, (dr, dc, dg0, dg1))))
     for tau in np.asarray(taus, np.float64):
         lo_parts, hi_parts, row_parts = [], [], []
         s0, ok0 = shadow_columns(grid, c - 0.5, g, tau)
@@ -311,6 +323,13 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
             lo_parts.append(np.minimum(t0, t1)[k])
             hi_parts.append(np.maximum(t0, t1)[k])
             row_parts.append(lr[k])
+        if len(dr):  # a ray's solid segment: its ends' shadows, each end half a cell either side
+            ends = [shadow_columns(grid, dc + d, gg, tau) for d in (-0.5, 0.5) for gg in (dg0, dg1)]
+            k = np.logical_and.reduce([ok for _, ok in ends])
+            cols_ = np.stack([s for s, _ in ends])
+            lo_parts.append(cols_.min(axis=0)[k])
+            hi_parts.append(cols_.max(axis=0)[k])
+            row_parts.append(dr[k])
         covered = _covered(np.concatenate(row_parts), np.concatenate(lo_parts), np.concatenate(hi_parts), rows, cols)
         lit += ~covered & receiving
         if planes:
@@ -325,16 +344,98 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
     return vis
 
 
-def _plane_edges(grid: EpipolarGrid, cells: tuple, links: tuple, v: np.ndarray) -> list[tuple]:
+@dataclass(frozen=True)
+class SheetView:
+    """One view's sheet as :func:`hidden_below` reads it.
+
+    Attributes:
+        grid: the view's epipolar grid.
+        occluder: (rows, cols) bool: the sheet's cells.
+        gamma: (rows, cols) their gamma in ``frame`` (read where ``occluder``).
+        frame: the view's frame, in original pixels.
+        to_grid: (3, 3) original pixels -> the grid's pixels.
+    """
+
+    grid: EpipolarGrid
+    occluder: np.ndarray
+    gamma: np.ndarray
+    frame: ViewFrame
+    to_grid: np.ndarray
+
+
+def other_gamma_scale(frame: ViewFrame, other: ViewFrame) -> float:
+    """``k``: a point ``(x, 1, gamma)`` of ``frame`` is ``(u / w, 1, k gamma / w)`` in the other
+    view's frame ``other``, with ``(u, w) = H x + gamma e_other``.
+
+    The other frame's homography is ``s1 H^-1`` and its ``e_other`` is ``s2 e_own``
+    (``e_own = -H^-1 e_other``): ``x ~ s1 H^-1 (u / w) + gamma' s2 e_own`` holds for
+    ``gamma' = (s1 / s2) gamma / w``. Both frames are oriented, so ``k > 0``.
+    """
+    Hi = np.linalg.inv(frame.H)
+    s1 = float(np.sum(other.H * Hi) / np.sum(Hi * Hi))
+    s2 = float(other.e_other @ frame.e_own / (frame.e_own @ frame.e_own))
+    return s1 / s2
+
+
+def hidden_below(own: SheetView, other: SheetView, steps: int = 16, tolerance: float = 0.05) -> np.ndarray:
+    """(rows, cols) float32: for each of ``own``'s sheet cells, the gamma down to which its
+    ray stays hidden from the other view (NaN off the sheet), for ``sheet_visibility``'s
+    ``solid_to``.
+
+    A sheet is the surface one view sees, and a side of an object that only the other view
+    sees casts a shadow too, under the lights near that view. What neither view sees
+    through is the pair's visual hull: a point on the own ray below a sheet cell is inside
+    it while the other view shows a surface nearer than the point at the point's pixel
+    (the other frame's gamma is larger there, :func:`other_gamma_scale`). The ray is walked
+    down from the cell in ``steps`` equal steps of gamma, and the first point the other
+    view sees ends the solid. Where the other view shows no sheet cell (the plane, a part
+    left to another model, nothing measured, off its image) it sees the point. A point
+    counts as hidden up to ``tolerance`` (a fraction of the gamma) above the other
+    surface: its own surface is there.
+    """
+    out = np.full(own.occluder.shape, np.nan, np.float32)
+    r, c = np.nonzero(own.occluder)
+    if not len(r):
+        return out
+    g = own.gamma[r, c].astype(np.float64)
+    x = homogeneous(own.grid.point(r.astype(np.float64), c.astype(np.float64))) @ np.linalg.inv(own.to_grid).T
+    x /= x[:, 2:]
+    k = other_gamma_scale(own.frame, other.frame)
+    rows, cols = other.occluder.shape
+    low, alive = g.copy(), np.ones(len(g), bool)
+    for step in range(1, steps + 1):
+        gs = g * (1.0 - step / steps)
+        u = x @ own.frame.H.T + gs[:, None] * own.frame.e_other
+        w = u[:, 2]
+        front = w > 0
+        w = np.where(front, w, 1.0)
+        q = homogeneous(u[:, :2] / w[:, None]) @ other.to_grid.T
+        orow, ocol = other.grid.coordinates(q[:, :2] / q[:, 2:])
+        ri, ci = np.rint(orow).astype(np.int64), np.rint(ocol).astype(np.int64)
+        inside = front & (ri >= 0) & (ri < rows) & (ci >= 0) & (ci < cols)
+        ri, ci = np.clip(ri, 0, rows - 1), np.clip(ci, 0, cols - 1)
+        seen = np.where(inside & other.occluder[ri, ci], np.nan_to_num(other.gamma[ri, ci]), 0.0)
+        alive &= k * gs / w < seen * (1.0 + tolerance)
+        low[alive] = gs[alive]
+        if not alive.any():
+            break
+    out[r, c] = low
+    return out
+
+
+def _plane_edges(grid: EpipolarGrid, cells: tuple, links: tuple, v: np.ndarray, deep: tuple) -> list[tuple]:
     """The interval ends a plane's shadow of the sheet is made of, with their heights over it:
     ``(rows, (col, height) at one end, (col, height) at the other)`` for the cells' half-cell
-    edges and for the linked pairs (see :func:`sheet_visibility`)."""
+    edges, for the linked pairs and for the cells' solid segments (see :func:`sheet_visibility`)."""
     r, c, g = cells
     lr, lc, lg0, lg1 = links
+    dr, dc, dg0, dg1 = deep
     rows_f, lrow = r.astype(np.float64), lr.astype(np.float64)
     ends = [(r, (c - 0.5, g, rows_f), (c + 0.5, g, rows_f))]
     if len(lr):
         ends.append((lr, (lc.astype(np.float64), lg0, lrow), (lc + 1.0, lg1, lrow)))
+    if len(dr):
+        ends.append((dr, (dc, dg0, dr.astype(np.float64)), (dc, dg1, dr.astype(np.float64))))
     return [(row, (c0, _heights_over_plane(grid, q0, c0, g0, v)), (c1, _heights_over_plane(grid, q1, c1, g1, v)))
             for row, (c0, g0, q0), (c1, g1, q1) in ends]
 

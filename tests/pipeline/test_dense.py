@@ -423,13 +423,23 @@ def test_a_plane_point_hidden_from_the_other_view_is_not_confirmed():
     object, the objects' own pixels among them (measured: agrees on 99.99 % of the floor's
     pixels and 99.7 % of the objects')."""
     from pipeline.dense import seen_by_both
+
+    scene, H, labels_a, labels_b, inside, seen = _floor_points_seen_by_b()
+    kept = seen_by_both(np.ones(labels_a.shape, bool), labels_b == -2, H)
+    for part in (labels_a == 0, labels_a == -2):
+        assert (kept == seen)[part & inside].mean() > 0.99
+
+
+def _floor_points_seen_by_b():
+    """The physical sphere scene (320x240) by ray casting: its floor homography A -> B, both
+    views' labels, and for each pixel of A whether the floor point on its ray (in 3D) lands
+    in B, and whether B sees it there."""
     from pipeline.synthetic import ray_cast
 
     scene = make_scene("sphere", 4, size=(320, 240))
     geom, _, _ = view_inputs(scene, 0)
     labels_a, _ = ray_cast(scene, 0)
     labels_b, _ = ray_cast(scene, 1)
-    kept = seen_by_both(np.ones(labels_a.shape, bool), labels_b == -2, geom.frame.H)
     cam = scene.cameras[0]
     ys, xs = np.mgrid[0:240, 0:320]
     rays = np.stack([xs, ys, np.ones_like(xs)], -1).reshape(-1, 3).astype(float) @ np.linalg.inv(cam.K).T @ cam.R
@@ -439,8 +449,24 @@ def test_a_plane_point_hidden_from_the_other_view_is_not_confirmed():
     inside = ((xi >= 0) & (xi < 320) & (yi >= 0) & (yi < 240)).reshape(240, 320)
     seen = np.zeros(labels_a.shape, bool)
     seen[inside] = labels_b[yi.reshape(240, 320)[inside], xi.reshape(240, 320)[inside]] == 0
-    for part in (labels_a == 0, labels_a == -2):
-        assert (kept == seen)[part & inside].mean() > 0.99
+    return scene, geom.frame.H, labels_a, labels_b, inside, seen
+
+
+def test_an_unconfirmed_pixel_whose_plane_point_the_other_view_sees_is_in_front_of_it():
+    """The sphere scene with a perfect photometric check (A's floor pixels whose floor point B
+    sees, by ray casting): ``in_front_of_the_plane`` takes next to none of the floor, and the
+    sphere's pixels whose floor point B sees (measured: 5 floor pixels of 74 000, at the
+    sphere's outline; 99.8 % of those sphere pixels, a third of all of them; 5 of the 1 850
+    others)."""
+    from pipeline.dense import in_front_of_the_plane
+
+    _, H, labels_a, labels_b, inside, seen = _floor_points_seen_by_b()
+    confirmed = (labels_a == 0) & seen
+    front = in_front_of_the_plane(confirmed, labels_b == -2, H)
+    sphere = labels_a == -2
+    assert (front & (labels_a == 0)).sum() <= 20
+    assert front[sphere & seen & inside].mean() > 0.99
+    assert front[sphere & ~seen].mean() < 0.01
 
 
 def test_a_face_one_view_sees_edge_on_is_completed_by_colour():

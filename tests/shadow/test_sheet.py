@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from pipeline.evaluate import score_visibility
 from pipeline.synthetic import make_scene, surface_gamma, truth_visibility, view_inputs
 from shadow.sheet import (
+    SheetView,
     _covered,
     epipolar_grid,
+    hidden_below,
     light_taus,
+    other_gamma_scale,
     shadow_columns,
     sheet_visibility,
     with_parallax_columns,
@@ -161,3 +166,75 @@ def test_columns_on_a_plane_are_the_central_projection(e_own):
         np.testing.assert_array_equal(real, want_real)
         assert 0.2 < real.mean()
         np.testing.assert_allclose(got[real], want, atol=1e-6)
+
+
+def _true_sheet_view(scene, view: int):
+    """A view's true sheet (object pixels with their true gamma) as a :class:`SheetView`, and
+    its grid's receiving cells and labels."""
+    geom, _, _ = view_inputs(scene, view)
+    labels, gamma = surface_gamma(scene, view, geom)
+    f = geom.frame
+    grid = with_parallax_columns(epipolar_grid(labels.shape, f.e_own, 0.0), labels.shape, f.e_own)
+    g, lab = _on_grid(grid, gamma, np.nan), _on_grid(grid, labels, -1)
+    return SheetView(grid, lab == -2, g, f, np.eye(3)), lab, labels
+
+
+def test_the_other_frame_gives_the_same_points_gamma():
+    """A sheet cell that both views see lands on the other view's sheet with the other
+    frame's gamma of the same point (other_gamma_scale), to 2 % at the median."""
+    scene = make_scene("cylinder", 1, size=SIZE)
+    a, _, _ = _true_sheet_view(scene, 0)
+    b, _, _ = _true_sheet_view(scene, 1)
+    r, c = np.nonzero(a.occluder)
+    x = np.c_[a.grid.point(r.astype(float), c.astype(float)), np.ones(len(r))]
+    g = a.gamma[r, c]
+    u = x @ a.frame.H.T + g[:, None] * a.frame.e_other
+    orow, ocol = b.grid.coordinates(u[:, :2] / u[:, 2:])
+    ri, ci = np.rint(orow).astype(int), np.rint(ocol).astype(int)
+    ok = (ri >= 0) & (ri < b.occluder.shape[0]) & (ci >= 0) & (ci < b.occluder.shape[1])
+    ok[ok] = b.occluder[ri[ok], ci[ok]]
+    ratio = other_gamma_scale(a.frame, b.frame) * g[ok] / u[ok, 2] / b.gamma[ri[ok], ci[ok]]
+    assert ok.mean() > 0.5
+    assert abs(np.median(ratio) - 1.0) < 0.02
+
+
+def _with_holes(view: SheetView, fraction: float, seed: int) -> SheetView:
+    """``view`` with a random ``fraction`` of its sheet cells lost, as a matcher loses them."""
+    lost = np.random.default_rng(seed).random(view.occluder.shape) < fraction
+    return replace(view, occluder=view.occluder & ~lost)
+
+
+@pytest.mark.parametrize("kind", ["cylinder", "sphere", "box"])
+def test_what_neither_view_sees_through_casts_a_shadow(kind):
+    """The solid below each sheet cell that the other view cannot see (hidden_below) fills
+    the shadow of a sheet with holes: with 30 % of both true sheets' cells lost, MAE falls
+    by at least 0.03 (measured 0.175 -> 0.133, 0.122 -> 0.078, 0.118 -> 0.078 against
+    0.038-0.059 whole); on the whole true sheets it changes by less than 0.005."""
+    scene = make_scene(kind, 1, size=SIZE)
+    a, lab, labels = _true_sheet_view(scene, 0)
+    b, _, _ = _true_sheet_view(scene, 1)
+    taus = light_taus((0.0, 1.0), 32, a.frame.rho)
+    truth = truth_visibility(scene, 0)
+
+    def mae(view: SheetView, solid) -> float:
+        vis = sheet_visibility(view.grid, view.gamma, view.occluder, lab == 0, taus, 0.05 * np.nanmax(a.gamma), (),
+                               a.frame.rho, solid)
+        return score_visibility(np.where(labels == 0, _on_image(a.grid, vis, labels.shape), 1.0), truth)["mae_shadow"]
+
+    assert abs(mae(a, hidden_below(a, b)) - mae(a, None)) < 0.005
+    holed_a, holed_b = _with_holes(a, 0.3, 1), _with_holes(b, 0.3, 2)
+    assert mae(holed_a, hidden_below(holed_a, holed_b)) <= mae(holed_a, None) - 0.03
+
+
+def test_the_solid_ends_where_the_other_view_sees():
+    """Where the other view shows no sheet, every ray is seen at once: no solid below any
+    cell. Where it shows a sheet far above everything, the solid reaches the plane."""
+    scene = make_scene("box", 1, size=SIZE)
+    a, _, _ = _true_sheet_view(scene, 0)
+    b, _, _ = _true_sheet_view(scene, 1)
+    empty = hidden_below(a, SheetView(b.grid, np.zeros_like(b.occluder), b.gamma, b.frame, b.to_grid))
+    np.testing.assert_allclose(empty[a.occluder], a.gamma[a.occluder], rtol=1e-6)
+    assert np.isnan(empty[~a.occluder]).all()
+    high = np.full(b.gamma.shape, 1e6)
+    full = hidden_below(a, SheetView(b.grid, np.ones_like(b.occluder), high, b.frame, b.to_grid))
+    np.testing.assert_allclose(full[a.occluder], 0.0, atol=1e-9)
