@@ -16,6 +16,7 @@ and the run (``pipeline.api``) raises it with them, for ``report.json`` and the 
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, replace
 
 import cv2
@@ -272,23 +273,34 @@ def _object_from_gamma(k: int, feet: tuple, maps, walls: tuple, labels: tuple, p
     coloured = tuple(completed_by_colour(masks[v], images[v], masks[1 - v], Hs[v], taken[v],
                                          on_the_plane(maps.gmaps[v], config.detect.dense.min_parallax_px))
                      for v in (0, 1))
+    tried: dict = {}  # the parallax completes both the same way more often than not
     if any((c != m).any() for c, m in zip(coloured, masks)):
-        c_polys = per_view(silhouette_polygon, (coloured[0], config), (coloured[1], config))
-        by_colour = _gamma_model_of(k, coloured, c_polys, maps, taken, H0, base, config, det)
+        c_polys = _polygons_of(coloured, masks, polys, config)
+        by_colour = _gamma_model_of(k, coloured, c_polys, maps, taken, H0, base, config, det, tried)
         if not isinstance(by_colour, Failed):
             model = det.objects[k]["gamma_model"]
             model["silhouettes"] = ("completed by colour, then by the parallax" if "silhouettes" in model
                                     else "completed by colour")
             return by_colour
-    return _gamma_model_of(k, masks, polys, maps, taken, H0, base, config, det)
+    return _gamma_model_of(k, masks, polys, maps, taken, H0, base, config, det, tried)
+
+
+def _polygons_of(masks: tuple, before: tuple, polys: tuple, config: Config) -> tuple:
+    """Both views' :func:`pipeline.objects.silhouette_polygon` of ``masks``: ``polys`` (those of
+    the silhouettes ``before``) where a view's silhouette is the same, fitted again where not."""
+    same = tuple(bool(np.array_equal(m, b)) for m, b in zip(masks, before))
+    fitted = per_view(lambda v: polys[v] if same[v] else silhouette_polygon(masks[v], config), (0,), (1,))
+    return tuple(fitted)
 
 
 def _gamma_model_of(k: int, masks: tuple, polys: tuple, maps, taken: tuple, H0: np.ndarray, base: int,
-                    config: Config, det: Detection) -> SceneObject | Failed:
+                    config: Config, det: Detection, tried: dict) -> SceneObject | Failed:
     """Object ``k`` from its gamma (:func:`pipeline.objects.object_from_gamma`) on the
     silhouettes ``masks``, else on them completed by the dense parallax
     (:func:`completed_silhouette`), which may take neither ``taken`` nor a plane's
-    confirmed pixels."""
+    confirmed pixels. ``tried``: the completed silhouettes' outcomes (and their report)
+    by the silhouettes' bytes, filled and read here: a completion met before is not
+    modelled again."""
     first = object_from_gamma(k, masks, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
     if not isinstance(first, Failed):
         return first
@@ -300,8 +312,16 @@ def _gamma_model_of(k: int, masks: tuple, polys: tuple, maps, taken: tuple, H0: 
                   for v in (0, 1))
     if all(g.sum() < 1.05 * m.sum() for g, m in zip(grown, masks)):
         return first
-    polys = per_view(silhouette_polygon, (grown[0], config), (grown[1], config))
-    second = object_from_gamma(k, grown, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
+    key = b"".join(np.packbits(g).tobytes() for g in grown)
+    if key in tried:
+        second, report = tried[key]
+        det.objects[k].pop("gamma_model", None)
+        if report is not None:
+            det.objects[k]["gamma_model"] = copy.deepcopy(report)
+    else:
+        polys = _polygons_of(grown, masks, polys, config)
+        second = object_from_gamma(k, grown, polys, maps.gmaps, H0, maps.epipoles, config, det, base)
+        tried[key] = second, copy.deepcopy(det.objects[k].get("gamma_model"))
     if isinstance(second, Failed):
         return Failed(f"{first.reason}; on its silhouettes completed by the parallax, {second.reason}")
     det.objects[k]["gamma_model"]["silhouettes"] = "completed by the parallax"
