@@ -66,9 +66,18 @@ def _hull(xy: np.ndarray) -> np.ndarray:
 
 
 def fill_convex(mask: np.ndarray) -> np.ndarray:
-    """(H, W) bool: the mask's convex hull, rasterised (``cv2.convexHull`` + ``cv2.fillPoly``)."""
-    hull = cv2.convexHull(np.argwhere(mask)[:, ::-1].astype(np.int32))
+    """(H, W) bool: the mask's convex hull, rasterised (``cv2.convexHull`` + ``cv2.fillPoly``).
+
+    The hull of the pixels is that of their outer contours (``cv2.findContours``): every
+    hull vertex is a pixel on an outer contour, and the points ``CHAIN_APPROX_SIMPLE``
+    drops lie between two it keeps, on a straight run. So the hull is taken over a few
+    hundred points instead of every pixel (6 ms a call on the full-size Playtable).
+    """
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     out = np.zeros(mask.shape, np.uint8)
+    if not contours:
+        return out > 0
+    hull = cv2.convexHull(np.concatenate(contours).reshape(-1, 2))
     cv2.fillPoly(out, [hull], 1)
     return out > 0
 

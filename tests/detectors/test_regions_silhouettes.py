@@ -246,3 +246,26 @@ def test_exposure_gains_take_views_of_other_sizes_and_refuse_mismatched_channels
         with_gains(b, np.array([1.1]))
     with pytest.raises(ValueError, match="uint8"):
         with_gains(b.astype(np.uint16), np.ones(3))
+
+
+def test_fill_convex_is_the_hull_of_every_pixel():
+    """The hull from the outer contours is the hull of all the mask's pixels, filled the same:
+    on scattered pixels, blobs with holes, single pixels and lines."""
+    import cv2
+
+    from detectors.silhouettes import fill_convex
+
+    def of_every_pixel(mask):
+        out = np.zeros(mask.shape, np.uint8)
+        cv2.fillPoly(out, [cv2.convexHull(np.argwhere(mask)[:, ::-1].astype(np.int32))], 1)
+        return out > 0
+
+    rng = np.random.default_rng(0)
+    masks = [rng.random((int(h), int(w))) < p for h, w, p in zip(rng.integers(5, 120, 60), rng.integers(5, 120, 60),
+                                                                  rng.uniform(0.001, 0.3, 60))]
+    masks += [cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0 for m in masks[:20]]
+    single, line = np.zeros((9, 9), bool), np.zeros((9, 9), bool)
+    single[4, 4], line[2, 1:8] = True, True
+    for mask in [m for m in masks if m.any()] + [single, line]:
+        np.testing.assert_array_equal(fill_convex(mask), of_every_pixel(mask))
+    assert not fill_convex(np.zeros((5, 5), bool)).any()
