@@ -326,9 +326,9 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
         if len(dr):  # a ray's solid segment: its ends' shadows, each end half a cell either side
             ends = [shadow_columns(grid, dc + d, gg, tau) for d in (-0.5, 0.5) for gg in (dg0, dg1)]
             k = np.logical_and.reduce([ok for _, ok in ends])
-            cols_ = np.stack([s for s, _ in ends])
-            lo_parts.append(cols_.min(axis=0)[k])
-            hi_parts.append(cols_.max(axis=0)[k])
+            at = np.stack([s for s, _ in ends])
+            lo_parts.append(at.min(axis=0)[k])
+            hi_parts.append(at.max(axis=0)[k])
             row_parts.append(dr[k])
         covered = _covered(np.concatenate(row_parts), np.concatenate(lo_parts), np.concatenate(hi_parts), rows, cols)
         lit += ~covered & receiving
