@@ -76,6 +76,21 @@ class GammaMap:
     grid_confidence: np.ndarray
     scale: float
 
+    def pixel_maps(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """``(col, row)``: (H, W) float32 grid coordinates of each input pixel of an image of
+        ``shape``, for ``cv2.remap`` from the grid. Kept per shape after the first call: the
+        sheet reads several grids back into the image, and each call would take an
+        ``arctan2`` and a ``hypot`` over every pixel (0.15 s at 1.3 MP)."""
+        cache = self.__dict__.setdefault("_pixel_maps", {})  # a memo, not a field: no effect on equality
+        key = tuple(int(n) for n in shape)
+        if key not in cache:
+            h, w = key
+            ys, xs = np.mgrid[0:h, 0:w]
+            xy = (np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64) + 0.5) * self.scale - 0.5
+            row, col = self.grid.coordinates(xy)
+            cache[key] = (col.reshape(h, w).astype(np.float32), row.reshape(h, w).astype(np.float32))
+        return cache[key]
+
     def off_plane(self, min_parallax_px: float, min_confidence: float = 0.5) -> np.ndarray:
         """(H, W) bool: confidently above the plane by at least ``min_parallax_px``."""
         with np.errstate(invalid="ignore"):

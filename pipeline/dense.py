@@ -213,12 +213,8 @@ def _sheet_pixels(gmap: GammaMap, cells: np.ndarray, shape: tuple[int, int] | No
 
 def _to_image(gmap: GammaMap, grid_values: np.ndarray, shape: tuple[int, int], fill: float) -> np.ndarray:
     """Grid values at each detection pixel of ``shape`` (bilinear), ``fill`` off the grid."""
-    h, w = shape
-    ys, xs = np.mgrid[0:h, 0:w]
-    xy = (np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64) + 0.5) * gmap.scale - 0.5
-    row, col = gmap.grid.coordinates(xy)
-    return cv2.remap(grid_values.astype(np.float32), col.reshape(h, w).astype(np.float32),
-                     row.reshape(h, w).astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+    col, row = gmap.pixel_maps(shape)
+    return cv2.remap(grid_values.astype(np.float32), col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                      borderValue=fill)
 
 

@@ -121,6 +121,25 @@ def test_downscaled_matching_keeps_gamma():
     assert sure.sum() > 100 and np.median(rel) < 0.08
 
 
+def test_pixel_maps_read_the_grid_back_at_each_pixel():
+    """At half size, reading the grid's own gamma back through ``pixel_maps`` gives the map's
+    gamma at the input's pixels (where both are measured, away from edges); the maps are kept
+    per shape, and another shape gets its own."""
+    import cv2
+
+    scene = make_scene("box", 1, size=SIZE)
+    geom, _, _ = view_inputs(scene, 0)
+    own, other = render_textured(scene, 0, seed=3), render_textured(scene, 1, seed=3)
+    half = gamma_map(own, other, geom.frame.H, geom.frame.e_other, DenseParallaxOptions(max_side=160))
+    col, row = half.pixel_maps(half.gamma.shape)
+    assert col.shape == half.gamma.shape and half.pixel_maps(half.gamma.shape)[0] is col
+    back = cv2.remap(half.grid_gamma.astype(np.float32), col, row, cv2.INTER_NEAREST, borderValue=np.nan)
+    both = np.isfinite(back) & np.isfinite(half.gamma) & (half.confidence >= 0.5)
+    assert both.sum() > 100
+    assert np.median(np.abs(back - half.gamma)[both]) < 0.05 * np.nanmax(np.abs(half.gamma[both]))
+    assert half.pixel_maps((10, 12))[0].shape == (10, 12)
+
+
 def test_options_are_checked():
     with pytest.raises(ValueError, match="block_size"):
         DenseParallaxOptions(block_size=4)
