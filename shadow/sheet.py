@@ -324,9 +324,10 @@ def sheet_visibility(grid: EpipolarGrid, gamma: np.ndarray, occluder: np.ndarray
             hi_parts.append(np.maximum(t0, t1)[k])
             row_parts.append(lr[k])
         if len(dr):  # a ray's solid segment: its ends' shadows, each end half a cell either side
-            ends = [shadow_columns(grid, dc + d, gg, tau) for d in (-0.5, 0.5) for gg in (dg0, dg1)]
-            k = np.logical_and.reduce([ok for _, ok in ends])
-            at = np.stack([s for s, _ in ends])
+            b0, real0 = shadow_columns(grid, dc - 0.5, dg1, tau)  # the top end's are the cell's own, s0 and s1
+            b1, real1 = shadow_columns(grid, dc + 0.5, dg1, tau)
+            k = ok[deep] & real0 & real1
+            at = np.stack([s0[deep], s1[deep], b0, b1])
             lo_parts.append(at.min(axis=0)[k])
             hi_parts.append(at.max(axis=0)[k])
             row_parts.append(dr[k])
@@ -402,10 +403,11 @@ def hidden_below(own: SheetView, other: SheetView, steps: int = 16, tolerance: f
     x /= x[:, 2:]
     k = other_gamma_scale(own.frame, other.frame)
     rows, cols = other.occluder.shape
+    on_plane = x @ own.frame.H.T  # the other view's image of the ray's plane point; each step adds gs e_other
     low, alive = g.copy(), np.ones(len(g), bool)
     for step in range(1, steps + 1):
         gs = g * (1.0 - step / steps)
-        u = x @ own.frame.H.T + gs[:, None] * own.frame.e_other
+        u = on_plane + gs[:, None] * own.frame.e_other
         w = u[:, 2]
         front = w > 0
         w = np.where(front, w, 1.0)
