@@ -38,6 +38,8 @@ __all__ = [
     "fit_planes",
     "homology_invariant",
     "is_second_plane",
+    "homology_axis",
+    "meet_between",
     "fit_epipole_robust",
     "epipolar_distance",
     "guided_corner_matches",
@@ -139,24 +141,73 @@ def _hull_area(xy: np.ndarray) -> float:
     return float(cv2.contourArea(cv2.convexHull(xy.astype(np.float32))))
 
 
+# Two planes' matches lie on the two sides of their homology's axis, at least this share of
+# each on its own side, when the axis is the line where they meet.
+AXIS_SIDE_SHARE = 0.95
+
+
+def homology_axis(H_1: np.ndarray, H_k: np.ndarray) -> np.ndarray:
+    """The (3,) unit axis of ``H_1^-1 H_k`` in A: the line of its fixed points.
+
+    ``H_1^-1 H_k ~ I + v w^T`` (:func:`homology_invariant`) fixes the line ``w``: the
+    points that both homographies map alike. For two planes of a scene that is the image
+    of the line where they meet; for a plane and a shifted copy of its repeated texture,
+    the plane's vanishing line. NaN where its double eigenvalue is zero.
+    """
+    M = np.linalg.solve(np.asarray(H_1, float), np.asarray(H_k, float))
+    lam = np.linalg.eigvals(M)
+    _, i, j = min((abs(lam[i] - lam[j]), i, j) for i, j in ((0, 1), (0, 2), (1, 2)))
+    double = 0.5 * (lam[i] + lam[j]).real
+    N = M / double - np.eye(3) if abs(double) > 1e-300 else np.full((3, 3), np.nan)
+    if not np.all(np.isfinite(N)):
+        return np.full(3, np.nan)
+    w = np.linalg.svd(N)[2][0]
+    return w / np.linalg.norm(w)
+
+
+def meet_between(H_1: np.ndarray, H_k: np.ndarray, xy_1: np.ndarray, xy_k: np.ndarray) -> bool:
+    """Whether the two planes' matches in A (``xy_1``, ``xy_k``, (N, 2)) lie on the two sides of
+    their homology's axis (:func:`homology_axis`), :data:`AXIS_SIDE_SHARE` of each on its own.
+
+    Then the axis is where the planes meet, seen between them: a floor and a wall. A
+    shifted copy of a repeated texture cannot do this, as its matches and its plane's lie
+    on the same side of the plane's vanishing line. So it tells a second plane from a
+    copy where ``mu`` cannot: where it is an elation (``mu = 1``), as it is whenever the
+    baseline runs parallel to both planes (two photos taken at one height, along a wall).
+    """
+    if not len(xy_1) or not len(xy_k):
+        return False
+    w = homology_axis(H_1, H_k)
+    if not np.all(np.isfinite(w)):
+        return False
+    side_1 = np.sign(homogeneous(np.asarray(xy_1, float)) @ w)
+    side_k = np.sign(homogeneous(np.asarray(xy_k, float)) @ w)
+    s = np.sign(np.median(side_1)) or 1.0
+    return bool(np.mean(side_1 == s) >= AXIS_SIDE_SHARE and np.mean(side_k == -s) >= AXIS_SIDE_SHARE)
+
+
 def _is_rigid_plane(H_1: np.ndarray, H_k: np.ndarray, e_a: np.ndarray | None, centre: np.ndarray,
-                    options: MultiPlaneOptions) -> bool:
-    """Whether H_k relates to H_1 as a second plane of the same rigid scene (see :func:`fit_planes`)."""
+                    options: MultiPlaneOptions, points: tuple | None = None) -> bool:
+    """Whether H_k relates to H_1 as a second plane of the same rigid scene (see :func:`fit_planes`);
+    ``points``: the two planes' matches in A, ``(xy_1, xy_k)``, for :func:`meet_between`."""
     mu, vertex, split = homology_invariant(H_1, H_k)
     if not (split <= options.max_pair_split and mu > 0):
         return False
     if e_a is None:
-        return abs(mu - 1.0) > options.min_homology
+        return abs(mu - 1.0) > options.min_homology or (points is not None and meet_between(H_1, H_k, *points))
     return _vertex_angle_deg(vertex, np.asarray(e_a, float), centre) <= options.max_vertex_angle_deg
 
 
-def is_second_plane(H_1: np.ndarray, H_k: np.ndarray, options: MultiPlaneOptions = MultiPlaneOptions()) -> bool:
+def is_second_plane(H_1: np.ndarray, H_k: np.ndarray, options: MultiPlaneOptions = MultiPlaneOptions(),
+                    points: tuple | None = None) -> bool:
     """Whether ``H_k`` is another plane of the same rigid scene as ``H_1``, without a known epipole.
 
     The test :func:`fit_planes` applies to each added plane: ``H_1^-1 H_k`` is a homology
-    with ``mu > 0`` that is not an elation (a repeated-texture copy or a parallel plane).
+    with ``mu > 0`` that is not an elation (a repeated-texture copy or a parallel plane),
+    or, with the two planes' matches in A (``points``), an elation whose axis runs between
+    them (:func:`meet_between`).
     """
-    return _is_rigid_plane(H_1, H_k, None, np.zeros(2), options)
+    return _is_rigid_plane(H_1, H_k, None, np.zeros(2), options, points)
 
 
 def _fit_tight_first(matches: Matches, options: MultiPlaneOptions, need: int, tries: int = 3) -> PlaneFit | Failed:
@@ -207,7 +258,9 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
     by a plane already found, and related to each plane found as a plane of the same
     rigid scene (:func:`homology_invariant`; layers excepted, :func:`is_layer`): ``H_1^-1 H_k`` must be a homology with
     ``mu > 0``; with the epipole ``e_a`` (A's image of C_B, homogeneous) its vertex must be
-    ``e_a``; without it, it must not be an elation (``|mu - 1| > min_homology``). A set failing only this test is a
+    ``e_a``; without it, it must not be an elation (``|mu - 1| > min_homology``), unless its
+    axis runs between the two planes' matches (:func:`meet_between`: they meet in view, as a
+    floor and a wall do). A set failing only this test is a
     repeated texture matched to a shifted copy; its matches are discarded. Two views
     alone cannot tell such a copy from a parallel plane when the cameras are at equal
     heights above it, so pass ``e_a`` (e.g. from :func:`fit_epipole_robust` on object
@@ -249,7 +302,8 @@ def fit_planes(matches: Matches, options: MultiPlaneOptions = MultiPlaneOptions(
         tightest = min([fit.spread_px] + [p.spread_px for p in planes])
         peers = [] if is_layer(fit.spread_px, tightest, options) else \
             [p for p in planes if not is_layer(p.spread_px, tightest, options)]
-        if not all(_is_rigid_plane(p.H_ab, fit.H_ab, e_a, centre, options) for p in peers):
+        if not all(_is_rigid_plane(p.H_ab, fit.H_ab, e_a, centre, options,
+                                   (matches.xy_a[p.inliers], matches.xy_a[idx])) for p in peers):
             claimed[idx] = True  # a repeated-texture copy of a plane found: not a plane, drop its matches
             repeated[idx] = True
             continue

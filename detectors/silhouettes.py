@@ -3,6 +3,9 @@
 * :func:`pair_objects`: an object of A and one of B are the same if the plane
   homography carries A's silhouette onto B's (they share at least the contact with
   the plane).
+* :func:`pair_by_matches`: the same from the descriptor matches that join them, for
+  objects whose silhouettes the plane does not carry onto each other (a tall object's
+  mask that misses its foot in one view moves by its parallax).
 * :func:`mask_hull`, :func:`common_tangents`: convex outlines and the outer common
   tangents of two of them. The meet of the common tangents of ``S_B`` and ``H S_A`` is
   no epipole: the lower tangent passes through a contact point that both share, and on
@@ -19,7 +22,7 @@ import numpy as np
 from shadow.failure import Failed
 from shadow.projective import homogeneous, signed_area
 
-__all__ = ["pair_objects", "common_tangents", "transfer", "mask_hull", "fill_convex", "largest_component",
+__all__ = ["pair_objects", "pair_by_matches", "common_tangents", "transfer", "mask_hull", "fill_convex", "largest_component",
            "outline_on_lines", "outline_polygons"]
 
 
@@ -58,6 +61,45 @@ def pair_objects(labels_a: np.ndarray, labels_b: np.ndarray, H_ab: np.ndarray,
         j = int(np.argmax(iou[i]))
         if frac[i, j] >= min_overlap and int(np.argmax(iou[:, j])) == i:
             pairs.append((i + 1, j + 1))
+    return pairs
+
+
+def _labels_at(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(N,) the labels under the points (rounded to the pixel; 0 off the image)."""
+    h, w = labels.shape
+    ij = np.round(np.asarray(xy, float).reshape(-1, 2)).astype(np.int64)
+    inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+    out = np.zeros(len(ij), np.int64)
+    out[inside] = labels[ij[inside, 1], ij[inside, 0]]
+    return out
+
+
+def pair_by_matches(labels_a: np.ndarray, labels_b: np.ndarray, x_a: np.ndarray, x_b: np.ndarray,
+                    min_matches: int) -> list[tuple[int, int]]:
+    """Mutually best (label in A, label in B) pairs by the number of matches that join them.
+
+    A match joins the labels under its two ends; a pair is kept when it has the most
+    matches of both its labels' and at least ``min_matches``. Wrong matches spread over
+    many pairs, so a few of them do not make a pair where a true object's right ones are
+    about half (``detectors.epipole.region_matches``).
+
+    Args:
+        labels_a, labels_b: (H, W) int object labels (0: none) of the labels that may pair.
+        x_a, x_b: (N, 2) matched points of A and B.
+        min_matches: the fewest matches that pair two labels (>= 1).
+    """
+    na, nb = int(labels_a.max()), int(labels_b.max())
+    if na == 0 or nb == 0 or not len(x_a):
+        return []
+    ia, ib = _labels_at(labels_a, x_a), _labels_at(labels_b, x_b)
+    both = (ia > 0) & (ib > 0)
+    counts = np.bincount(ia[both] * (nb + 1) + ib[both], minlength=(na + 1) * (nb + 1)).reshape(na + 1, nb + 1)
+    counts[0, :], counts[:, 0] = 0, 0
+    pairs = []
+    for i in range(1, na + 1):
+        j = int(np.argmax(counts[i]))
+        if counts[i, j] >= max(min_matches, 1) and int(np.argmax(counts[:, j])) == i:
+            pairs.append((i, j))
     return pairs
 
 

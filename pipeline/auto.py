@@ -22,8 +22,10 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from detectors.epipole import region_matches
 from detectors.parallel import beside, per_view
-from detectors.silhouettes import fill_convex, pair_objects
+from detectors.silhouettes import fill_convex, pair_by_matches, pair_objects
+from shadow.epipolar import parallax_px
 from shadow.failure import Failed
 from shadow.projective import resampling
 from shadow.scene import Correspondences, Plane, SceneObject
@@ -66,10 +68,10 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         img_b = matched_exposure(img_a, img_b, planes, det)  # the steps below compare colours across the views
     with timer.stage("objects"):
         la, lb, ev_a = find_objects(img_a, img_b, planes, config, det, layers)
-        base = base_plane(la, ev_a, len(planes))
+        base = base_plane(la, ev_a, planes, lb)
         det.base_plane = base
         H0 = planes[base].H_ab
-        pairs = pair_objects(la, lb, H0)
+        pairs = _paired_by_matches(img_a, img_b, la, lb, H0, pair_objects(la, lb, H0), config, det)
         det.counts["objects_paired"] = len(pairs)
         if not pairs:
             unpaired = (f"no object seen in both views: {int(la.max())} in A, {int(lb.max())} in B, none overlap "
@@ -127,6 +129,35 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     plane_objs = tuple(Plane(planes[k].id, planes[k].ids, planes[k].x_a, planes[k].x_b,
                              *regions.get(k, (None, None))) for k in order)
     return Correspondences(plane_objs, tuple(objects))
+
+
+# Two objects left unpaired by their silhouettes pair when at least this many of their
+# regions' descriptor matches off the plane join them (and no other pair has more).
+MIN_PAIR_MATCHES = 5
+
+
+def _paired_by_matches(img_a: np.ndarray, img_b: np.ndarray, la: np.ndarray, lb: np.ndarray, H0: np.ndarray,
+                       pairs: list[tuple[int, int]], config: Config, det: Detection) -> list[tuple[int, int]]:
+    """``pairs`` (by the silhouettes' overlap under the plane, :func:`pair_objects`) and the
+    objects left unpaired in both views that the regions' descriptor matches pair
+    (:func:`detectors.silhouettes.pair_by_matches`, at least :data:`MIN_PAIR_MATCHES` off the
+    plane by ``detect.base_px``). A tall object whose mask misses its foot in one view is
+    carried by the plane beside the other's, by its parallax. The regions' matches
+    (:func:`detectors.epipole.region_matches`) are kept in ``det`` for the epipole."""
+    free_a = np.setdiff1d(np.arange(1, int(la.max()) + 1), [p[0] for p in pairs])
+    free_b = np.setdiff1d(np.arange(1, int(lb.max()) + 1), [p[1] for p in pairs])
+    if not len(free_a) or not len(free_b):
+        return pairs
+    x_a, x_b = region_matches(img_a, img_b, la > 0, lb > 0)
+    det.region_matches = (x_a, x_b)
+    det.counts["region_matches"] = len(x_a)
+    with np.errstate(invalid="ignore"):
+        off = parallax_px(H0, x_a, x_b) >= config.detect.base_px if len(x_a) else np.zeros(0, bool)
+    more = pair_by_matches(np.where(np.isin(la, free_a), la, 0), np.where(np.isin(lb, free_b), lb, 0),
+                           x_a[off], x_b[off], MIN_PAIR_MATCHES)
+    if more:
+        det.counts["objects_paired_by_matches"] = len(more)
+    return sorted(pairs + more)
 
 
 def _name_models(det: Detection, modelled: dict, layer_of: list, by_gamma: set, dense: bool) -> None:

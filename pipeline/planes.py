@@ -169,6 +169,19 @@ def find_planes(img_a: np.ndarray, img_b: np.ndarray, config: Config,
     return planes, layers
 
 
+# A marker group whose corners a marker plane found already transfers within this (median, B
+# px) is on that plane: the grouping (detectors.markers.group_markers_by_plane, 0.5 px) splits
+# one plane where the corners are off by more, as in a B whose markers are saturated. The
+# MAGSAC fits of the matches are held to the same.
+SAME_PLANE_PX = 4.0
+
+
+def _same_plane(plane: FoundPlane, xa: np.ndarray, xb: np.ndarray) -> bool:
+    """Whether a group of two or more markers (corners ``xa``, ``xb``) lies on the marker plane
+    ``plane``; one marker's four corners are left to the matches, as its own plane is."""
+    return bool(plane.markers and len(xa) >= 8 and np.median(transfer_error(plane.H_ab, xa, xb)) < SAME_PLANE_PX)
+
+
 def _plane_share(planes: list[FoundPlane], n_matches: int, options: MultiPlaneOptions) -> float:
     """The share of the matches that the planes, not the layers (:func:`split_layers`), explain."""
     return sum(p.matches for p in split_layers(planes, options)[0]) / max(n_matches, 1)
@@ -182,17 +195,30 @@ def _planes_of(matches: Matches, groups: list, options: MultiPlaneOptions) -> tu
     planes, warnings = [], []
     if len(groups) > options.max_planes:  # the planes of the most markers first, then in order
         groups = sorted(groups, key=lambda g: -len(g[1]))
+    taken: list[tuple] = []  # per marker plane: its group (name, ids, xa, xb) and the matches it claimed
     for name, ids, xa, xb in groups:
-        if len(planes) == options.max_planes:
+        same = next((i for i, p in enumerate(planes) if _same_plane(p, xa, xb)), None)
+        if same is not None:  # markers of one plane whose corners the grouping split
+            (name0, ids0, xa0, xb0), near0 = taken[same]
+            name, ids = f"{name0},{name.removeprefix('markers ')}", np.concatenate([ids0, ids])
+            xa, xb = np.concatenate([xa0, xa]), np.concatenate([xb0, xb])
+            claimed &= ~near0
+        elif len(planes) == options.max_planes:
             warnings.append(f"plane of {name} left out: detect.planes.max_planes is {options.max_planes}")
             continue
         found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
         if found is None:
+            if same is not None:
+                claimed |= near0
             continue
         p, near = found
+        if same is not None:
+            planes[same], taken[same] = p, ((name, ids, xa, xb), near)
+            claimed |= near
         # one marker's four corners extrapolate poorly: it needs the matches to confirm it
-        if p.markers >= 2 or p.matches >= need:
+        elif p.markers >= 2 or p.matches >= need:
             planes.append(p)
+            taken.append(((name, ids, xa, xb), near))
             claimed |= near
         else:  # its matches stay free for the MAGSAC planes below
             warnings.append(f"plane of {name} left out: one marker, confirmed by {p.matches} matches, "
@@ -207,8 +233,9 @@ def _planes_of(matches: Matches, groups: list, options: MultiPlaneOptions) -> tu
             for _k, fit in enumerate(fits):
                 idx = rest[fit.inliers]
                 layer = is_layer(fit.spread_px, min(tightest, fit.spread_px), options)  # no homology partner needed
-                if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < 4.0
-                       or (not layer and not is_second_plane(p.H_ab, fit.H_ab, options)) for p in marker_planes):
+                if any(np.median(transfer_error(p.H_ab, matches.xy_a[idx], matches.xy_b[idx])) < SAME_PLANE_PX
+                       or (not layer and not is_second_plane(p.H_ab, fit.H_ab, options, (p.x_a, matches.xy_a[idx])))
+                       for p in marker_planes):
                     continue  # the same plane as a marker plane, or a repeated-texture copy of it
                 sel = idx[_spread(len(idx), PLANE_POINTS)]
                 planes.append(FoundPlane(f"plane{len(planes)}", fit.H_ab, tuple(f"f{i}" for i in sel),

@@ -15,7 +15,9 @@ from detectors.robust import (
     fit_plane_homography,
     fit_planes,
     guided_corner_matches,
+    homology_axis,
     homology_invariant,
+    meet_between,
 )
 from detectors.types import Matches
 from shadow.failure import Failed
@@ -174,6 +176,75 @@ def test_parallel_plane_needs_the_epipole_when_cameras_are_at_equal_heights(rng)
     planes = fit_planes(m, options, e_a=_true_epipole_a(r))
     assert len(planes) == 2
     assert {np.bincount(label[p.inliers]).argmax() for p in planes} == {0, 1}
+
+
+def _along_the_wall_rig() -> syn.Rig:
+    """Two cameras at one height and one distance from the wall y = 1.2: the baseline runs
+    parallel to the ground and to the wall, so their homographies differ by an elation."""
+    f = 0.9 * SIZE[0]
+    return syn.Rig(syn.look_at(np.array([-0.6, -2.8, 2.0]), np.array([-0.2, 0.0, 0.3]), f, SIZE),
+                   syn.look_at(np.array([0.6, -2.8, 2.0]), np.array([0.2, 0.0, 0.3]), f, SIZE), SIZE)
+
+
+def _ground_and_wall(rng, r: syn.Rig):
+    """Matches on the ground (y < 1.2) and on the wall y = 1.2 behind it: (matches, labels 0/1)."""
+    ground = np.c_[rng.uniform(-1.5, 1.5, 500), rng.uniform(-1.5, 1.2, 500), np.zeros(500)]
+    wall = np.c_[rng.uniform(-1.5, 1.5, 300), np.full(300, 1.2), rng.uniform(0.0, 1.5, 300)]
+    xa, xb, kept = _visible(r, np.concatenate([ground, wall]))
+    label = np.r_[np.zeros(500, int), np.ones(300, int)][kept]
+    return _matches(xa, xb + 0.2 * rng.standard_normal(xb.shape)), label
+
+
+def _wall_homography(r: syn.Rig) -> np.ndarray:
+    """H_ab of the wall y = 1.2 from the plane-to-image maps of (x, z) on it."""
+    def G(cam):
+        K, R, t = cam
+        return K @ np.column_stack([R[:, 0], R[:, 2], R[:, 1] * 1.2 + t])
+    return G(r.cam_b) @ np.linalg.inv(G(r.cam_a))
+
+
+def test_the_axis_of_two_planes_is_where_they_meet():
+    """The homology of the ground and the wall fixes the image of their junction y = 1.2, z = 0."""
+    r = syn.rig(SIZE)
+    w = homology_axis(syn.ground_homography(r), _wall_homography(r))
+    junction = syn.project(*r.cam_a, np.c_[np.linspace(-1, 1, 5), np.full(5, 1.2), np.zeros(5)])
+    lines = np.c_[junction, np.ones(5)] @ w / np.linalg.norm(w[:2])
+    assert np.max(np.abs(lines)) < 1e-6
+
+
+def test_a_wall_along_the_baseline_is_a_second_plane(rng):
+    """Ground and wall seen by cameras that move along the wall: the relation of their
+    homographies is an elation (mu = 1), as a repeated-texture copy's is, but the axis runs
+    between the two planes' matches, so both planes are found."""
+    r = _along_the_wall_rig()
+    mu, _, _ = homology_invariant(syn.ground_homography(r), _wall_homography(r))
+    assert abs(mu - 1.0) < 1e-6
+    m, label = _ground_and_wall(rng, r)
+    planes = fit_planes(m, MultiPlaneOptions(homography=HomographyOptions(threshold_px=1.5)))
+    assert len(planes) == 2 and not planes.repeated.any()
+    assert {np.bincount(label[p.inliers]).argmax() for p in planes} == {0, 1}
+    for plane in planes:
+        members = label[plane.inliers]
+        assert np.mean(members == np.bincount(members).argmax()) > 0.97
+
+
+def test_a_repeated_texture_copy_does_not_meet_its_plane(rng):
+    """On the same rig, a copy of the ground's texture 0.5 m along the baseline gives an elation
+    too, but its matches lie on the ground's side of the axis: it is still no plane."""
+    r = _along_the_wall_rig()
+    m, label = _ground_and_wall(rng, r)
+    copy = np.c_[rng.uniform(-1.5, 1.5, 200), rng.uniform(-1.5, 1.0, 200), np.zeros(200)]
+    ca, _, kept = _visible(r, copy)
+    cb = syn.project(*r.cam_b, copy[kept] + [0.5, 0.0, 0.0])
+    matches = _matches(np.concatenate([m.xy_a, ca]), np.concatenate([m.xy_b, cb]))
+    is_copy = np.r_[np.zeros(len(m.xy_a), bool), np.ones(len(ca), bool)]
+    assert len(ca) > 80
+    planes = fit_planes(matches, MultiPlaneOptions(homography=HomographyOptions(threshold_px=1.5)))
+    assert len(planes) == 2
+    assert np.mean(planes.repeated[is_copy]) > 0.95 and not planes.repeated[~is_copy].any()
+    ground = [p for p in planes if np.bincount(label[p.inliers[:len(label)]]).argmax() == 0][0]
+    H_copy = fit_plane_homography(_matches(ca, cb), HomographyOptions(threshold_px=1.5)).H_ab
+    assert not meet_between(ground.H_ab, H_copy, m.xy_a[ground.inliers[:len(label)]], ca)
 
 
 def test_parallel_plane_from_cameras_at_different_heights(rng):

@@ -618,4 +618,6 @@ def test_a_brighter_b_that_clips_is_warned(tmp_path):
     cv2.imwrite(str(tmp_path / "b.png"), b)
     result = run_and_save(sc.image_a_path, tmp_path / "b.png", tmp_path / "out", config=resolve())
     assert result.report["detection"]["exposure"]["b_clipped"] == pytest.approx(0.079, abs=0.005)
+    # its saturated corners split the four floor markers into two groups: one plane still
+    assert [p["markers"] for p in result.report["detection"]["planes"]] == [4]
     assert any("B is brighter than A" in w and "8% more of its pixels are saturated" in w for w in result.warnings)

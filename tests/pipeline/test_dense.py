@@ -150,13 +150,29 @@ def test_a_textured_box_whose_faces_do_not_pair_is_a_polyhedron_from_its_gamma()
         assert score["iou_shadow"] > 0.85
 
 
-def test_objects_that_pair_in_no_view_are_shaded_by_the_sheet():
-    """A textured sphere and box whose silhouettes overlap in no view under the plane: the
-    run still finds the epipole and shades the sheet (0.802 / 0.816 IoU, BENCHMARKS.md §7b)."""
+def test_objects_that_pair_in_no_view_are_shaded_by_the_sheet(monkeypatch):
+    """A textured sphere and box whose silhouettes overlap in no view under the plane, nor pair
+    by their matches (their minimum raised out of reach): the run still finds the epipole and
+    shades the sheet."""
+    import pipeline.auto
+
+    monkeypatch.setattr(pipeline.auto, "MIN_PAIR_MATCHES", 10**6)
     _, result = _textured_run("sphere")
     det = result.report["detection"]
     assert det["counts"]["objects_paired"] == 0 and det["counts"]["sheet_points"] == 200
     assert det["epipole"]["source"] == "plane parallax of all matches"
+    assert all(result.report["views"][v]["shadow_pixels"] > 500 for v in "ab")
+
+
+def test_objects_whose_silhouettes_do_not_overlap_pair_by_their_matches():
+    """The textured clutter scene: objects that the plane does not carry onto each other pair
+    by their regions' descriptor matches and are modelled from their gamma (BENCHMARKS.md §7b:
+    0.958 / 0.950 against 0.927 / 0.922 as sheets; the truth takes a minute, so it is scored
+    there, not here)."""
+    _, result = _textured_run("clutter")
+    det = result.report["detection"]
+    assert det["counts"]["objects_paired_by_matches"] >= 1
+    assert sum(o.get("model") == "gamma" for o in det["objects"]) >= 2
     assert all(result.report["views"][v]["shadow_pixels"] > 500 for v in "ab")
 
 
