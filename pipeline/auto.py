@@ -68,7 +68,7 @@ def detect_correspondences(img_a: np.ndarray, img_b: np.ndarray, config: Config,
         img_b = matched_exposure(img_a, img_b, planes, det)  # the steps below compare colours across the views
     with timer.stage("objects"):
         la, lb, ev_a = find_objects(img_a, img_b, planes, config, det, layers)
-        base = base_plane(la, ev_a, planes, lb)
+        base = base_plane(la, ev_a, len(planes))
         det.base_plane = base
         H0 = planes[base].H_ab
         pairs = _paired_by_matches(img_a, img_b, la, lb, H0, pair_objects(la, lb, H0), config, det)

@@ -38,7 +38,7 @@ from detectors.faces import (
 )
 from detectors.parallax import FACE_MIN_SAMPLES, GammaMap, gamma_at_points, gamma_faces, inner_samples
 from detectors.parallel import per_view
-from detectors.regions import PlaneEvidence, object_masks, plane_around, plane_likeness, recut_outline, ring_around, warp_into
+from detectors.regions import PlaneEvidence, object_masks, plane_around, plane_likeness, recut_outline, warp_into
 from detectors.registry import detect_and_match
 from detectors.robust import fit_epipole_robust, homology_invariant, is_second_plane
 from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer
@@ -52,7 +52,7 @@ from .config import Config
 from .detection import AutoFailure, Detection, square_focal
 from .planes import FoundPlane
 
-__all__ = ["find_objects", "base_plane", "contact_pixels", "object_regions", "is_solid_silhouette", "face_pairs", "find_epipole",
+__all__ = ["find_objects", "base_plane", "object_regions", "is_solid_silhouette", "face_pairs", "find_epipole",
            "parallax_epipole", "marker_pose_epipole",
            "silhouette_base_points", "object_from_corners", "object_from_layer", "model_object", "recut_regions",
            "recut_and_fit", "silhouette_polygon", "object_from_gamma", "vertices_from_gamma", "model_outline_check",
@@ -80,54 +80,9 @@ def find_objects(img_a, img_b, planes: list[FoundPlane], config: Config, det: De
     return la, lb, ev_a
 
 
-# The ring around the objects in A whose plane labels vote for the base plane, and how near
-# an object's outline in B a ring pixel's transfer must fall to be at a contact (px).
-BASE_RING_PX = 4
-CONTACT_NEAR_PX = 3
-
-
-def base_plane(labels_a: np.ndarray, evidence: PlaneEvidence, planes: list[FoundPlane],
-               labels_b: np.ndarray | None = None) -> int:
-    """The plane the objects stand on: the commonest plane label in a ring around them in A,
-    counting only the ring pixels at a contact when B's labels are given
-    (:func:`contact_pixels`), else all of them; the commonest of the whole ring when no
-    ring pixel is at a contact."""
-    confirmed = np.where(evidence.confirmed, evidence.label, -1)
-    if labels_b is not None and len(planes) > 1:
-        at_contact = contact_pixels(labels_a > 0, labels_b > 0, confirmed, planes)
-        if at_contact.any():
-            return max(plane_around(labels_a > 0, np.where(at_contact, confirmed, -1), ring_px=BASE_RING_PX), 0)
-    return max(plane_around(labels_a > 0, confirmed, ring_px=BASE_RING_PX), 0)
-
-
-def contact_pixels(objects_a: np.ndarray, objects_b: np.ndarray, confirmed: np.ndarray,
-                   planes: list[FoundPlane]) -> np.ndarray:
-    """(H, W) bool: the pixels of A's ring around its objects (:data:`BASE_RING_PX`) whose own
-    plane's homography carries them within :data:`CONTACT_NEAR_PX` of an object's outline in B.
-
-    Where an object meets its plane, the contact is a point of both: the plane maps it
-    onto itself, beside the object in both views. A plane seen behind an object (a wall
-    beside a box) borders it in A too, but the object stands off that plane and moves
-    against it by its parallax: in B the same plane point lies away from the object, or
-    hidden deep behind it. An object close to a wall has little parallax against it, so
-    the wall still gets some contact pixels: the vote is a count, not a veto.
-    """
-    ring = ring_around(objects_a, BASE_RING_PX) & (confirmed >= 0)
-    kernel = np.ones((2 * CONTACT_NEAR_PX + 1,) * 2, np.uint8)
-    mask_b = objects_b.astype(np.uint8)
-    outline_b = (cv2.dilate(mask_b, kernel) > 0) & ~(cv2.erode(mask_b, kernel) > 0)
-    out = np.zeros(objects_a.shape, bool)
-    h, w = objects_b.shape
-    for k, plane in enumerate(planes):
-        ys, xs = np.nonzero(ring & (confirmed == k))
-        if not len(xs):
-            continue
-        xb = np.round(transfer(plane.H_ab, np.stack([xs, ys], axis=1).astype(float))).astype(np.int64)
-        inside = (xb[:, 0] >= 0) & (xb[:, 0] < w) & (xb[:, 1] >= 0) & (xb[:, 1] < h)
-        hit = np.zeros(len(xs), bool)
-        hit[inside] = outline_b[xb[inside, 1], xb[inside, 0]]
-        out[ys[hit], xs[hit]] = True
-    return out
+def base_plane(labels_a: np.ndarray, evidence: PlaneEvidence, n_planes: int) -> int:
+    """The plane the objects stand on: the commonest plane label in a ring around them."""
+    return max(plane_around(labels_a > 0, np.where(evidence.confirmed, evidence.label, -1), ring_px=4), 0)
 
 
 def object_regions(labels_a: np.ndarray, labels_b: np.ndarray, pairs: list[tuple[int, int]]) -> list[tuple]:
@@ -1029,7 +984,8 @@ def gamma_above_model(gmap: GammaMap, mask: np.ndarray, top: float, min_confiden
 def model_outline_check(points: np.ndarray, mask: np.ndarray, plane: np.ndarray) -> tuple[float, float]:
     """``(cover, on_plane)``: the part of ``mask`` inside the convex hull of ``points``, and
     the part of the hull (eroded by :data:`MODEL_EDGE_PX`) that ``plane`` (the pixels
-    confirmed as the plane) covers."""
+    confirmed as the plane) covers where it reaches in from outside the hull
+    (:func:`plane_reaching_in`)."""
     if len(points) < 3:
         return 0.0, 1.0
     out = np.zeros(mask.shape, np.uint8)
@@ -1038,7 +994,29 @@ def model_outline_check(points: np.ndarray, mask: np.ndarray, plane: np.ndarray)
     k = 2 * MODEL_EDGE_PX + 1
     core = cv2.erode(out, np.ones((k, k), np.uint8)) > 0
     cover = float((hull & mask).sum() / max(mask.sum(), 1))
-    return cover, float((core & plane).sum() / max(core.sum(), 1))
+    return cover, float((core & plane_reaching_in(plane, hull)).sum() / max(core.sum(), 1))
+
+
+def plane_reaching_in(plane: np.ndarray, hull: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the pixels of ``plane`` in components (8-connected) that also lie outside
+    ``hull``.
+
+    A hull that takes in floor (two objects merged, a silhouette grown onto the plane)
+    takes floor that goes on outside it. Islands of plane evidence inside it are the dense
+    matcher's and the photometric check's specks on the object's own faces (a dark or
+    smooth print matched at zero parallax): on the textured ray-cast box of seed 2 they
+    are 5-7 % of a hull that is all object."""
+    ys, xs = np.nonzero(hull)
+    if not len(ys):
+        return np.zeros(plane.shape, bool)
+    h, w = plane.shape
+    y0, y1, x0, x1 = max(ys.min() - 1, 0), min(ys.max() + 2, h), max(xs.min() - 1, 0), min(xs.max() + 2, w)
+    window = plane[y0:y1, x0:x1]
+    n, labels = cv2.connectedComponents(window.astype(np.uint8), connectivity=8)
+    outside = np.unique(labels[window & ~hull[y0:y1, x0:x1]])
+    out = np.zeros(plane.shape, bool)
+    out[y0:y1, x0:x1] = np.isin(labels, outside[outside > 0])
+    return out
 
 
 def object_from_gamma(k: int, regions: tuple, polys: tuple, gmaps: tuple, H_ab: np.ndarray, epipoles: tuple,

@@ -232,6 +232,26 @@ def test_a_model_hull_that_misses_or_overreaches_the_silhouette_is_refused():
     assert model_outline_check(square[:2], mask, plane) == (0.0, 1.0)
 
 
+def test_plane_specks_inside_a_hull_are_not_floor_it_takes():
+    """Islands of plane evidence on the object's own faces (zero-parallax specks) do not count
+    against its hull; floor that goes on outside the hull does, a channel between two merged
+    objects included."""
+    from pipeline.objects import model_outline_check
+
+    mask = np.zeros((100, 100), bool)
+    mask[20:80, 20:80] = True
+    plane = ~mask
+    for y, x in ((30, 30), (50, 60), (70, 40)):
+        plane[y:y + 6, x:x + 6] = True                   # 108 px of specks, 5 % of the core
+    square = np.array([[20.0, 20.0], [79.0, 20.0], [79.0, 79.0], [20.0, 79.0]])
+    assert model_outline_check(square, mask, plane) == (pytest.approx(1.0, abs=0.01), 0.0)
+    merged = mask.copy()
+    merged[:, 47:53] = False                             # two objects, the floor between them
+    floor = ~merged
+    cover, on_plane = model_outline_check(square, merged, floor)
+    assert cover > 0.97 and on_plane > 0.05
+
+
 def test_a_silhouette_is_completed_by_the_off_plane_pixels_that_touch_it():
     """The colour step gave half a box; the parallax stands the whole box off the plane, and
     a second object and a wall elsewhere: only the box's own component is taken."""

@@ -1,5 +1,5 @@
-"""Objects paired by their descriptor matches, and the base plane chosen at the objects' contact,
-on ray-cast scenes of pipeline.synthetic (exact labels and exact matches of surface points)."""
+"""Objects paired by their descriptor matches, on ray-cast scenes of pipeline.synthetic (exact
+labels and exact matches of surface points)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from detectors.regions import PlaneEvidence
 from detectors.silhouettes import pair_by_matches, pair_objects
-from pipeline.objects import base_plane, contact_pixels
 from pipeline.planes import FoundPlane
 from pipeline.synthetic import box, make_scene, ray_cast
 
@@ -96,25 +94,3 @@ def test_two_objects_pair_each_with_its_own_and_few_matches_pair_nothing():
     assert pair_by_matches(la, lb, xa[:3], xb[:3], 5) == []
     random_b = rng.uniform([0, 0], SIZE, xb.shape)
     assert pair_by_matches(la, lb, xa[:40], random_b[:40], 5) == []
-
-
-def test_the_base_plane_is_the_one_the_object_meets_not_the_wall_around_it():
-    """A box before a wall that borders most of its outline in A: the commonest plane around it
-    is the wall, but more of the floor's ring pixels map onto the box's outline in B (its
-    contact); the box's back, near the wall, has little parallax against it and gives the
-    wall some too."""
-    rng = np.random.default_rng(0)
-    scene = make_scene("wall", 2, size=SIZE)
-    planes = _found(scene, rng)
-    label_a, _ = ray_cast(scene, 0)
-    la, lb = _object_labels(scene, 0)[0], _object_labels(scene, 1)[0]
-    floor = [k for k, p in enumerate(scene.planes) if abs(p.normal[2]) > 0.9][0]
-    evidence = PlaneEvidence(np.zeros(label_a.shape, np.float32), np.where(label_a >= 0, label_a, -1).astype(np.int8),
-                             label_a >= 0, label_a < 0)
-    ring = cv2.dilate((la > 0).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-    around = label_a[ring & (la == 0) & (label_a >= 0)]
-    assert np.mean(around != floor) > 0.5                                  # the wall borders most of it
-    assert base_plane(la, evidence, planes) != floor                       # ... and wins a plain count
-    assert base_plane(la, evidence, planes, lb) == floor
-    contact = contact_pixels(la > 0, lb > 0, evidence.label, planes)
-    assert contact.any() and np.mean(label_a[contact] == floor) > 0.5
