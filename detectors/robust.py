@@ -96,6 +96,16 @@ def fit_plane_homography(matches: Matches, options: HomographyOptions = Homograp
     return PlaneFit(H_ab=refit, inliers=inliers, residuals_px=residuals)
 
 
+def _homology_eigenvalues(H_1: np.ndarray, H_k: np.ndarray) -> tuple[np.ndarray, complex, complex, float]:
+    """``(M, double, single, gap)``: ``M = H_1^-1 H_k``, the mean of its closest pair of
+    eigenvalues and the third one (complex where noise splits the double eigenvalue), and
+    the pair's distance."""
+    M = np.linalg.solve(np.asarray(H_1, float), np.asarray(H_k, float))
+    lam = np.linalg.eigvals(M)
+    gap, i, j = min((abs(lam[i] - lam[j]), i, j) for i, j in ((0, 1), (0, 2), (1, 2)))
+    return M, 0.5 * (lam[i] + lam[j]), lam[3 - i - j], gap
+
+
 def homology_invariant(H_1: np.ndarray, H_k: np.ndarray) -> tuple[float, np.ndarray, float]:
     """The characteristic ratio ``mu``, the vertex and the pair split of ``H_1^-1 H_k`` (A -> B homographies).
 
@@ -112,12 +122,7 @@ def homology_invariant(H_1: np.ndarray, H_k: np.ndarray) -> tuple[float, np.ndar
         ``M / lambda - I``), and ``|lambda_a - lambda_b| / |lambda|`` of the closest pair
         (0 for an exact homology).
     """
-    M = np.linalg.solve(np.asarray(H_1, float), np.asarray(H_k, float))
-    lam = np.linalg.eigvals(M)
-    pairs = [(abs(lam[i] - lam[j]), i, j) for i, j in ((0, 1), (0, 2), (1, 2))]
-    gap, i, j = min(pairs)
-    double = 0.5 * (lam[i] + lam[j])
-    single = lam[3 - i - j]
+    M, double, single, gap = _homology_eigenvalues(H_1, H_k)
     split = float(gap / max(abs(double), 1e-300))
     # Noise can split the double eigenvalue into a complex-conjugate pair; the split says
     # how far from a homology M is, and mu is taken from the real parts.
@@ -154,10 +159,8 @@ def homology_axis(H_1: np.ndarray, H_k: np.ndarray) -> np.ndarray:
     of the line where they meet; for a plane and a shifted copy of its repeated texture,
     the plane's vanishing line. NaN where its double eigenvalue is zero.
     """
-    M = np.linalg.solve(np.asarray(H_1, float), np.asarray(H_k, float))
-    lam = np.linalg.eigvals(M)
-    _, i, j = min((abs(lam[i] - lam[j]), i, j) for i, j in ((0, 1), (0, 2), (1, 2)))
-    double = 0.5 * (lam[i] + lam[j]).real
+    M, double, _, _ = _homology_eigenvalues(H_1, H_k)
+    double = double.real
     N = M / double - np.eye(3) if abs(double) > 1e-300 else np.full((3, 3), np.nan)
     if not np.all(np.isfinite(N)):
         return np.full(3, np.nan)

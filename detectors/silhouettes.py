@@ -23,7 +23,7 @@ from shadow.failure import Failed
 from shadow.projective import homogeneous, signed_area
 
 __all__ = ["pair_objects", "pair_by_matches", "common_tangents", "transfer", "mask_hull", "fill_convex", "largest_component",
-           "outline_on_lines", "outline_polygons"]
+           "outline_on_lines", "outline_polygons", "values_at"]
 
 
 def transfer(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -64,13 +64,17 @@ def pair_objects(labels_a: np.ndarray, labels_b: np.ndarray, H_ab: np.ndarray,
     return pairs
 
 
-def _labels_at(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """(N,) the labels under the points (rounded to the pixel; 0 off the image)."""
-    h, w = labels.shape
-    ij = np.round(np.asarray(xy, float).reshape(-1, 2)).astype(np.int64)
-    inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
-    out = np.zeros(len(ij), np.int64)
-    out[inside] = labels[ij[inside, 1], ij[inside, 0]]
+def values_at(values: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(N,) ``values`` (an (H, W) image: a mask, labels) at the pixels nearest the (N, 2)
+    points ``xy``; zero (False) off the image or at NaN."""
+    h, w = values.shape
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    out = np.zeros(len(xy), values.dtype)
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(xy), axis=1)
+        xi, yi = np.rint(np.where(ok[:, None], xy, -1.0)).astype(np.int64).T
+        ok &= (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    out[ok] = values[yi[ok], xi[ok]]
     return out
 
 
@@ -91,7 +95,7 @@ def pair_by_matches(labels_a: np.ndarray, labels_b: np.ndarray, x_a: np.ndarray,
     na, nb = int(labels_a.max()), int(labels_b.max())
     if na == 0 or nb == 0 or not len(x_a):
         return []
-    ia, ib = _labels_at(labels_a, x_a), _labels_at(labels_b, x_b)
+    ia, ib = values_at(labels_a, x_a), values_at(labels_b, x_b)
     both = (ia > 0) & (ib > 0)
     counts = np.bincount(ia[both] * (nb + 1) + ib[both], minlength=(na + 1) * (nb + 1)).reshape(na + 1, nb + 1)
     counts[0, :], counts[:, 0] = 0, 0

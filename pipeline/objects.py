@@ -41,7 +41,7 @@ from detectors.parallel import per_view
 from detectors.regions import PlaneEvidence, object_masks, plane_around, plane_likeness, recut_outline, warp_into
 from detectors.registry import detect_and_match
 from detectors.robust import fit_epipole_robust, homology_invariant, is_second_plane
-from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer
+from detectors.silhouettes import fill_convex, mask_hull, outline_on_lines, outline_polygons, transfer, values_at
 from detectors.types import Polygon
 from shadow.epipolar import parallax_px, relative_affine_structure
 from shadow.failure import Failed
@@ -473,7 +473,7 @@ def hidden_contacts(poly: np.ndarray, mask: np.ndarray, transferred: np.ndarray,
     """
     if labels is None or not len(poly):
         return np.zeros(len(poly), bool)
-    inside = _at(other_mask, transferred)
+    inside = values_at(np.asarray(other_mask, bool), transferred)
     deep = np.asarray(off_outline_px) >= depth_px
     return inside & deep & touches_plane(poly, mask, labels, plane, radius=HIDDEN_TOUCH_RADIUS_PX)
 
@@ -723,18 +723,6 @@ def _tolerance(H: np.ndarray, x: np.ndarray, x_other: np.ndarray) -> np.ndarray:
         return np.maximum(AGREE_PX, AGREE_FRACTION * np.nan_to_num(parallax_px(H, x, x_other), nan=0.0))
 
 
-def _at(mask: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """(N,) ``mask`` at the pixels nearest ``xy``; False off the image or at NaN."""
-    h, w = mask.shape
-    out = np.zeros(len(xy), bool)
-    with np.errstate(invalid="ignore"):
-        ok = np.all(np.isfinite(xy), axis=1)
-        xi, yi = np.rint(np.where(ok[:, None], xy, -1.0)).astype(np.int64).T
-        ok &= (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    out[ok] = mask[yi[ok], xi[ok]]
-    return out
-
-
 def vertices_from_gamma(polys: tuple, masks: tuple, gmaps: tuple, H_ab: np.ndarray, epipoles: tuple,
                         allowed: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """An object's vertices seen by both views, from its silhouette polygons and the dense gamma.
@@ -792,7 +780,7 @@ def vertices_from_gamma(polys: tuple, masks: tuple, gmaps: tuple, H_ab: np.ndarr
                 how.append(0)
     for v, used in ((0, used_a), (1, used_b)):
         own, other = polys[v], pred[v]
-        there = ~used & _at(allowed[1 - v], other)
+        there = ~used & values_at(np.asarray(allowed[1 - v], bool), other)
         if not there.any():
             continue
         back = _predicted(Hs[1 - v], e_other[1 - v], other[there],
@@ -1012,7 +1000,7 @@ def plane_reaching_in(plane: np.ndarray, hull: np.ndarray) -> np.ndarray:
     h, w = plane.shape
     y0, y1, x0, x1 = max(ys.min() - 1, 0), min(ys.max() + 2, h), max(xs.min() - 1, 0), min(xs.max() + 2, w)
     window = plane[y0:y1, x0:x1]
-    n, labels = cv2.connectedComponents(window.astype(np.uint8), connectivity=8)
+    _, labels = cv2.connectedComponents(window.astype(np.uint8), connectivity=8)
     outside = np.unique(labels[window & ~hull[y0:y1, x0:x1]])
     out = np.zeros(plane.shape, bool)
     out[y0:y1, x0:x1] = np.isin(labels, outside[outside > 0])

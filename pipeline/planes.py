@@ -195,30 +195,30 @@ def _planes_of(matches: Matches, groups: list, options: MultiPlaneOptions) -> tu
     planes, warnings = [], []
     if len(groups) > options.max_planes:  # the planes of the most markers first, then in order
         groups = sorted(groups, key=lambda g: -len(g[1]))
-    taken: list[tuple] = []  # per marker plane: its group (name, ids, xa, xb) and the matches it claimed
+    claims: list[np.ndarray] = []  # per marker plane, the matches it claimed
     for name, ids, xa, xb in groups:
         same = next((i for i, p in enumerate(planes) if _same_plane(p, xa, xb)), None)
         if same is not None:  # markers of one plane whose corners the grouping split
-            (name0, ids0, xa0, xb0), near0 = taken[same]
-            name, ids = f"{name0},{name.removeprefix('markers ')}", np.concatenate([ids0, ids])
-            xa, xb = np.concatenate([xa0, xa]), np.concatenate([xb0, xb])
-            claimed &= ~near0
+            p0, n = planes[same], 4 * planes[same].markers  # a marker plane's own corners come first
+            name, ids = f"{p0.id},{name.removeprefix('markers ')}", np.concatenate([p0.ids[:n], ids])
+            xa, xb = np.concatenate([p0.x_a[:n], xa]), np.concatenate([p0.x_b[:n], xb])
+            claimed &= ~claims[same]
         elif len(planes) == options.max_planes:
             warnings.append(f"plane of {name} left out: detect.planes.max_planes is {options.max_planes}")
             continue
         found = _plane_from_points(name, ids, xa, xb, matches, claimed, 2.0)
         if found is None:
             if same is not None:
-                claimed |= near0
+                claimed |= claims[same]
             continue
         p, near = found
         if same is not None:
-            planes[same], taken[same] = p, ((name, ids, xa, xb), near)
+            planes[same], claims[same] = p, near
             claimed |= near
         # one marker's four corners extrapolate poorly: it needs the matches to confirm it
         elif p.markers >= 2 or p.matches >= need:
             planes.append(p)
-            taken.append(((name, ids, xa, xb), near))
+            claims.append(near)
             claimed |= near
         else:  # its matches stay free for the MAGSAC planes below
             warnings.append(f"plane of {name} left out: one marker, confirmed by {p.matches} matches, "
